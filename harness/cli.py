@@ -1,0 +1,234 @@
+"""``harness`` command line: suites, methods, demos, train, eval, table, quickstart, config."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def _common(p: argparse.ArgumentParser, suite=True, method=True) -> None:
+    p.add_argument("--preset", default="cpu", help="config preset (cpu, paper); default cpu")
+    p.add_argument("--config", help="a TOML file applied over the preset")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config field, e.g. --set train.steps=500 (repeatable)")
+    if suite:
+        p.add_argument("--suite", help="suite name (overrides data.suite)")
+    if method:
+        p.add_argument("--method", help="method name (see `harness methods`)")
+    p.add_argument("--results", help="results root (default ./results or $HARNESS_RESULTS)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _eval_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cfg-weight", type=float, help="classifier-free guidance weight w (1 = conditional)")
+    p.add_argument("--critic-lambda", type=float, help="critic guidance lambda_max (0 = off)")
+    p.add_argument("--episodes", type=int, help="evaluation episodes per task")
+    p.add_argument("--workers", type=int, help="env worker processes")
+    p.add_argument("--force", action="store_true", help="recompute even if the evaluation is cached")
+
+
+def _cfg(args, **extra_sets):
+    from harness.config import resolve
+
+    overrides = list(args.overrides)
+    for key, value in extra_sets.items():
+        if value is not None:
+            overrides.append(f"{key}={json.dumps(value)}")
+    return resolve(args.preset, args.config, overrides, method=getattr(args, "method", None),
+                   suite=getattr(args, "suite", None))
+
+
+def _eval_cfg(args):
+    return _cfg(args, **{"eval.cfg_weight": args.cfg_weight, "eval.critic_lambda": args.critic_lambda,
+                         "eval.episodes": args.episodes, "eval.workers": args.workers})
+
+
+def _root(args) -> Path:
+    from harness.store import results_root
+
+    return results_root(args.results)
+
+
+# ---- commands ------------------------------------------------------------------------------------
+def cmd_suites(args) -> None:
+    from harness.registry import SUITES
+
+    for e in SUITES.entries():
+        extra = f"  [extra: {e.extra}]" if e.extra else ""
+        print(f"{e.name:18s} {e.summary}{extra}")
+
+
+def cmd_methods(args) -> None:
+    from harness.registry import METHODS
+
+    for e in METHODS.entries():
+        print(f"{e.name:16s} guidance: {e.guidance or 'none':9s} {e.summary}")
+
+
+def cmd_config(args) -> None:
+    from harness.config import describe_fields, to_dict
+
+    if args.keys:
+        for key, default, help in describe_fields():
+            print(f"{key:28s} {default:>10s}  {help}")
+        return
+    print(json.dumps(to_dict(_cfg(args)), indent=2))
+
+
+def cmd_demos(args) -> None:
+    from harness.pipeline import ensure_demos
+
+    cfg = _cfg(args, **{"data.n_demos": args.n})
+    suite, episodes, seconds = ensure_demos(cfg, _root(args), progress=not args.quiet)
+    lengths = {}
+    for e in episodes:
+        lengths.setdefault(e.task_id, []).append(len(e.actions))
+    print(f"{suite.name} v{suite.version}: {len(episodes)} demos ({cfg.data.n_demos} per task), "
+          f"{sum(map(len, lengths.values())) and sum(sum(v) for v in lengths.values())} steps, {seconds:.1f} s")
+    for t in suite.tasks:
+        ls = lengths.get(t.id, [])
+        print(f"  {t.id:28s} {len(ls):3d} demos, length {min(ls, default=0)}–{max(ls, default=0)}  \"{t.instruction}\"")
+
+
+def cmd_train(args) -> None:
+    from harness.pipeline import ensure_policy
+
+    cfg = _cfg(args)
+    t0 = time.perf_counter()
+    run = ensure_policy(cfg, _root(args), progress=not args.quiet)
+    print(f"trained: {run}  ({time.perf_counter() - t0:.1f} s)")
+
+
+def cmd_eval(args) -> None:
+    from harness.evaluator import evaluate
+    from harness.pipeline import ensure_policy
+    from harness.tables import collect, markdown, per_task
+
+    cfg = _eval_cfg(args)
+    root = _root(args)
+    run = ensure_policy(cfg, root, progress=not args.quiet)
+    critic = run / "critic" if cfg.eval.critic_lambda > 0 else None
+    t0 = time.perf_counter()
+    out = evaluate(run, cfg, progress=not args.quiet, force=args.force, critic_dir=critic)
+    from harness.registry import make_suite
+
+    suite = make_suite(cfg.data.suite)
+    cell = [c for c in collect(root, cfg.data.suite) if c.eval_dir == out]
+    print(markdown(per_task(cell, suite.task_ids)))
+    print(f"episodes: {out / 'episodes.csv'}  ({time.perf_counter() - t0:.1f} s)")
+
+
+def cmd_table(args) -> None:
+    from harness.registry import make_suite
+    from harness.tables import check_fingerprints, collect, markdown, per_task, write
+
+    root = _root(args)
+    suite_name = args.suite or args.name
+    suite = make_suite(suite_name)
+    cells = collect(root, suite_name, args.methods.split(",") if args.methods else None)
+    if not cells:
+        raise FileNotFoundError(f"no evaluations of suite {suite_name!r} under {root}: run `harness eval --suite {suite_name}` first")
+    cells.sort(key=lambda c: (c.method, c.cfg_weight, c.critic_lambda))
+    note = check_fingerprints(cells, args.allow_mismatch)
+    table = per_task(cells, suite.task_ids, note)
+    title = f"{suite.name} v{suite.version}: success % per task"
+    print(markdown(table, title))
+    md, cs = write(table, f"{suite_name}-per-task", root, title)
+    print(f"written: {md}, {cs}")
+
+
+def cmd_quickstart(args) -> None:
+    """CPU quick-start: demos → tokenizer → VQActFlow → eval at w = 1 and a larger w → per-task table."""
+    import dataclasses
+
+    from harness.evaluator import evaluate
+    from harness.pipeline import build_data, ensure_policy, ensure_tokenizer, log
+    from harness.tables import collect, markdown, per_task, write
+
+    cfg = _cfg(args)
+    root = _root(args)
+    progress = not args.quiet
+    t_all = time.perf_counter()
+    t0 = time.perf_counter()
+    data = build_data(cfg, root, progress)
+    t_demo = time.perf_counter() - t0
+    log(f"[quickstart] demos: {len(data.train)} training samples in {t_demo:.1f} s")
+    t0 = time.perf_counter()
+    _, report = ensure_tokenizer(cfg, root, data, progress)
+    t_tok = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run = ensure_policy(cfg, root, progress)
+    t_train = time.perf_counter() - t0
+    outs, evals = [], []
+    for w in (1.0, args.cfg_weight):
+        ecfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, cfg_weight=w))
+        t0 = time.perf_counter()
+        outs.append(evaluate(run, ecfg, progress=progress))
+        evals.append(time.perf_counter() - t0)
+    cells = [c for c in collect(root, cfg.data.suite) if c.eval_dir in outs]
+    cells.sort(key=lambda c: c.cfg_weight)
+    table = per_task(cells, data.suite.task_ids)
+    title = f"quick-start: VQActFlow on {data.suite.name} (cpu preset), success % per task"
+    print(markdown(table, title))
+    write(table, f"quickstart-{cfg.data.suite}", root, title)
+    tr = report["train"]
+    n_ep = sum(len(c.rows) for c in cells)
+    print(f"demos {t_demo:.0f} s | tokenizer {t_tok:.0f} s (recon MSE {tr['recon_mse']:.4f}, "
+          f"perplexity {tr['perplexity']:.1f}, {tr['codes_used']}/{tr['codebook_size']} codes used) | "
+          f"training {t_train:.0f} s | evaluation {sum(evals):.0f} s ({n_ep} episodes) | total {time.perf_counter() - t_all:.0f} s")
+    print(f"results under {root}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="harness", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("suites", help="list suites").set_defaults(fn=cmd_suites)
+    sub.add_parser("methods", help="list methods and their guidance").set_defaults(fn=cmd_methods)
+    p = sub.add_parser("config", help="print the resolved config (or --keys: every field with its help)")
+    _common(p)
+    p.add_argument("--keys", action="store_true")
+    p.set_defaults(fn=cmd_config)
+    p = sub.add_parser("demos", help="generate (or find cached) scripted-expert demos and describe them")
+    _common(p, method=False)
+    p.add_argument("--n", type=int, help="demos per task (overrides data.n_demos)")
+    p.set_defaults(fn=cmd_demos)
+    p = sub.add_parser("train", help="train the tokenizer (if used) and a method; cached by config")
+    _common(p)
+    p.set_defaults(fn=cmd_train)
+    p = sub.add_parser("eval", help="evaluate a trained method (trains it first if needed)")
+    _common(p)
+    _eval_args(p)
+    p.set_defaults(fn=cmd_eval)
+    p = sub.add_parser("table", help="per-task success table of every evaluation of a suite")
+    p.add_argument("name", nargs="?", default="metaworld-goal", help="suite to tabulate")
+    p.add_argument("--suite", help="suite (same as NAME)")
+    p.add_argument("--methods", help="comma-separated methods to include")
+    p.add_argument("--allow-mismatch", action="store_true", help="tabulate cells of different protocols, footnoted")
+    p.add_argument("--results", help="results root")
+    p.set_defaults(fn=cmd_table)
+    p = sub.add_parser("quickstart", help="CPU quick-start: demos, tokenizer, VQActFlow, eval at two w, table")
+    _common(p, method=False)
+    p.add_argument("--cfg-weight", type=float, default=3.0, help="the larger CFG weight (default 3)")
+    p.set_defaults(fn=cmd_quickstart)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from harness.base_errors import USER_ERRORS
+
+    try:
+        args.fn(args)
+    except USER_ERRORS as exc:
+        print(f"harness: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("harness: interrupted; finished work is kept and a rerun resumes", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

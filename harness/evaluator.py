@@ -1,0 +1,228 @@
+"""The evaluator: the chunk executor, env workers and ``episodes.csv`` (DESIGN.md §3, §7).
+
+Every method is executed the same way (matched protocol): the policy predicts a chunk of H actions,
+the executor runs ``n_exec`` of them, then the policy replans. Temporal ensembling (ACT's exponential
+weights w_i = exp(-k i), i = 0 the oldest prediction) is an option of this executor, for every method.
+
+Episodes are independent units of work: episode e of task τ starts from ``suite.eval_init(τ, e)``
+and draws its policy noise from its own generator seeded by (eval seed, suite, τ, e), and the policy
+runs at batch size 1 per episode, so rows do not depend on worker count, order or timing. Rows are
+appended to ``episodes.csv`` as episodes finish; an interrupted evaluation resumes from the rows
+present; at the end the file is rewritten in (task, episode) order and the ``DONE`` marker is
+written last, which makes a finished evaluation a cache hit.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import multiprocessing as mp
+import os
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from harness import store
+from harness.metrics import jerk
+from methods.common.flow import Guidance
+from suites.base import EpisodeSummary, stable_seed
+
+COLUMNS = [
+    "suite", "suite_version", "task", "instruction", "episode", "init_index", "env_seed", "method",
+    "cfg_weight", "critic_lambda", "K", "train_seed", "success", "outcome", "steps", "return",
+    "peak_jerk", "rms_jerk", "policy_ms", "wall_s", "train_key", "eval_key", "fingerprint",
+]
+TIMING_COLUMNS = ("policy_ms", "wall_s")  # the only columns that differ between identical runs
+
+
+class ChunkExecutor:
+    """Turns predicted chunks (H, A) into one action per step."""
+
+    def __init__(self, n_exec: int, ensemble_k: float = 0.0):
+        self.n_exec, self.k = n_exec, ensemble_k
+        self.queue: deque = deque()
+        self.chunks: list[tuple[int, np.ndarray]] = []  # (step predicted at, chunk) for ensembling
+        self.step = 0
+
+    def needs_plan(self) -> bool:
+        return self.k > 0 or not self.queue
+
+    def push(self, chunk: np.ndarray) -> None:
+        if self.k > 0:
+            self.chunks.append((self.step, chunk))
+            H = len(chunk)
+            self.chunks = [(s, c) for s, c in self.chunks if self.step - s < H]
+        else:
+            self.queue.extend(chunk[: self.n_exec])
+
+    def next(self) -> np.ndarray:
+        if self.k > 0:
+            preds = [c[self.step - s] for s, c in self.chunks]  # oldest first
+            w = np.exp(-self.k * np.arange(len(preds)))
+            action = (w[:, None] * np.stack(preds)).sum(0) / w.sum()
+        else:
+            action = self.queue.popleft()
+        self.step += 1
+        return action
+
+
+# ---- one episode (runs in a worker or in-process) ------------------------------------------------
+_W: dict = {}
+
+
+def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: str | None) -> None:
+    from harness.pipeline import load_policy
+    from harness.registry import make_suite
+
+    torch.set_num_threads(max(1, threads))
+    policy = load_policy(Path(run_dir))
+    critic = None
+    if critic_dir:
+        from methods.vqactflow.critic import load_critic
+
+        critic = load_critic(Path(critic_dir), policy)
+    _W.update(policy=policy, suite=make_suite(policy.cfg.data.suite), envs={},
+              guidance=Guidance(critic=critic, **guidance_args))
+
+
+def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict) -> dict:
+    task_id, episode = job
+    policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
+    env = _W["envs"].get(task_id) or _W["envs"].setdefault(task_id, suite.make_env(task_id))
+    env_seed, init_index = suite.eval_init(task_id, episode)
+    gen = torch.Generator().manual_seed(stable_seed(eval_seed, suite.name, task_id, episode))
+    policy.method.reset()
+    executor = ChunkExecutor(n_exec, ensemble_k)
+    summary, ret, policy_s, n_plans, traj = EpisodeSummary(), 0.0, 0.0, 0, []
+    t0 = time.perf_counter()
+    try:
+        obs, info = env.reset(seed=env_seed, options={"init_index": init_index})
+        traj.append(info.get("qpos", info.get("ee_pos")))
+        for _ in range(suite.max_steps):
+            if executor.needs_plan():
+                tp = time.perf_counter()
+                chunk = policy.act(obs[None], [task_id], guidance, [gen])[0]
+                policy_s += time.perf_counter() - tp
+                n_plans += 1
+                executor.push(chunk)
+            action = np.clip(executor.next(), env.action_space.low, env.action_space.high)
+            obs, reward, terminated, truncated, info = env.step(action)
+            summary.steps += 1
+            ret += float(reward)
+            traj.append(info.get("qpos", info.get("ee_pos")))
+            summary.achieved.update(info.get("achieved", ()))
+            summary.engaged |= bool(info.get("engaged", False))
+            if info.get("success"):
+                summary.success = True
+                break
+            if terminated or truncated:
+                break
+    except Exception as exc:  # a simulator failure is an outcome, not a crash of the whole evaluation
+        summary.sim_error = True
+        base_row = base_row | {"error": f"{type(exc).__name__}: {exc}"}
+    traj = [p for p in traj if p is not None]
+    peak, rms = jerk(np.asarray(traj), suite.control_dt) if traj else (float("nan"), float("nan"))
+    row = dict(base_row)
+    row.pop("error", None)
+    row.update(
+        task=task_id, instruction=suite.task(task_id).instruction, episode=episode, init_index=init_index,
+        env_seed=env_seed, success=int(summary.success), outcome=suite.outcome(task_id, summary),
+        steps=summary.steps, **{"return": f"{ret:.4f}"}, peak_jerk=f"{peak:.6g}", rms_jerk=f"{rms:.6g}",
+        policy_ms=f"{1000 * policy_s / max(1, n_plans):.2f}", wall_s=f"{time.perf_counter() - t0:.3f}",
+    )
+    return row
+
+
+def _run_job(args):
+    return run_episode(*args)
+
+
+# ---- a whole evaluation --------------------------------------------------------------------------
+def read_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, critic_dir: Path | None = None) -> Path:
+    """Evaluate the policy in ``run_dir`` with the eval settings of ``cfg``; returns the eval dir."""
+    from harness.pipeline import load_policy, log
+    from harness.registry import make_suite
+
+    policy = load_policy(run_dir)
+    suite = make_suite(policy.cfg.data.suite)
+    ev = cfg.eval
+    guidance_args = dict(cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda, euler_steps=ev.euler_steps)
+    policy.method.check_guidance(Guidance(**guidance_args))
+    if ev.critic_lambda > 0 and (critic_dir is None or not (Path(critic_dir) / "critic.pt").exists()):
+        raise FileNotFoundError(
+            f"--critic-lambda {ev.critic_lambda} needs a trained critic for this policy: "
+            f"run `harness train-critic` with the same --preset/--set options first"
+        )
+    train_key = run_dir.name
+    pre = store.eval_preimage(cfg, train_key, suite.version, policy.step)
+    if critic_dir is not None and ev.critic_lambda > 0:
+        pre["critic"] = Path(critic_dir).name
+    out = store.eval_dir(run_dir, pre)
+    done, path = out / "DONE", out / "episodes.csv"
+    if force and out.exists():
+        for f in (done, path):
+            f.unlink(missing_ok=True)
+    if done.exists():
+        return out
+    fields = store.fingerprint_fields(dataclasses.replace(policy.cfg, eval=ev), suite.version)
+    fp = store.key_of(fields)
+    store.write_json(out / "eval.json", pre | {"fingerprint": fp, "fingerprint_fields": fields})
+    store.write_json(out / "manifest.json", store.manifest())
+    rows = [r for r in read_rows(path) if r.get("episode", "") != ""]
+    have = {(r["task"], int(r["episode"])) for r in rows}
+    jobs = [(t, e) for e in range(ev.episodes) for t in suite.task_ids if (t, e) not in have]
+    base = dict(suite=suite.name, suite_version=suite.version, method=policy.cfg.method,
+                cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda,
+                K=policy.cfg.tokenizer.codebook_size if policy.method.uses_tokenizer else "",
+                train_seed=policy.cfg.train.seed, train_key=train_key, eval_key=out.name, fingerprint=fp)
+    if jobs:
+        log(f"[eval] {policy.cfg.method} on {suite.name}: {len(jobs)} episodes "
+            f"({len(have)} already done), w={ev.cfg_weight}, lambda={ev.critic_lambda}, {ev.workers} workers")
+    init = (str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None)
+    args = [(job, ev.n_exec, ev.temporal_ensemble, ev.seed, base) for job in jobs]
+    new_file = not path.exists()
+    with path.open("a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        if new_file:
+            writer.writeheader()
+            f.flush()
+        bar = tqdm(total=len(jobs), desc=f"eval {policy.cfg.method} w={ev.cfg_weight}", disable=not progress,
+                   leave=False)
+        if ev.workers <= 1 or len(jobs) <= 1:
+            _init_worker(*init)
+            results = map(_run_job, args)
+            pool = None
+        else:
+            pool = mp.get_context("spawn").Pool(min(ev.workers, len(jobs)), _init_worker, init)
+            results = pool.imap_unordered(_run_job, args)
+        try:
+            for row in results:
+                writer.writerow(row)
+                f.flush()
+                os.fsync(f.fileno())
+                rows.append(row)
+                bar.update(1)
+        finally:
+            bar.close()
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+    rows.sort(key=lambda r: (suite.task_ids.index(r["task"]), int(r["episode"])))
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(path)
+    store.write_json(done, {"episodes": len(rows), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    return out

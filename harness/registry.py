@@ -1,0 +1,90 @@
+"""Name → lazy ``"module:attr"`` registry for methods and suites (DESIGN.md §3).
+
+Listing names imports nothing; ``get`` imports one entry; an unknown name fails with the closest
+names. There are no import side effects and no name rewriting: every entry is written out here.
+"""
+from __future__ import annotations
+
+import difflib
+import importlib
+from dataclasses import dataclass
+
+
+class UnknownName(ValueError):
+    """An unknown method or suite name; the message lists the closest names."""
+
+
+@dataclass(frozen=True)
+class Entry:
+    name: str
+    target: str  # "package.module:attr"
+    summary: str  # one line, shown by `harness methods` / `harness suites`
+    extra: str | None = None  # pip extra that the entry needs, if any
+    guidance: str | None = None  # methods only: "logits", "velocity", or None (no CFG)
+
+
+class Registry:
+    def __init__(self, kind: str, entries: list[Entry]):
+        self.kind = kind
+        self._entries = {e.name: e for e in entries}
+
+    def names(self) -> list[str]:
+        return list(self._entries)
+
+    def entries(self) -> list[Entry]:
+        return list(self._entries.values())
+
+    def entry(self, name: str) -> Entry:
+        if name not in self._entries:
+            close = difflib.get_close_matches(name, self._entries, n=3, cutoff=0.4)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            raise UnknownName(f"unknown {self.kind} {name!r}{hint} (known: {', '.join(self._entries)})")
+        return self._entries[name]
+
+    def load(self, name: str):
+        """Import and return the registered object (a class)."""
+        entry = self.entry(name)
+        module_name, attr = entry.target.split(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            if entry.extra:
+                raise ImportError(
+                    f"{self.kind} {name!r} needs the '{entry.extra}' extra: "
+                    f"pip install -c constraints-cpu.txt -e '.[{entry.extra}]' ({exc})"
+                ) from exc
+            raise
+        obj = getattr(module, attr)
+        if not isinstance(obj, type):
+            raise TypeError(f"registry entry {entry.target} is not a class")
+        return obj
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._entries
+
+
+METHODS = Registry(
+    "method",
+    [
+        Entry("vqactflow", "methods.vqactflow.policy:VQActFlow",
+              "VQ-VAE action tokens + variational flow matching on a DiT, CFG on logits", guidance="logits"),
+    ],
+)
+
+SUITES = Registry(
+    "suite",
+    [
+        Entry("pointmass-goal", "suites.pointmass:PointmassGoal",
+              "tiny numpy 2-D point mass: one start, four goals, the instruction names the goal"),
+        Entry("metaworld-mt10", "suites.metaworld:MetaworldMT10",
+              "Metaworld MT10, 39-d state, goal visible, one instruction per task", extra="metaworld"),
+        Entry("metaworld-goal", "suites.metaworld:MetaworldGoal",
+              "Metaworld language-needed suite: identical starts within a group, the instruction decides",
+              extra="metaworld"),
+    ],
+)
+
+
+def make_suite(name: str):
+    """Instantiate a registered suite (cheap: simulators load when an env is made)."""
+    return SUITES.load(name)()

@@ -1,0 +1,129 @@
+"""The one trainer every stage and method uses: AdamW, linear warm-up + cosine decay, gradient
+clipping, fenced seeding, a progress bar, ``train.csv``, resumable checkpoints.
+
+A model only provides ``loss(batch) -> (loss, metrics)``. Checkpoints hold tensors and plain Python
+values only, so they load with ``torch.load(weights_only=True)``.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import torch
+from tqdm import tqdm
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    steps: int
+    batch_size: int
+    lr: float
+    weight_decay: float = 1e-4
+    warmup: int = 100
+    grad_clip: float = 1.0
+    seed: int = 0
+    threads: int = 0
+    log_every: int = 50
+    ckpt_every: int = 1000
+
+
+def lr_at(step: int, cfg: LoopConfig) -> float:
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    progress = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
+    return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def seed_everything(seed: int) -> None:
+    import random
+
+    import numpy as np
+
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Tensor], dict], cfg: LoopConfig,
+          run_dir: Path, desc: str = "train", progress: bool = True) -> dict:
+    """Train ``model`` in place for ``cfg.steps`` steps; resumes from ``run_dir/ckpt/last.pt``.
+
+    ``make_batch(indices)`` turns (B,) sample indices into the batch dict. Returns the final metrics.
+    """
+    run_dir = Path(run_dir)
+    ckpt = run_dir / "ckpt" / "last.pt"
+    log_path = run_dir / "train.csv"
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    seed_everything(cfg.seed)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    order = torch.Generator().manual_seed(cfg.seed)
+    step, rows = 0, []
+    if ckpt.exists():
+        state = torch.load(ckpt, weights_only=True)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optim"])
+        order.set_state(state["order_rng"])
+        torch.set_rng_state(state["torch_rng"])
+        step = state["step"]
+    # train.csv keeps only rows up to the resumed step, so a resumed run has no duplicated rows
+    if log_path.exists():
+        with log_path.open() as f:
+            rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
+    model.train()
+    metrics: dict = {}
+    t0 = time.perf_counter()
+    bar = tqdm(total=cfg.steps, initial=step, desc=desc, disable=not progress, leave=False, mininterval=1.0)
+    while step < cfg.steps:
+        idx = torch.randint(n_samples, (cfg.batch_size,), generator=order)
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step, cfg)
+        loss, metrics = model.loss(make_batch(idx))
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"{desc}: loss is {loss.item()} at step {step}; lower train.lr or check the data")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gnorm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip) if cfg.grad_clip > 0 else torch.tensor(0.0)
+        opt.step()
+        step += 1
+        bar.update(1)
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            row = {"step": step, "loss": f"{loss.item():.6g}", "lr": f"{lr_at(step - 1, cfg):.3g}",
+                   "grad_norm": f"{float(gnorm):.4g}", "wall_s": f"{time.perf_counter() - t0:.2f}"}
+            row.update({k: f"{v:.6g}" for k, v in metrics.items()})
+            rows.append(row)
+            bar.set_postfix(loss=f"{loss.item():.4f}")
+        if step % cfg.ckpt_every == 0 and step < cfg.steps:
+            _save_ckpt(ckpt, model, opt, order, step)
+            _write_csv(log_path, rows)
+    bar.close()
+    _write_csv(log_path, rows)
+    model.eval()
+    return {"step": step, "loss": float(loss.item()) if cfg.steps else None, **metrics,
+            "train_s": time.perf_counter() - t0}
+
+
+def _save_ckpt(path: Path, model, opt, order: torch.Generator, step: int) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"model": model.state_dict(), "optim": opt.state_dict(), "order_rng": order.get_state(),
+                "torch_rng": torch.get_rng_state(), "step": step}, tmp)
+    tmp.replace(path)
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    if not rows:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)

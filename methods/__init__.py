@@ -1,0 +1,1 @@
+"""Policies: one folder per method, each behind the registry in harness/registry.py."""

@@ -1,0 +1,65 @@
+"""The interface every method implements (DESIGN.md §3), and nothing more.
+
+A method learns (``loss``) and predicts action chunks (``predict_chunk``). It never steps an env and
+never queues actions: the harness's chunk executor does that the same way for every method. The
+harness also owns normalisation (methods see normalised observations and actions), seeding, the
+optimiser loop, checkpoints and evaluation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+import torch.nn as nn
+
+from methods.common.flow import Guidance
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What a method is told about the data it will see."""
+
+    obs_dim: int
+    action_dim: int
+    horizon: int  # H
+    text_dim: int
+    task_ids: tuple[str, ...]
+
+
+class GuidanceError(ValueError):
+    pass
+
+
+class Method(nn.Module):
+    name: ClassVar[str]
+    guidance: ClassVar[str | None] = None  # "logits" (VQActFlow), "velocity" (CFM, DP) or None
+    supports_critic: ClassVar[bool] = False
+    uses_tokenizer: ClassVar[bool] = False
+    Options: ClassVar[type | None] = None  # dataclass of the method's own [methods.<name>] options
+
+    def __init__(self, spec: PolicySpec, cfg, tokenizer=None):
+        super().__init__()
+        self.spec = spec
+
+    def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Training loss on one batch: obs (B, D), text (B, Dt), actions (B, H, A), task, episode, t."""
+        raise NotImplementedError
+
+    def predict_chunk(self, obs: torch.Tensor, text: torch.Tensor, guidance: Guidance,
+                      generators: list[torch.Generator]) -> torch.Tensor:
+        """(B, D) normalised obs, (B, Dt) text → (B, H, A) normalised actions."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Called at the start of every evaluation episode (stateless methods do nothing)."""
+
+    def check_guidance(self, guidance: Guidance) -> None:
+        """Reject guidance the method does not have, with the reason."""
+        if guidance.cfg_weight != 1.0 and self.guidance is None:
+            raise GuidanceError(
+                f"method {self.name!r} has no classifier-free guidance (the paper reports it without): "
+                f"drop --cfg-weight or use w = 1"
+            )
+        if guidance.critic_lambda != 0.0 and not self.supports_critic:
+            raise GuidanceError(f"method {self.name!r} has no critic guidance: drop --critic-lambda")

@@ -1,0 +1,89 @@
+"""VQActFlow: variational flow matching over VQ-VAE action tokens (paper Sec. IV-B, IV-C).
+
+Training (Eqs. 3, 5, 6): the frozen tokenizer gives x_1 = z_q (B, L, d_e) and indices k* (B, L);
+x_0 ~ N(0, I), t ~ U(0, 1), x_t = (1 - t) x_0 + t x_1; the DiT predicts logits h (B, L, K) and the
+loss is the cross-entropy to k*, summed over the L positions.
+
+Inference (Eqs. 7-10): at each Euler step p = softmax(h~) with h~ = h_null + w (h_c - h_null)
+(CFG on logits, one batched forward); optional critic guidance (Eqs. 11-12) adjusts p; the posterior
+mean mu = p @ E gives the velocity v = (mu - x) / (1 - t). The end point is quantised position-wise
+to the nearest code and decoded by the tokenizer.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from methods.base import Method, PolicySpec
+from methods.common.dit import DiT, Conditioner
+from methods.common.flow import Guidance, guided_forward, ot_path, randn_rows, time_grid
+
+
+@dataclass
+class ChunkSample:
+    actions: torch.Tensor  # (B, H, A) normalised
+    codes: torch.Tensor  # (B, L) chosen code indices
+    probs: torch.Tensor  # (B, N, L, K) code probabilities used at every Euler step (after guidance)
+
+
+class VQActFlow(Method):
+    name = "vqactflow"
+    guidance = "logits"
+    supports_critic = True
+    uses_tokenizer = True
+
+    def __init__(self, spec: PolicySpec, cfg, tokenizer):
+        super().__init__(spec, cfg)
+        self.tokenizer = tokenizer.freeze()
+        self.cond_drop = cfg.train.cond_drop
+        L, d_e, K = tokenizer.seq_len, tokenizer.embed_dim, tokenizer.codebook_size
+        self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model)
+        self.net = DiT(in_dim=d_e, out_dim=K, seq_len=L, cfg=cfg.model)
+
+    def context(self, obs: torch.Tensor, text: torch.Tensor, drop=None) -> torch.Tensor:
+        return self.conditioner(obs, text, drop)  # (B, C, d)
+
+    # ---- training: Eq. 6 -------------------------------------------------------------------------
+    def loss(self, batch):
+        with torch.no_grad():
+            x1, k_star = self.tokenizer.codes(batch["actions"])  # (B, L, d_e), (B, L)
+        B = x1.shape[0]
+        x0 = torch.randn_like(x1)
+        t = torch.rand(B)
+        xt = ot_path(x0, x1, t)
+        ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop))
+        logits = self.net(xt, t, ctx)  # (B, L, K)
+        ce = F.cross_entropy(logits.transpose(1, 2), k_star, reduction="none")  # (B, L)
+        loss = ce.sum(1).mean()
+        acc = (logits.argmax(-1) == k_star).float().mean()
+        return loss, {"ce": loss.item(), "code_acc": acc.item()}
+
+    # ---- inference: Eqs. 7-10 (+ 11-12 via the critic) -------------------------------------------
+    @torch.no_grad()
+    def sample(self, obs, text, guidance: Guidance, generators) -> ChunkSample:
+        tok = self.tokenizer
+        E = tok.codebook  # (K, d_e)
+        B, N = obs.shape[0], guidance.euler_steps
+        ctx = self.context(obs, text)
+        ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
+        x = randn_rows(generators, (tok.seq_len, tok.embed_dim))  # x_0 (B, L, d_e)
+        trace = []
+        for t in time_grid(N):
+            tb = torch.full((B,), t)
+            h = guided_forward(self.net, x, tb, ctx, ctx_null, guidance.cfg_weight)  # (B, L, K), Eq. 9
+            p = h.softmax(-1)  # Eq. 10
+            if guidance.critic_lambda > 0:
+                with torch.enable_grad():
+                    p = guidance.critic.guide(p, t, obs, text, guidance.critic_lambda)  # Eqs. 11-12
+            trace.append(p)
+            mu = p @ E  # posterior mean, Eq. 7: (B, L, d_e)
+            v = (mu - x) / (1 - t)  # Eq. 8
+            x = x + v / N
+        codes = tok.nearest(x)  # (B, L)
+        actions = tok.decode(tok.embed(codes))
+        return ChunkSample(actions, codes, torch.stack(trace, dim=1))
+
+    def predict_chunk(self, obs, text, guidance, generators):
+        return self.sample(obs, text, guidance, generators).actions

@@ -1,0 +1,1 @@
+"""Suites: tasks, gymnasium envs, scripted-expert demos, fixed initial states, outcomes."""

@@ -1,0 +1,164 @@
+"""What every suite provides: tasks with instructions, gymnasium envs, demos, fixed initial states,
+and an outcome classifier (DESIGN.md §3).
+
+Env contract (every suite's gymnasium env follows it, so the evaluator treats all suites alike):
+
+- ``reset(seed=env_seed, options={"init_index": k})`` puts the env in the k-th fixed initial state of
+  its task; the same (seed, k) always gives the same episode start.
+- observations are flat float32 vectors of length ``suite.obs_dim`` (what the *policy* sees; suites
+  that hide information mask it here, and their scripted experts read the full state internally);
+- actions are float vectors of length ``suite.action_dim``;
+- ``info["success"]`` (bool) is the suite's success check at this step; ``info["achieved"]`` (tuple of
+  task ids, may be empty) lists every task of the suite whose success check holds at this step, so a
+  ``wrong_task`` outcome can be told apart; ``info["engaged"]`` (bool, optional) says the right
+  target was touched (``failed`` rather than ``timeout``); ``info["ee_pos"]`` (3 floats, optional)
+  and ``info["qpos"]`` (optional) feed the smoothness metrics.
+"""
+from __future__ import annotations
+
+import hashlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+OUTCOMES = ("success", "wrong_task", "missed_grasp", "failed", "timeout", "sim_error")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One task of a suite: its id, the English instruction the policy is given, and its group
+    (tasks of one group start from the same observations in language-needed suites)."""
+
+    id: str
+    instruction: str
+    group: str = ""
+
+
+@dataclass
+class Episode:
+    """One demonstration: T steps of policy observations and the actions the expert took."""
+
+    task_id: str
+    obs: np.ndarray  # (T, obs_dim) float32
+    actions: np.ndarray  # (T, action_dim) float32
+    success: bool = True
+
+
+@dataclass
+class EpisodeSummary:
+    """What the evaluator saw over one rollout, enough for ``Suite.outcome``."""
+
+    success: bool = False  # the suite's success check held at some step
+    achieved: set[str] = field(default_factory=set)  # every task achieved at some step
+    engaged: bool = False  # the right target was touched at some step
+    sim_error: bool = False
+    steps: int = 0
+
+
+def stable_seed(*parts: object) -> int:
+    """A 31-bit seed that is a pure function of its parts (no Python hash randomisation)."""
+    text = "\x1f".join(str(p) for p in parts)
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little") & 0x7FFFFFFF
+
+
+class Suite(ABC):
+    """A versioned set of tasks. Bump ``version`` whenever anything that changes episodes changes
+    (assets, success check, initial states, max steps, observation masking, camera settings)."""
+
+    name: str
+    version: str
+    max_steps: int
+    obs_dim: int
+    action_dim: int
+    tasks: tuple[Task, ...]
+    extra: str | None = None  # pip extra that provides the simulator, for error messages
+    control_dt: float = 0.0125  # seconds per env step (the rate of the jerk metrics)
+
+    # ---- tasks ---------------------------------------------------------------------------------
+    def task(self, task_id: str) -> Task:
+        for t in self.tasks:
+            if t.id == task_id:
+                return t
+        raise ValueError(f"suite {self.name!r} has no task {task_id!r}; tasks: {', '.join(self.task_ids)}")
+
+    @property
+    def task_ids(self) -> tuple[str, ...]:
+        return tuple(t.id for t in self.tasks)
+
+    # ---- initial states --------------------------------------------------------------------------
+    def eval_init(self, task_id: str, episode_index: int) -> tuple[int, int]:
+        """(env seed, initial-state index) of evaluation episode ``episode_index`` of ``task_id``.
+
+        A pure function of (suite, version, task, episode index): independent of batch size, worker
+        count and timing. Evaluation starts are drawn from a namespace disjoint from the demos'."""
+        seed = stable_seed(self.name, self.version, "eval", task_id, episode_index)
+        return seed, episode_index
+
+    def demo_init(self, task_id: str, demo_index: int, seed: int) -> tuple[int, int]:
+        """(env seed, initial-state index) of demonstration ``demo_index`` (training namespace)."""
+        return stable_seed(self.name, self.version, "demo", seed, task_id, demo_index), demo_index
+
+    # ---- what each suite implements ---------------------------------------------------------------
+    @abstractmethod
+    def make_env(self, task_id: str):
+        """A gymnasium env for ``task_id`` following the env contract in this module's docstring."""
+
+    @abstractmethod
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
+        """Roll out the scripted experts: ``n_per_task`` successful demos of every task."""
+
+    def outcome(self, task_id: str, summary: EpisodeSummary) -> str:
+        """Classify one rollout into one of ``OUTCOMES``."""
+        if summary.sim_error:
+            return "sim_error"
+        if summary.success:
+            return "success"
+        if summary.achieved - {task_id}:
+            return "wrong_task"
+        if summary.engaged:
+            return "failed"
+        return "timeout"
+
+    def describe(self) -> str:
+        return f"{len(self.tasks)} tasks, obs {self.obs_dim}-d, action {self.action_dim}-d, {self.max_steps} steps"
+
+
+# ---- demo cache ---------------------------------------------------------------------------------
+def demo_cache_path(cache_dir: Path, suite: Suite, n_per_task: int, seed: int) -> Path:
+    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}-n{n_per_task}.npz"
+
+
+def save_demos(path: Path, episodes: list[Episode]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays: dict[str, np.ndarray] = {
+        "task_ids": np.array([e.task_id for e in episodes]),
+        "lengths": np.array([len(e.actions) for e in episodes], dtype=np.int64),
+        "obs": np.concatenate([e.obs for e in episodes]).astype(np.float32),
+        "actions": np.concatenate([e.actions for e in episodes]).astype(np.float32),
+    }
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(path)
+
+
+def load_demos(path: Path) -> list[Episode]:
+    with np.load(path, allow_pickle=False) as z:
+        ends = np.cumsum(z["lengths"])
+        starts = ends - z["lengths"]
+        obs, actions = z["obs"], z["actions"]
+        return [
+            Episode(str(tid), obs[s:e], actions[s:e])
+            for tid, s, e in zip(z["task_ids"], starts, ends)
+        ]
+
+
+def get_demos(suite: Suite, n_per_task: int, seed: int, cache_dir: Path, progress: bool = True) -> list[Episode]:
+    """Demos from the on-disk cache keyed by (suite, version, seed, n); generated on a miss."""
+    path = demo_cache_path(cache_dir, suite, n_per_task, seed)
+    if path.exists():
+        return load_demos(path)
+    episodes = suite.generate_demos(n_per_task, seed, progress=progress)
+    save_demos(path, episodes)
+    return episodes

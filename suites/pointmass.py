@@ -1,0 +1,101 @@
+"""pointmass-goal: a tiny numpy gymnasium env for fast tests and docs (not a stand-in for the real suites).
+
+A point mass with inertia starts near the origin; four goals sit at the corners of a square. The
+observation (position, velocity) does not show which goal is meant: only the instruction does, so
+this is a language-needed suite in miniature, and reaching another corner is a ``wrong_task``.
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from suites.base import Episode, Suite, Task
+
+GOALS = {
+    "top-left": (-0.6, 0.6),
+    "top-right": (0.6, 0.6),
+    "bottom-left": (-0.6, -0.6),
+    "bottom-right": (0.6, -0.6),
+}
+DT = 0.1  # s per control step
+GAIN = 0.3  # velocity response to the action per step
+RADIUS = 0.1  # success radius around a goal
+
+
+class PointmassEnv(gym.Env):
+    """2-D point mass: obs = (x, y, vx, vy); action = desired velocity in [-1, 1]^2 (first-order lag)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, task_id: str):
+        self.task_id = task_id
+        self.goal = np.array(GOALS[task_id], dtype=np.float64)
+        self.observation_space = gym.spaces.Box(-2.0, 2.0, (4,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.pos = np.zeros(2)
+        self.vel = np.zeros(2)
+
+    def _obs(self):
+        return np.concatenate([self.pos, self.vel]).astype(np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        init_index = (options or {}).get("init_index", 0)
+        rng = np.random.default_rng([int(seed or 0), int(init_index)])
+        self.pos = rng.uniform(-0.05, 0.05, size=2)
+        self.vel = np.zeros(2)
+        return self._obs(), {"success": False, "achieved": (), "ee_pos": (*self.pos, 0.0)}
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        self.vel = (1 - GAIN) * self.vel + GAIN * a
+        self.pos = np.clip(self.pos + DT * self.vel, -1.5, 1.5)
+        achieved = tuple(k for k, g in GOALS.items() if np.linalg.norm(self.pos - np.array(g)) < RADIUS)
+        success = self.task_id in achieved
+        info = {"success": success, "achieved": achieved, "engaged": False, "ee_pos": (*self.pos, 0.0)}
+        return self._obs(), 0.0 + success, False, False, info
+
+
+def expert_action(obs: np.ndarray, goal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Head for the goal at full speed with a little noise, slowing inside the last 0.15."""
+    delta = goal - obs[:2]
+    dist = np.linalg.norm(delta)
+    speed = min(1.0, dist / 0.15)
+    a = speed * delta / max(dist, 1e-8) + rng.normal(0, 0.05, size=2)
+    return np.clip(a, -1, 1).astype(np.float32)
+
+
+class PointmassGoal(Suite):
+    name = "pointmass-goal"
+    version = "1"
+    max_steps = 60
+    obs_dim = 4
+    action_dim = 2
+    control_dt = DT
+    tasks = tuple(Task(k, f"move to the {k.replace('-', ' ')} corner", group="corners") for k in GOALS)
+
+    def make_env(self, task_id: str):
+        self.task(task_id)
+        return PointmassEnv(task_id)
+
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
+        episodes = []
+        jobs = [(t.id, i) for t in self.tasks for i in range(n_per_task)]
+        for task_id, i in tqdm(jobs, desc=f"demos {self.name}", disable=not progress, leave=False):
+            env_seed, init_index = self.demo_init(task_id, i, seed)
+            env = self.make_env(task_id)
+            obs, _ = env.reset(seed=env_seed, options={"init_index": init_index})
+            rng = np.random.default_rng(env_seed)
+            obs_l, act_l, extra = [], [], 0
+            for _ in range(self.max_steps):
+                a = expert_action(obs, env.goal, rng)
+                obs_l.append(obs)
+                act_l.append(a)
+                obs, _, _, _, info = env.step(a)
+                if info["success"]:
+                    extra += 1
+                    if extra > 5:  # a few steps past first success, so chunks near the end stay valid
+                        break
+            episodes.append(Episode(task_id, np.stack(obs_l), np.stack(act_l), success=extra > 0))
+        return episodes
