@@ -106,8 +106,12 @@ def cmd_eval(args) -> None:
     from harness.pipeline import ensure_policy
     from harness.tables import collect, markdown, per_task
 
+    from harness.pipeline import method_class
+    from methods.common.flow import Guidance
+
     cfg = _eval_cfg(args)
     root = _root(args)
+    method_class(cfg).check_guidance(Guidance(cfg.eval.cfg_weight, cfg.eval.critic_lambda))  # before training
     run = ensure_policy(cfg, root, progress=not args.quiet)
     critic = run / "critic" if cfg.eval.critic_lambda > 0 else None
     t0 = time.perf_counter()
@@ -137,6 +141,34 @@ def cmd_table(args) -> None:
     print(markdown(table, title))
     md, cs = write(table, f"{suite_name}-per-task", root, title)
     print(f"written: {md}, {cs}")
+
+
+def cmd_sweep(args) -> None:
+    from harness.sweeps import expand, load_spec, parse_grid, parse_values, run_sweep
+    from harness.tables import collect, summary_table, markdown
+
+    spec = load_spec(args.spec or args.name)
+    values = {}
+    for flag, key, cast in (("weights", "eval.cfg_weight", float), ("lambdas", "eval.critic_lambda", float),
+                            ("sizes", "tokenizer.codebook_size", int)):
+        vals = parse_values(getattr(args, flag), cast)
+        if vals:
+            values[key] = vals
+    values.update(parse_grid(args.grid))
+    methods = args.methods.split(",") if args.methods else None
+    cells = expand(spec, methods, values)
+    if not cells:
+        raise FileNotFoundError(f"sweep {spec.get('name', args.name)!r} has no cells for methods {args.methods}")
+    root = _root(args)
+    cfg = _cfg(args)  # validates the base options once and gives the suite
+    print(f"sweep {spec.get('name', args.name)} on {cfg.data.suite}: {len(cells)} cells", file=sys.stderr)
+    results = run_sweep(cells, args.preset, args.config, args.overrides, args.suite, root, force=args.force,
+                        jobs=args.jobs, progress=not args.quiet)
+    dirs = [out for _, out in results]
+    by_dir = {c.eval_dir: c for c in collect(root, cfg.data.suite)}
+    labels = [cell.label for cell, _ in results]
+    print(markdown(summary_table([by_dir[d] for d in dirs], labels),
+                   f"sweep {spec.get('name', args.name)} on {cfg.data.suite}"))
 
 
 def cmd_quickstart(args) -> None:
@@ -208,6 +240,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-mismatch", action="store_true", help="tabulate cells of different protocols, footnoted")
     p.add_argument("--results", help="results root")
     p.set_defaults(fn=cmd_table)
+    p = sub.add_parser("sweep", help="run a sweep spec (cfg, critic, codebook, table1, or --spec FILE)")
+    p.add_argument("name", nargs="?", default="cfg", help="shipped sweep: cfg, critic, codebook, table1")
+    _common(p, method=False)
+    p.add_argument("--spec", help="a sweep spec TOML file instead of a shipped one")
+    p.add_argument("--methods", help="comma-separated methods (default: the spec's)")
+    p.add_argument("--weights", help="CFG weights, e.g. 1,2,4,8")
+    p.add_argument("--lambdas", help="critic lambda_max values, e.g. 0,0.5,1")
+    p.add_argument("--sizes", help="codebook sizes, e.g. 128,256,512,1024")
+    p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
+                   help="any config field over a list of values (product with the spec's grid; repeatable)")
+    p.add_argument("--jobs", type=int, default=1, help="evaluate this many cells in parallel processes")
+    p.add_argument("--force", action="store_true", help="recompute the evaluations even when cached")
+    p.set_defaults(fn=cmd_sweep)
     p = sub.add_parser("quickstart", help="CPU quick-start: demos, tokenizer, VQActFlow, eval at two w, table")
     _common(p, method=False)
     p.add_argument("--cfg-weight", type=float, default=3.0, help="the larger CFG weight (default 3)")

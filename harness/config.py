@@ -49,7 +49,7 @@ class TokenizerConfig:
     codebook_size: int = _f(128, "codebook size K")
     stages: int = _f(2, "stride-2 temporal downsampling stages S (L = H / 2^S)")
     embed_dim: int = _f(32, "codebook embedding dimension d_e")
-    channels: int = _f(128, "hidden channels of the temporal CNN")
+    channels: int = _f(64, "hidden channels of the temporal CNN")
     steps: int = _f(3000, "VQ-VAE training steps")
     batch_size: int = _f(256, "VQ-VAE batch size")
     lr: float = _f(1e-3, "VQ-VAE learning rate (AdamW, cosine)")
@@ -99,6 +99,21 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class CriticConfig:
+    layers: int = _f(2, "critic transformer encoder layers")
+    d_model: int = _f(128, "critic width")
+    heads: int = _f(4, "critic attention heads")
+    steps: int = _f(1500, "critic training steps (InfoNCE)")
+    batch_size: int = _f(64, "positives per batch (each with one negative of every kind)")
+    lr: float = _f(3e-4, "critic learning rate (AdamW, cosine)")
+    t_min: float = _f(0.2, "lowest flow time the critic inputs are noised to")
+    t_max: float = _f(1.0, "highest flow time the critic inputs are noised to")
+    replace_frac: float = _f(0.5, "fraction of positions changed by the random-code-replacement negative")
+    temperature: float = _f(1.0, "InfoNCE temperature")
+    seed: int = _f(0, "critic training seed")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     method: str = _f("vqactflow", "method name (see `harness methods`)")
     data: DataConfig = field(default_factory=DataConfig)
@@ -107,6 +122,7 @@ class RunConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    critic: CriticConfig = field(default_factory=CriticConfig)
     methods: dict = field(default_factory=dict, metadata={"help": "per-method option tables [methods.<name>]"})
 
     # ---- derived views -----------------------------------------------------------------------------

@@ -68,6 +68,16 @@ METHODS = Registry(
     [
         Entry("vqactflow", "methods.vqactflow.policy:VQActFlow",
               "VQ-VAE action tokens + variational flow matching on a DiT, CFG on logits", guidance="logits"),
+        Entry("discrete_policy", "methods.discrete_policy.policy:DiscretePolicy",
+              "same VQ-VAE and DiT, L2 flow matching in codebook-embedding space, CFG on the velocity",
+              guidance="velocity"),
+        Entry("cfm", "methods.cfm.policy:CFM",
+              "continuous flow matching on raw action chunks with the same DiT, CFG on the velocity",
+              guidance="velocity"),
+        Entry("vqbet", "methods.vqbet.policy:VQBeT",
+              "VQ-BeT: residual VQ over chunks, GPT with code and offset heads (+ a language token)"),
+        Entry("mtact", "methods.mtact.policy:MTACT",
+              "MT-ACT: CVAE transformer over chunks, language as FiLM and an encoder token"),
     ],
 )
 

@@ -144,3 +144,18 @@ def write(table: dict, name: str, root: Path, title: str | None = None) -> tuple
         w.writerow(table["header"])
         w.writerows(table["rows"])
     return md, cs
+
+
+def summary_table(cells: list[Cell], labels: list[str] | None = None) -> dict:
+    """One row per cell: success mean ± std across tasks, Wilson 95 % over episodes, episodes, status."""
+    header = ["cell", "success % (mean ± std over tasks)", "95% Wilson", "episodes", "status"]
+    rows = []
+    for i, c in enumerate(cells):
+        tasks = sorted({r["task"] for r in c.rows})
+        rates = [c.task_success(t)[0] / c.task_success(t)[1] for t in tasks]
+        m, sd = mean_std(rates)
+        s = sum(int(r["success"]) for r in c.rows)
+        lo, hi = wilson(s, len(c.rows))
+        rows.append([labels[i] if labels else c.label, f"{pct(m)} ± {pct(sd)}", f"[{pct(lo)}, {pct(hi)}]",
+                     str(len(c.rows)), "done" if c.complete else "partial"])
+    return {"header": header, "rows": rows, "notes": []}

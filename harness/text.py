@@ -36,6 +36,7 @@ def _encode_minilm(texts: list[str]) -> np.ndarray:
     from transformers import AutoModel, AutoTokenizer
 
     path = _minilm_dir()
+    _quiet_transformers()
     tok = AutoTokenizer.from_pretrained(path, local_files_only=True)
     model = AutoModel.from_pretrained(path, local_files_only=True).eval()
     with torch.no_grad():
@@ -56,6 +57,7 @@ def _encode_clip(texts: list[str], path: str) -> np.ndarray:
     import torch
     from transformers import CLIPModel, CLIPTokenizer
 
+    _quiet_transformers()
     tok = CLIPTokenizer.from_pretrained(path, local_files_only=True)
     model = CLIPModel.from_pretrained(path, local_files_only=True).eval()
     with torch.no_grad():
@@ -85,6 +87,13 @@ def embed(texts: list[str], encoder: str = "minilm", path: str = "", cache_dir: 
             if t in files:
                 np.save(files[t], v)
     return np.stack([out[t] for t in texts]).astype(np.float32)
+
+
+def _quiet_transformers() -> None:
+    from transformers.utils import logging as hf_logging
+
+    hf_logging.disable_progress_bar()
+    hf_logging.set_verbosity_error()
 
 
 def _short(text: str) -> str:

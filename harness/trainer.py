@@ -97,10 +97,10 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
                    "grad_norm": f"{float(gnorm):.4g}", "wall_s": f"{time.perf_counter() - t0:.2f}"}
             row.update({k: f"{v:.6g}" for k, v in metrics.items()})
             rows.append(row)
+            _write_csv(log_path, rows)
             bar.set_postfix(loss=f"{loss.item():.4f}")
         if step % cfg.ckpt_every == 0 and step < cfg.steps:
             _save_ckpt(ckpt, model, opt, order, step)
-            _write_csv(log_path, rows)
     bar.close()
     _write_csv(log_path, rows)
     model.eval()

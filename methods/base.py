@@ -54,12 +54,13 @@ class Method(nn.Module):
     def reset(self) -> None:
         """Called at the start of every evaluation episode (stateless methods do nothing)."""
 
-    def check_guidance(self, guidance: Guidance) -> None:
-        """Reject guidance the method does not have, with the reason."""
-        if guidance.cfg_weight != 1.0 and self.guidance is None:
+    @classmethod
+    def check_guidance(cls, guidance: Guidance) -> None:
+        """Reject guidance the method does not have, with the reason (before any work is done)."""
+        if guidance.cfg_weight != 1.0 and cls.guidance is None:
             raise GuidanceError(
-                f"method {self.name!r} has no classifier-free guidance (the paper reports it without): "
+                f"method {cls.name!r} has no classifier-free guidance (the paper reports it without): "
                 f"drop --cfg-weight or use w = 1"
             )
-        if guidance.critic_lambda != 0.0 and not self.supports_critic:
-            raise GuidanceError(f"method {self.name!r} has no critic guidance: drop --critic-lambda")
+        if guidance.critic_lambda != 0.0 and not cls.supports_critic:
+            raise GuidanceError(f"method {cls.name!r} has no critic guidance: drop --critic-lambda")

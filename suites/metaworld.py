@@ -123,10 +123,6 @@ GOAL_GROUPS: tuple[_Group, ...] = (
 
 
 # ---- success criteria, evaluated on the current simulator state --------------------------------------
-def _faucet_base(mw) -> np.ndarray:
-    return np.asarray(mw.obj_init_pos, dtype=np.float64)
-
-
 def _criterion(task_id: str, mw, goals: dict[str, np.ndarray]) -> bool:
     """Whether ``task_id``'s metaworld success check holds on ``mw``'s current state (reimplemented
     from metaworld 3.1.1's evaluate_state so a sibling task's check can run in this env).

@@ -1,0 +1,198 @@
+"""Sweeps: TOML specs expanded into cells; each cell is a (method, config overrides) pair.
+
+A spec has ``methods`` and a ``[grid]`` of field → list (their product), optional ``[[zip]]`` groups
+(fields of equal-length lists that vary together, multiplied with the grid), and/or explicit
+``[[cells]]`` (``method = ...`` plus field = value pairs). Shipped specs live in
+``harness/specs/sweeps/`` (cfg, critic, codebook, table1); ``--spec FILE`` runs any other.
+
+Running a cell is ``ensure_policy`` (a cache hit unless a *training* field changed, so guidance
+sweeps train nothing) then ``evaluate`` (a cache hit once its DONE marker exists; an interrupted
+evaluation resumes from its rows). Methods without CFG or critic collapse the guidance fields to
+their neutral values, so they contribute one cell instead of repeating it.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import tomllib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from importlib import resources
+from multiprocessing import get_context
+from pathlib import Path
+
+from tqdm import tqdm
+
+from harness.config import ConfigError, RunConfig, parse_override, resolve
+
+NEUTRAL = {"eval.cfg_weight": 1.0, "eval.critic_lambda": 0.0}
+
+
+@dataclass(frozen=True)
+class Cell:
+    method: str
+    settings: tuple[tuple[str, object], ...]  # (dotted field, value), in spec order
+
+    def overrides(self) -> list[str]:
+        return [f"{k}={json.dumps(v)}" for k, v in self.settings]
+
+    @property
+    def label(self) -> str:
+        short = {"eval.cfg_weight": "w", "eval.critic_lambda": "λ", "tokenizer.codebook_size": "K"}
+        return " ".join([self.method] + [f"{short.get(k, k)}={v:g}" if isinstance(v, float) else
+                                         f"{short.get(k, k)}={v}" for k, v in self.settings])
+
+
+def spec_names() -> list[str]:
+    folder = resources.files("harness.specs") / "sweeps"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_spec(name_or_path: str) -> dict:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" and path.is_file():
+        text = path.read_text()
+    else:
+        res = resources.files("harness.specs") / "sweeps" / f"{name_or_path}.toml"
+        if not res.is_file():
+            raise ConfigError(f"unknown sweep {name_or_path!r}; shipped sweeps: {', '.join(spec_names())} "
+                              f"(or pass --spec path/to/spec.toml)")
+        text = res.read_text()
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"sweep spec {name_or_path}: not valid TOML ({exc})") from exc
+
+
+def _method_caps(method: str) -> tuple[bool, bool]:
+    from harness.registry import METHODS
+
+    entry = METHODS.entry(method)  # unknown names fail here, with the closest names
+    return entry.guidance is not None, method == "vqactflow"
+
+
+def expand(spec: dict, methods: list[str] | None = None, values: dict[str, list] | None = None) -> list[Cell]:
+    """Spec (+ CLI ``--methods`` and value overrides such as ``--weights``) → unique cells in order."""
+    unknown = set(spec) - {"name", "description", "methods", "grid", "zip", "cells"}
+    if unknown:
+        raise ConfigError(f"sweep spec: unknown key {sorted(unknown)[0]!r}; valid: name, description, methods, grid, zip, cells")
+    grid = dict(spec.get("grid", {}))
+    grid.update(values or {})
+    for key, vals in grid.items():
+        if not isinstance(vals, list) or not vals:
+            raise ConfigError(f"sweep grid {key!r}: expected a non-empty list of values")
+    zips = spec.get("zip", [])
+    for group in zips:
+        lengths = {len(v) for v in group.values()}
+        if len(lengths) != 1:
+            raise ConfigError(f"sweep zip group {sorted(group)}: lists must have equal lengths, got {sorted(lengths)}")
+    cells: list[Cell] = []
+    for c in spec.get("cells", []):
+        c = dict(c)
+        if "method" not in c:
+            raise ConfigError("sweep [[cells]] entry without method = ...")
+        m = c.pop("method")
+        if methods and m not in methods:
+            continue
+        cells.append(_cell(m, list(c.items())))
+    for m in methods or spec.get("methods", []):
+        if not grid and not zips:
+            if not spec.get("cells"):
+                cells.append(_cell(m, []))
+            continue
+        keys = list(grid)
+        zip_rows = [list(zip(*[[(k, v) for v in g[k]] for k in g])) for g in zips] or [[()]]
+        for combo in itertools.product(*[grid[k] for k in keys]):
+            base = list(zip(keys, combo))
+            for zrow in itertools.product(*zip_rows):
+                cells.append(_cell(m, base + [kv for part in zrow for kv in part]))
+    seen, unique = set(), []
+    for c in cells:
+        if c not in seen:
+            seen.add(c)
+            unique.append(c)
+    return unique
+
+
+def _cell(method: str, settings: list[tuple[str, object]]) -> Cell:
+    has_cfg, has_critic = _method_caps(method)
+    out = []
+    for k, v in settings:
+        if (k == "eval.cfg_weight" and not has_cfg) or (k == "eval.critic_lambda" and not has_critic):
+            v = NEUTRAL[k]
+        out.append((k, v))
+    return Cell(method, tuple(out))
+
+
+# ---- running -------------------------------------------------------------------------------------
+def cell_config(cell: Cell, preset: str | None, config_file, base_overrides, suite: str | None) -> RunConfig:
+    return resolve(preset, config_file, list(base_overrides) + cell.overrides(), method=cell.method, suite=suite)
+
+
+def _run_cell(args) -> tuple[Cell, str]:
+    cell, cfg, run, critic, force, progress = args
+    from harness.evaluator import evaluate
+
+    return cell, str(evaluate(run, cfg, progress=progress, force=force, critic_dir=critic))
+
+
+def prepare(cfg: RunConfig, root: Path, progress: bool = True) -> tuple[Path, Path | None]:
+    """Stages 1-3 of one cell (cache hits when done): the policy's run dir and, with lambda > 0, its critic."""
+    from harness.pipeline import ensure_policy
+
+    run = ensure_policy(cfg, root, progress=progress)
+    critic = None
+    if cfg.eval.critic_lambda > 0:
+        from methods.vqactflow.critic import train_critic
+
+        critic = train_critic(cfg, root, progress=progress)
+    return run, critic
+
+
+def run_sweep(cells: list[Cell], preset, config_file, base_overrides, suite, root: Path, force=False,
+              jobs: int = 1, progress: bool = True) -> list[tuple[Cell, Path]]:
+    """Run every cell. Training runs first, once per distinct training config and in order (guidance
+    cells share one checkpoint); then the evaluations, in parallel processes when ``jobs`` > 1."""
+    from harness.pipeline import log
+
+    configs = [cell_config(c, preset, config_file, base_overrides, suite) for c in cells]  # validate all first
+    prepared = [prepare(cfg, root, progress) for cfg in configs]
+    results: list[tuple[Cell, Path]] = []
+    bar = tqdm(total=len(cells), desc="sweep cells", disable=not progress)
+    args = [(c, cfg, run, critic, force, progress and jobs <= 1)
+            for c, cfg, (run, critic) in zip(cells, configs, prepared)]
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) if jobs > 1 else None
+    try:
+        for cell, out in (pool.map(_run_cell, args) if pool else map(_run_cell, args)):
+            results.append((cell, Path(out)))
+            bar.update(1)
+            bar.set_postfix_str(cell.label)
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    log(f"[sweep] {len(results)} cells done")
+    return results
+
+
+def parse_values(text: str | None, cast=float) -> list | None:
+    if not text:
+        return None
+    try:
+        return [cast(v) for v in text.split(",") if v.strip()]
+    except ValueError as exc:
+        raise ConfigError(f"could not read the list {text!r}: expected comma-separated numbers like 1,2,4") from exc
+
+
+def parse_grid(items: list[str]) -> dict[str, list]:
+    """``--grid model.layers=2,4`` → {"model.layers": [2, 4]} (values read as TOML scalars)."""
+    out = {}
+    for item in items:
+        keys, _ = parse_override(item.split("=", 1)[0] + "=0")
+        raw = item.split("=", 1)[1] if "=" in item else ""
+        vals = []
+        for v in raw.split(","):
+            _, val = parse_override(f"x={v}")
+            vals.append(val)
+        out[".".join(keys)] = vals
+    return out

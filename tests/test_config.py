@@ -1,0 +1,46 @@
+import json
+
+import pytest
+
+from harness.config import ConfigError, RunConfig, from_dict, parse_override, preset_names, resolve, to_dict
+
+
+def test_presets_resolve():
+    assert {"cpu", "paper"} <= set(preset_names())
+    paper = resolve("paper")
+    assert (paper.tokenizer.codebook_size, paper.tokenizer.stages) == (512, 2)
+    assert (paper.model.layers, paper.model.d_model, paper.model.heads) == (12, 1024, 8)
+    assert resolve("cpu").model.d_model < paper.model.d_model
+
+
+def test_override_and_roundtrip():
+    cfg = resolve("cpu", overrides=["train.steps=7", 'data.suite="pointmass-goal"', "eval.cfg_weight=2"])
+    assert cfg.train.steps == 7 and cfg.data.suite == "pointmass-goal" and cfg.eval.cfg_weight == 2.0
+    assert from_dict(RunConfig, json.loads(json.dumps(to_dict(cfg)))) == cfg
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("train.stepz=5", "train.stepz: unknown key (did you mean 'steps'?)"),
+    ("train.steps=abc", "train.steps: expected int"),
+    ("text.encoder=\"clip\"", "not one of minilm, clip-b32"),
+    ("data.horizon=10", "not divisible by 2^tokenizer.stages"),
+    ("eval.n_exec=99", "eval.n_exec=99 must be in 1..data.horizon"),
+    ("bogus=1", "bogus: unknown key"),
+])
+def test_bad_values_are_one_line_errors(override, needle):
+    with pytest.raises(ConfigError) as err:
+        resolve("cpu", overrides=[override])
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_bad_preset_and_override_syntax():
+    with pytest.raises(ConfigError, match="unknown preset"):
+        resolve("gpu")
+    with pytest.raises(ConfigError, match="expected key=value"):
+        parse_override("train.steps")
+
+
+def test_method_options_rejected_when_method_has_none():
+    cfg = resolve("cpu", overrides=["methods.vqactflow.foo=1"])
+    with pytest.raises(ConfigError, match="takes no options"):
+        cfg.method_options(None)

@@ -1,0 +1,101 @@
+"""The chunk executor, determinism of evaluation, resume, and the CLI end to end on pointmass."""
+import csv
+import dataclasses
+
+import numpy as np
+import pytest
+
+from harness.cli import main
+from harness.config import resolve
+from harness.evaluator import TIMING_COLUMNS, ChunkExecutor, evaluate, read_rows
+from tests.conftest import TINY, tiny_args
+
+
+def test_executor_runs_n_exec_then_replans():
+    ex = ChunkExecutor(n_exec=3)
+    chunk = np.arange(8, dtype=float)[:, None]
+    assert ex.needs_plan()
+    ex.push(chunk)
+    assert [ex.next()[0] for _ in range(3)] == [0, 1, 2]
+    assert ex.needs_plan()
+
+
+def test_temporal_ensemble_weights_oldest_first():
+    k = 0.5
+    ex = ChunkExecutor(n_exec=1, ensemble_k=k)
+    ex.push(np.full((4, 1), 1.0))
+    assert ex.next()[0] == 1.0
+    ex.push(np.full((4, 1), 3.0))
+    w = np.exp(-k * np.arange(2))  # w_0 = 1 for the oldest prediction
+    assert ex.next()[0] == pytest.approx((w[0] * 1 + w[1] * 3) / w.sum())
+
+
+def _rows(out):
+    return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in read_rows(out / "episodes.csv")]
+
+
+def _cfg(**eval_changes):
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=TINY + ["eval.episodes=3"])
+    return dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, **eval_changes))
+
+
+def test_same_seed_same_rows_and_workers_do_not_matter(tiny_run):
+    one = evaluate(tiny_run, _cfg(workers=1, cfg_weight=2.0), progress=False)
+    rows1 = _rows(one)
+    again = evaluate(tiny_run, _cfg(workers=1, cfg_weight=2.0), progress=False, force=True)
+    assert _rows(again) == rows1
+    two = evaluate(tiny_run, _cfg(workers=2, cfg_weight=2.0), progress=False, force=True)
+    assert two == one  # workers are not part of the eval key
+    assert _rows(two) == rows1
+    assert len(rows1) == 4 * 3 and {r["cfg_weight"] for r in rows1} == {"2.0"}
+    other = evaluate(tiny_run, _cfg(workers=1, cfg_weight=2.0, seed=1), progress=False)
+    assert other != one
+
+
+def test_finished_eval_is_cache_hit_and_interrupted_eval_resumes(tiny_run):
+    cfg = _cfg(workers=1, episodes=2)
+    out = evaluate(tiny_run, cfg, progress=False)
+    full = _rows(out)
+    # simulate an interruption after 3 episodes: drop the marker and the later rows
+    (out / "DONE").unlink()
+    with (out / "episodes.csv").open() as f:
+        lines = f.readlines()
+    (out / "episodes.csv").write_text("".join(lines[:4]))
+    mtime_rows = read_rows(out / "episodes.csv")
+    assert len(mtime_rows) == 3
+    evaluate(tiny_run, cfg, progress=False)
+    resumed = _rows(out)
+    assert resumed == full  # nothing lost, nothing duplicated, same values
+    before = (out / "DONE").stat().st_mtime_ns
+    evaluate(tiny_run, cfg, progress=False)  # cache hit: untouched
+    assert (out / "DONE").stat().st_mtime_ns == before
+
+
+def test_cli_train_and_eval_beats_chance(tiny_run, results_root, capsys):
+    """The tiny VQActFlow, trained through the CLI, picks the instructed corner well above chance (25 %)."""
+    assert main(["eval", "--results", str(results_root), *tiny_args("eval.workers=1")]) == 0
+    out = capsys.readouterr().out
+    assert "mean ± std (tasks)" in out
+    rows = read_rows(_latest(tiny_run, 10))
+    rate = sum(int(r["success"]) for r in rows) / len(rows)
+    assert len(rows) == 40
+    assert rate >= 0.55, f"success {rate:.2f} is not clearly above chance 0.25"
+
+
+def _latest(run, episodes):
+    import json
+
+    for ev in (run / "eval").iterdir():
+        meta = json.loads((ev / "eval.json").read_text())
+        if meta["eval"]["episodes"] == episodes and meta["eval"]["cfg_weight"] == 1.0:
+            return ev / "episodes.csv"
+    raise AssertionError("evaluation not found")
+
+
+def test_cli_errors_are_one_line(results_root, capsys):
+    assert main(["train", "--results", str(results_root), "--suite", "pointmass-gaol"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "did you mean pointmass-goal" in err
+    assert main(["eval", "--results", str(results_root), "--method", "vqbet", "--suite", "pointmass-goal",
+                 "--cfg-weight", "2", "--set", "train.steps=1"]) == 2
+    assert "no classifier-free guidance" in capsys.readouterr().err
