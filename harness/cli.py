@@ -171,6 +171,64 @@ def cmd_sweep(args) -> None:
                    f"sweep {spec.get('name', args.name)} on {cfg.data.suite}"))
 
 
+def cmd_bench(args) -> None:
+    from harness.bench import latency
+
+    root = _root(args)
+    rows = latency(args.preset, args.repeats, args.threads, root, progress=not args.quiet)
+    print(f"| config | median ms/chunk | p10 | p90 | ratio to unguided |  (preset {args.preset}, "
+          f"{args.repeats} rounds, {args.threads} thread(s))")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['config']} | {r['median_ms']} | {r['p10_ms']} | {r['p90_ms']} | {r['ratio']} |")
+    print(f"written: {root / 'bench' / f'latency-{args.preset}.csv'}")
+
+
+def cmd_reproduce(args) -> None:
+    """demos → tokenizer → methods → sweeps → tables and figures, every step cached."""
+    import tomllib
+    from importlib import resources
+
+    from harness import figures, paper_tables
+    from harness.bench import latency
+    from harness.sweeps import expand, load_spec, run_sweep
+
+    res = resources.files("harness.specs") / "reproduce" / f"{args.preset}.toml"
+    if not res.is_file():
+        raise FileNotFoundError(f"no reproduce plan for preset {args.preset!r}: plans are cpu, paper")
+    plan = tomllib.loads(res.read_text())
+    root = _root(args)
+    suite = args.suite or plan["suite"]
+    overrides = list(plan.get("overrides", [])) + list(args.overrides)
+    progress = not args.quiet
+    t_all = time.perf_counter()
+    print(f"reproduce --preset {args.preset} on {suite}: {plan['note']}", file=sys.stderr)
+    for sweep in plan["sweeps"]:
+        spec = load_spec(sweep["name"])
+        values = {"eval.cfg_weight": sweep["weights"]} if "weights" in sweep else None
+        cells = expand(spec, sweep.get("methods"), values)
+        t0 = time.perf_counter()
+        run_sweep(cells, plan["preset"], args.config, overrides, suite, root, jobs=args.jobs, progress=progress)
+        print(f"[reproduce] sweep {sweep['name']}: {len(cells)} cells in {time.perf_counter() - t0:.0f} s",
+              file=sys.stderr)
+    t0 = time.perf_counter()
+    bench_csv = root / "bench" / f"latency-{plan['preset']}.csv"
+    if not bench_csv.exists():
+        latency(plan["preset"], plan.get("latency_repeats", 10), 1, root, progress=progress)
+    print(f"[reproduce] latency benchmark {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    for name in plan["tables"]:
+        text, md, _ = paper_tables.render(name, root, suite=suite, allow_mismatch=False)
+        print(text)
+    for name in plan["figures"]:
+        try:
+            paths = figures.render(name, root, suite=suite)
+            print(f"figure {name}: {', '.join(str(p) for p in paths)}")
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"figure {name}: not drawn ({exc})")
+    print(f"reproduce done in {time.perf_counter() - t_all:.0f} s; tables under {root / 'tables'}, "
+          f"figures under {root / 'figures'}")
+
+
 def cmd_quickstart(args) -> None:
     """CPU quick-start: demos → tokenizer → VQActFlow → eval at w = 1 and a larger w → per-task table."""
     import dataclasses
@@ -253,6 +311,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="evaluate this many cells in parallel processes")
     p.add_argument("--force", action="store_true", help="recompute the evaluations even when cached")
     p.set_defaults(fn=cmd_sweep)
+    p = sub.add_parser("bench", help="benchmarks: `bench latency` (ms per chunk for the 4 guidance settings)")
+    p.add_argument("what", choices=["latency"])
+    p.add_argument("--preset", default="cpu", help="network sizes: cpu or paper")
+    p.add_argument("--repeats", type=int, default=20, help="timed rounds (each times every configuration once)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--results", help="results root")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(fn=cmd_bench)
+    p = sub.add_parser("reproduce", help="the paper's pipeline end to end: sweeps, tables, figures (cached)")
+    _common(p, method=False)
+    p.add_argument("--jobs", type=int, default=1, help="evaluate this many sweep cells in parallel")
+    p.set_defaults(fn=cmd_reproduce)
     p = sub.add_parser("quickstart", help="CPU quick-start: demos, tokenizer, VQActFlow, eval at two w, table")
     _common(p, method=False)
     p.add_argument("--cfg-weight", type=float, default=3.0, help="the larger CFG weight (default 3)")

@@ -1,0 +1,79 @@
+"""``harness bench latency``: milliseconds per action chunk for the four guidance configurations
+(paper Table V), measured side by side in one process.
+
+The networks are built at the preset's sizes with fresh weights (latency depends on the
+architecture, not on the weights): the VQActFlow DiT + tokenizer, and a critic of the preset's
+[critic] size. Each round times one chunk of every configuration in a shuffled order, so drift of
+a noisy machine hits all configurations alike; the report gives the median, the 10th and 90th
+percentiles and the ratio of medians to unguided. Output: ``<results>/bench/latency-<preset>.csv``
+with columns ``config, median_ms, p10_ms, p90_ms, ratio, repeats, threads, preset``.
+"""
+from __future__ import annotations
+
+import csv
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+CONFIGS = {  # name → (cfg_weight, critic_lambda)
+    "unguided": (1.0, 0.0),
+    "cfg": (2.0, 0.0),
+    "critic": (1.0, 1.0),
+    "cfg+critic": (2.0, 1.0),
+}
+
+
+def build(preset: str, obs_dim: int = 39, action_dim: int = 4, text_dim: int = 384):
+    from harness.config import resolve
+    from harness.tokenizer import VQVAE
+    from methods.base import PolicySpec
+    from methods.vqactflow.critic import Critic
+    from methods.vqactflow.policy import VQActFlow
+
+    cfg = resolve(preset)
+    spec = PolicySpec(obs_dim, action_dim, cfg.data.horizon, text_dim, ("a",))
+    torch.manual_seed(0)
+    policy = VQActFlow(spec, cfg, VQVAE(action_dim, cfg.data.horizon, cfg.tokenizer)).eval()
+    tok = policy.tokenizer
+    critic = Critic(policy.conditioner.obs, cfg.model.obs_tokens * cfg.model.d_model, text_dim, tok.seq_len,
+                    tok.codebook_size, cfg.critic).eval()
+    return cfg, policy, critic
+
+
+def latency(preset: str = "cpu", repeats: int = 20, threads: int = 1, root: Path | None = None,
+            progress: bool = True) -> list[dict]:
+    from tqdm import tqdm
+
+    from methods.common.flow import Guidance
+
+    torch.set_num_threads(threads)
+    cfg, policy, critic = build(preset)
+    obs, text = torch.randn(1, 39), torch.randn(1, 384)
+    guid = {name: Guidance(w, lam, cfg.eval.euler_steps, critic) for name, (w, lam) in CONFIGS.items()}
+    gen = torch.Generator().manual_seed(0)
+    for g in guid.values():  # warm-up
+        policy.predict_chunk(obs, text, g, [gen])
+    times: dict[str, list[float]] = {n: [] for n in CONFIGS}
+    order = list(CONFIGS)
+    rng = random.Random(0)
+    for _ in tqdm(range(repeats), desc=f"latency {preset}", disable=not progress, leave=False):
+        rng.shuffle(order)
+        for name in order:
+            t0 = time.perf_counter()
+            policy.predict_chunk(obs, text, guid[name], [gen])
+            times[name].append(1000 * (time.perf_counter() - t0))
+    base = float(np.median(times["unguided"]))
+    rows = [{"config": n, "median_ms": f"{np.median(v):.2f}", "p10_ms": f"{np.percentile(v, 10):.2f}",
+             "p90_ms": f"{np.percentile(v, 90):.2f}", "ratio": f"{np.median(v) / base:.3f}",
+             "repeats": repeats, "threads": threads, "preset": preset} for n, v in times.items()]
+    if root is not None:
+        out = Path(root) / "bench" / f"latency-{preset}.csv"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with out.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    return rows
