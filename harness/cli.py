@@ -125,11 +125,18 @@ def cmd_eval(args) -> None:
 
 
 def cmd_table(args) -> None:
-    from harness.registry import make_suite
+    from harness import paper_tables
+
+    if paper_tables.is_table(args.name) and not args.methods:
+        return paper_tables.cmd_table(args)
+    from harness.registry import SUITES, UnknownName, make_suite
     from harness.tables import check_fingerprints, collect, markdown, per_task, write
 
     root = _root(args)
     suite_name = args.suite or args.name
+    if suite_name not in SUITES:
+        raise UnknownName(f"{args.name!r} is neither a paper table ({', '.join(n for n, _ in paper_tables.list_tables())}) "
+                          f"nor a suite ({', '.join(SUITES.names())})")
     suite = make_suite(suite_name)
     cells = collect(root, suite_name, args.methods.split(",") if args.methods else None)
     if not cells:
@@ -292,12 +299,18 @@ def build_parser() -> argparse.ArgumentParser:
     _eval_args(p)
     p.set_defaults(fn=cmd_eval)
     p = sub.add_parser("table", help="per-task success table of every evaluation of a suite")
-    p.add_argument("name", nargs="?", default="metaworld-goal", help="suite to tabulate")
+    p.add_argument("name", nargs="?", default="metaworld-goal",
+                   help="a paper table (libero-goal, libero90, codebook, g1, bimanual, latency) or a suite "
+                        "(its per-task table)")
     p.add_argument("--suite", help="suite (same as NAME)")
     p.add_argument("--methods", help="comma-separated methods to include")
     p.add_argument("--allow-mismatch", action="store_true", help="tabulate cells of different protocols, footnoted")
+    p.add_argument("--preset", help="latency table: only this preset's benchmark")
     p.add_argument("--results", help="results root")
     p.set_defaults(fn=cmd_table)
+    from harness import figures
+
+    figures.add_parser(sub)
     p = sub.add_parser("sweep", help="run a sweep spec (cfg, critic, codebook, table1, or --spec FILE)")
     p.add_argument("name", nargs="?", default="cfg", help="shipped sweep: cfg, critic, codebook, table1")
     _common(p, method=False)

@@ -1,0 +1,472 @@
+"""The paper's tables (Tables I-V and the sweep behind Fig. 2) as TOML specs over episode rows.
+
+Each spec in ``harness/specs/tables/<name>.toml`` names the paper's suite, a default CPU stand-in
+suite, and its rows as cell selectors with the paper's number beside each where the paper gives one::
+
+    title = "Success rate (%) for different policies (Table I)"
+    paper_ref = "Table I"
+    paper_suite = "libero-90"            # the suite the paper's numbers come from
+    paper_suite_label = "LIBERO-90"      # how the paper column is labelled on any other suite
+    default_suite = "metaworld-goal"     # the suite tabulated when none is named
+    kind = "success"                     # success | outcomes | per_task | latency
+    label_columns = ["Method", "CFG w"]  # the descriptive columns; each row gives one label per column
+    rows = [
+      {label = ["VQActFlow", "2"], select = {method = "vqactflow", cfg_weight = 2.0}, paper = 77.6},
+    ]
+
+A selector matches an evaluation (``tables.Cell``) by ``method``, ``cfg_weight`` (default 1, i.e.
+unguided), ``critic_lambda`` (default 0) and ``K`` (default: any; when evaluations at several K
+match, the suite's main K, the one most evaluations used, is taken). ``kind = "outcomes"`` adds
+``metrics = [{name, label, outcomes = [...]}]`` and a table ``paper = {name = number}`` per row;
+``kind = "per_task"`` adds ``paper_tasks`` (the paper's task names) and a list ``paper_tasks`` per row.
+
+Per cell: success % = mean over tasks of the per-task success rate, ± std across tasks, and a Wilson
+95 % interval on the pooled episodes. A selector with no evaluation shows ``missing`` (with the command
+that produces it in a note); an evaluation that is unfinished, or has fewer tasks or episodes than
+asked for, shows ``partial (n/N)`` with n episodes present of N expected, never a mean of what is
+there. Cells run under different protocols are refused (``tables.check_fingerprints``) unless
+``allow_mismatch``, which footnotes the differing fields. The paper column is headed ``paper`` only
+on the paper's own suite, else ``paper (<paper_suite_label>)``: a CPU stand-in is not the paper's
+benchmark, and the numbers beside it are the paper's, not a target for that suite.
+
+Latency (``kind = "latency"``, Table V) reads ``<results>/bench/latency-<preset>.csv`` as written by
+``harness bench latency --preset <preset>``, one row per configuration::
+
+    config,median_ms,p10_ms,p90_ms,ratio
+    unguided,12.1,11.8,12.9,1.00
+    cfg,21.7,21.0,23.2,1.79
+    critic,17.5,17.0,18.8,1.45
+    cfg+critic,27.9,27.0,29.6,2.31
+
+``config`` is one of ``unguided``, ``cfg``, ``critic``, ``cfg+critic``; the ms columns are per action
+chunk (B = 1) and ``ratio`` is median_ms / median_ms of ``unguided``; further columns (device, w,
+lambda, trials, ...) are allowed and ignored. Absent files show as missing with the command.
+
+Outputs: ``<results>/tables/<name>-<suite>.md`` and ``.csv`` (``latency[-<preset>]`` for Table V);
+the CSV holds the numbers (percentages 0-100, blank where missing) and a status column, not the strings.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from collections import Counter
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from harness.stats import mean_std, wilson
+from harness.tables import Cell, TableError, check_fingerprints, collect
+
+KINDS = ("success", "outcomes", "per_task", "latency")
+LATENCY_CONFIGS = ("unguided", "cfg", "critic", "cfg+critic")
+_SPEC_KEYS = {"title", "paper_ref", "paper_suite", "paper_suite_label", "default_suite", "kind",
+              "label_columns", "rows", "metrics", "paper_tasks"}
+_ROW_KEYS = {"label", "select", "paper", "paper_tasks", "config"}
+_SELECT_KEYS = {"method", "cfg_weight", "critic_lambda", "K"}
+
+
+# ---- specs ---------------------------------------------------------------------------------------
+def spec_names(group: str) -> list[str]:
+    """Names of the specs in ``harness/specs/<group>/`` (group: tables or figures)."""
+    folder = resources.files("harness.specs").joinpath(group)
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_spec(group: str, name: str) -> dict:
+    """The parsed TOML spec ``name`` of ``group``; an unknown name is a one-line error listing the names."""
+    names = spec_names(group)
+    if name not in names:
+        what = "table" if group == "tables" else "figure"
+        raise TableError(f"unknown paper {what} {name!r}; {group}: {', '.join(names)}")
+    spec = tomllib.loads(resources.files("harness.specs").joinpath(group, f"{name}.toml").read_text())
+    spec["name"] = name
+    return spec
+
+
+def _check_table_spec(spec: dict) -> dict:
+    name = spec["name"]
+    bad = set(spec) - _SPEC_KEYS - {"name"}
+    if bad:
+        raise TableError(f"table spec {name}: unknown keys {sorted(bad)}; valid: {sorted(_SPEC_KEYS)}")
+    for key in ("title", "paper_ref", "paper_suite", "paper_suite_label", "kind", "label_columns", "rows"):
+        if key not in spec:
+            raise TableError(f"table spec {name}: missing key {key!r}")
+    if spec["kind"] not in KINDS:
+        raise TableError(f"table spec {name}: kind {spec['kind']!r} is not one of {', '.join(KINDS)}")
+    for i, row in enumerate(spec["rows"]):
+        bad = set(row) - _ROW_KEYS
+        if bad:
+            raise TableError(f"table spec {name}, row {i}: unknown keys {sorted(bad)}")
+        if len(row["label"]) != len(spec["label_columns"]):
+            raise TableError(f"table spec {name}, row {i}: {len(row['label'])} labels for "
+                             f"{len(spec['label_columns'])} label columns")
+        if spec["kind"] == "latency":
+            if row.get("config") not in LATENCY_CONFIGS:
+                raise TableError(f"table spec {name}, row {i}: config must be one of {LATENCY_CONFIGS}")
+            continue
+        sel = row.get("select", {})
+        if "method" not in sel or set(sel) - _SELECT_KEYS:
+            raise TableError(f"table spec {name}, row {i}: select needs 'method' and only {sorted(_SELECT_KEYS)}")
+        if spec["kind"] == "per_task" and "paper_tasks" in row and len(row["paper_tasks"]) != len(spec["paper_tasks"]):
+            raise TableError(f"table spec {name}, row {i}: paper_tasks has the wrong length")
+    return spec
+
+
+def list_tables() -> list[tuple[str, str]]:
+    """(name, title) of every paper table spec."""
+    return [(n, f"{s['paper_ref']}: {s['title']}") for n in spec_names("tables") for s in [load_spec("tables", n)]]
+
+
+def is_table(name: str) -> bool:
+    return name in spec_names("tables")
+
+
+# ---- selecting and summarising cells ---------------------------------------------------------------
+@dataclass(frozen=True)
+class Selector:
+    method: str
+    cfg_weight: float = 1.0
+    critic_lambda: float = 0.0
+    K: int | None = None
+
+    @classmethod
+    def of(cls, d: dict) -> "Selector":
+        return cls(d["method"], float(d.get("cfg_weight", 1.0)), float(d.get("critic_lambda", 0.0)),
+                   None if d.get("K") is None else int(d["K"]))
+
+    def describe(self) -> str:
+        parts = [self.method, f"w={self.cfg_weight:g}", f"λ={self.critic_lambda:g}"]
+        if self.K is not None:
+            parts.append(f"K={self.K}")
+        return " ".join(parts)
+
+    def command(self, suite: str) -> str:
+        """The CLI command that produces this cell."""
+        sets = f" --set tokenizer.codebook_size={self.K}" if self.K is not None else ""
+        cmd = f"harness eval --suite {suite} --method {self.method}{sets}"
+        if self.cfg_weight != 1.0:
+            cmd += f" --cfg-weight {self.cfg_weight:g}"
+        if self.critic_lambda:
+            cmd = (f"harness train-critic --suite {suite} --method {self.method}{sets} && "
+                   f"{cmd} --critic-lambda {self.critic_lambda:g}")
+        return cmd
+
+
+def main_K(cells: list[Cell]) -> str:
+    """The codebook size most evaluations of the suite used ('' when no cell has a tokenizer)."""
+    counts = Counter(c.K for c in cells if c.K != "")
+    if not counts:
+        return ""
+    return max(counts, key=lambda k: (counts[k], int(k)))
+
+
+def select(cells: list[Cell], sel: Selector, suite_K: str) -> tuple[Cell | None, str | None]:
+    """The evaluation a selector names, and a note when several evaluations matched."""
+    hits = [c for c in cells if c.method == sel.method and math.isclose(c.cfg_weight, sel.cfg_weight)
+            and math.isclose(c.critic_lambda, sel.critic_lambda) and (sel.K is None or c.K == str(sel.K))]
+    if sel.K is None and len({c.K for c in hits}) > 1:
+        hits = [c for c in hits if c.K == suite_K] or hits
+    if not hits:
+        return None, None
+    hits.sort(key=lambda c: (c.complete, len(c.rows)), reverse=True)
+    note = None
+    if len(hits) > 1:
+        note = (f"{len(hits)} evaluations match {sel.describe()}; shown: {_where(hits[0])}; "
+                f"not shown: {', '.join(_where(c) for c in hits[1:])}")
+    return hits[0], note
+
+
+def _where(c: Cell) -> str:
+    d = c.eval_dir
+    return f"{d.parents[1].name}/eval/{d.name}" if d is not None else "?"
+
+
+@dataclass
+class Summary:
+    """One cell's numbers. status: ok | partial | missing; rates are fractions in [0, 1]."""
+
+    status: str
+    have: int  # episodes present (over the expected tasks)
+    expected: int  # episodes expected: episodes per task x tasks
+    task_rates: dict  # task -> success fraction (tasks with at least one episode)
+    mean: float = float("nan")
+    std: float = float("nan")
+    lo: float = float("nan")
+    hi: float = float("nan")
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def summarise(cell: Cell | None, task_ids: tuple[str, ...], outcomes: tuple[str, ...] = ("success",)) -> Summary:
+    """Rate of ``outcomes`` per task, mean ± std across tasks, Wilson 95 % on pooled episodes."""
+    if cell is None:
+        return Summary("missing", 0, 0, {})
+    expected = cell.expected * len(task_ids)
+    rows = [r for r in cell.rows if r["task"] in task_ids]
+    hit = (lambda r: int(r["success"]) == 1) if outcomes == ("success",) else (lambda r: r["outcome"] in outcomes)
+    per: dict[str, list[int]] = {}
+    for r in rows:
+        per.setdefault(r["task"], []).append(int(hit(r)))
+    rates = {t: sum(v) / len(v) for t, v in per.items()}
+    full = cell.complete and len(per) == len(task_ids) and all(len(v) >= cell.expected for v in per.values())
+    s = Summary("ok" if full else "partial", len(rows), expected, rates)
+    if full:
+        s.mean, s.std = mean_std(rates[t] for t in task_ids)
+        s.lo, s.hi = wilson(sum(map(sum, per.values())), len(rows))
+    return s
+
+
+def _pct(x: float) -> str:
+    return "–" if x != x else f"{100 * x:.1f}"
+
+
+def _shown(s: Summary, with_std: bool = True) -> str:
+    if s.status == "missing":
+        return "missing"
+    if s.status == "partial":
+        return f"partial ({s.have}/{s.expected})"
+    return f"{_pct(s.mean)} ± {_pct(s.std)}" if with_std else _pct(s.mean)
+
+
+def _num(x: float | None) -> str:
+    return "" if x is None or x != x else f"{x:.6g}"
+
+
+def _paper(x) -> str:
+    return "–" if x is None else f"{x:.1f}"
+
+
+# ---- rendering -------------------------------------------------------------------------------------
+def suite_task_ids(suite: str, cells: list[Cell]) -> tuple[str, ...]:
+    from harness.registry import UnknownName, make_suite
+
+    try:
+        return make_suite(suite).task_ids
+    except UnknownName:  # a suite not registered here (e.g. the paper's hardware): the tasks in its rows
+        return tuple(sorted({r["task"] for c in cells for r in c.rows}))
+
+
+def _suite_version(suite: str) -> str:
+    from harness.registry import UnknownName, make_suite
+
+    try:
+        return f" v{make_suite(suite).version}"
+    except UnknownName:
+        return ""
+
+
+def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool = False,
+           preset: str | None = None) -> tuple[str, Path, Path]:
+    """Render paper table ``name`` from the evaluations under results root ``root``.
+
+    suite: the suite tabulated (default: the spec's stand-in); preset: for ``latency`` only, the bench
+    preset to read (default: every ``bench/latency-*.csv`` found). Returns (markdown, md path, csv path)."""
+    spec = _check_table_spec(load_spec("tables", name))
+    root = Path(root)
+    if spec["kind"] == "latency":
+        return _render_latency(spec, root, preset)
+    suite = suite or spec["default_suite"]
+    cells = collect(root, suite)
+    suite_K = main_K(cells)
+    task_ids = suite_task_ids(suite, cells)
+    own = suite == spec["paper_suite"]
+    paper_head = "paper" if own else f"paper ({spec['paper_suite_label']})"
+    chosen, notes, missing = [], [], []
+    for row in spec["rows"]:
+        sel = Selector.of(row["select"])
+        cell, note = select(cells, sel, suite_K)
+        chosen.append(cell)
+        if note:
+            notes.append(note)
+        if cell is None:
+            missing.append(sel.command(suite))
+    footnote = check_fingerprints([c for c in chosen if c is not None], allow_mismatch)
+    header, lines, csv_header, csv_rows = _KIND_RENDER[spec["kind"]](spec, chosen, task_ids, paper_head)
+
+    title = (f"{spec['paper_ref']} ({spec['paper_suite_label']} in the paper): {spec['title']}; "
+             f"ours on {suite}{_suite_version(suite)}")
+    out = [f"### {title}", ""]
+    out.append("| " + " | ".join(header) + " |")
+    out.append("|" + "|".join(["---"] * len(header)) + "|")
+    out += ["| " + " | ".join(map(str, r)) + " |" for r in lines]
+    out.append("")
+    if own:
+        out.append(f"Ours and the paper are on the same suite ({suite}).")
+    else:
+        out.append(f"Ours: {suite} (stand-in for the paper's {spec['paper_suite_label']}); the "
+                   f"\"{paper_head}\" column is the paper's number on {spec['paper_suite_label']}, not a result on {suite}.")
+    out.append(f"Success: mean over the {len(task_ids)} tasks of per-task success, ± std across tasks; "
+               f"95 % CI: Wilson on pooled episodes; \"partial (n/N)\": n of N expected episodes present.")
+    if suite_K and any(c is not None and c.K == suite_K for c in chosen) and spec["name"] != "codebook":
+        out.append(f"Tokenizer methods at K = {suite_K} where the row does not fix K.")
+    for n in ([footnote] if footnote else []) + notes:
+        out.append(f"Note: {n}")
+    if missing:
+        out.append("Missing cells come from: " + "; ".join(f"`{m}`" for m in dict.fromkeys(missing)))
+    if spec["kind"] == "per_task" and spec.get("paper_tasks"):
+        out += ["", *_paper_task_table(spec, paper_head)]
+    md = "\n".join(out) + "\n"
+    return md, *_write(root, f"{name}-{suite}", md, csv_header, csv_rows)
+
+
+def _render_success(spec, chosen, task_ids, paper_head):
+    header = spec["label_columns"] + ["success % (mean ± std)", "95 % CI", "episodes", paper_head]
+    lines, rows = [], []
+    for row, cell in zip(spec["rows"], chosen):
+        s = summarise(cell, task_ids)
+        ci = f"[{_pct(s.lo)}, {_pct(s.hi)}]" if s.ok else "–"
+        lines.append(row["label"] + [_shown(s), ci, f"{s.have}/{s.expected}" if cell else "–", _paper(row.get("paper"))])
+        rows.append(row["label"] + [s.status, s.have, s.expected, _num(100 * s.mean), _num(100 * s.std),
+                                    _num(100 * s.lo), _num(100 * s.hi), _num(row.get("paper"))])
+    csv_header = spec["label_columns"] + ["status", "episodes", "expected", "success_pct", "std_pct",
+                                          "wilson_lo_pct", "wilson_hi_pct", "paper_pct"]
+    return header, lines, csv_header, rows
+
+
+def _render_outcomes(spec, chosen, task_ids, paper_head):
+    metrics = spec["metrics"]
+    header = list(spec["label_columns"])
+    for m in metrics:
+        header.append(f"{m['label']} %")
+        if any(m["name"] in row.get("paper", {}) for row in spec["rows"]):
+            header.append(f"{m['label']}, {paper_head}")
+    header.append("episodes")
+    csv_header = spec["label_columns"] + ["status", "episodes", "expected"]
+    for m in metrics:
+        csv_header += [f"{m['name']}_pct", f"{m['name']}_std_pct", f"{m['name']}_paper_pct"]
+    lines, rows = [], []
+    for row, cell in zip(spec["rows"], chosen):
+        line, rec = list(row["label"]), list(row["label"])
+        summaries = [summarise(cell, task_ids, tuple(m["outcomes"])) for m in metrics]
+        rec += [summaries[0].status, summaries[0].have, summaries[0].expected]
+        for m, s in zip(metrics, summaries):
+            line.append(_shown(s))
+            paper = row.get("paper", {}).get(m["name"])
+            if any(m["name"] in r.get("paper", {}) for r in spec["rows"]):
+                line.append(_paper(paper))
+            rec += [_num(100 * s.mean), _num(100 * s.std), _num(paper)]
+        line.append(f"{summaries[0].have}/{summaries[0].expected}" if cell else "–")
+        lines.append(line)
+        rows.append(rec)
+    return header, lines, csv_header, rows
+
+
+def _render_per_task(spec, chosen, task_ids, paper_head):
+    header = spec["label_columns"] + list(task_ids) + ["avg (mean ± std)", "95 % CI", f"avg, {paper_head}"]
+    csv_header = spec["label_columns"] + ["status", "episodes", "expected"] + [f"{t}_pct" for t in task_ids] + \
+        ["avg_pct", "std_pct", "wilson_lo_pct", "wilson_hi_pct", "paper_avg_pct"]
+    lines, rows = [], []
+    for row, cell in zip(spec["rows"], chosen):
+        s = summarise(cell, task_ids)
+        per = []
+        for t in task_ids:
+            n = sum(r["task"] == t for r in cell.rows) if cell else 0
+            if t not in s.task_rates:
+                per.append("missing")
+            elif n < cell.expected:
+                per.append(f"partial ({n}/{cell.expected})")
+            else:
+                per.append(_pct(s.task_rates[t]))
+        ci = f"[{_pct(s.lo)}, {_pct(s.hi)}]" if s.ok else "–"
+        lines.append(row["label"] + per + [_shown(s), ci, _paper(row.get("paper"))])
+        rows.append(row["label"] + [s.status, s.have, s.expected]
+                    + [_num(100 * s.task_rates[t]) if t in s.task_rates else "" for t in task_ids]
+                    + [_num(100 * s.mean), _num(100 * s.std), _num(100 * s.lo), _num(100 * s.hi), _num(row.get("paper"))])
+    return header, lines, csv_header, rows
+
+
+def _paper_task_table(spec, paper_head) -> list[str]:
+    tasks = spec["paper_tasks"]
+    h = spec["label_columns"] + tasks + ["avg"]
+    out = [f"{paper_head}, per task ({spec['paper_suite_label']} tasks):", "",
+           "| " + " | ".join(h) + " |", "|" + "|".join(["---"] * len(h)) + "|"]
+    for row in spec["rows"]:
+        per = row.get("paper_tasks") or [None] * len(tasks)
+        out.append("| " + " | ".join(row["label"] + [_paper(x) for x in per] + [_paper(row.get("paper"))]) + " |")
+    return out
+
+
+_KIND_RENDER = {"success": _render_success, "outcomes": _render_outcomes, "per_task": _render_per_task}
+
+
+# ---- latency (Table V) ---------------------------------------------------------------------------------
+def read_latency(path: Path) -> dict[str, dict]:
+    """{config: {"median_ms", "p10_ms", "p90_ms", "ratio"}} from a ``harness bench latency`` CSV."""
+    with Path(path).open(newline="") as f:
+        reader = csv.DictReader(f)
+        need = {"config", "median_ms", "p10_ms", "p90_ms", "ratio"}
+        if not need <= set(reader.fieldnames or ()):
+            raise TableError(f"{path}: expected columns {', '.join(sorted(need))}, got {reader.fieldnames}")
+        return {r["config"]: {k: float(r[k]) for k in need - {"config"}} for r in reader}
+
+
+def _render_latency(spec, root: Path, preset: str | None):
+    bench = root / "bench"
+    if preset:
+        files = {preset: bench / f"latency-{preset}.csv"}
+    else:
+        files = {p.name[len("latency-"):-len(".csv")]: p for p in sorted(bench.glob("latency-*.csv"))}
+    data = {p: read_latency(f) for p, f in files.items() if f.exists()}
+    paper_head = f"paper ({spec['paper_suite_label']})"
+    unguided = next((r["paper"] for r in spec["rows"] if r["config"] == "unguided"), None)
+    header = spec["label_columns"] + [f"{paper_head} ms", "paper × unguided"]
+    csv_header = spec["label_columns"] + ["config", "paper_ms", "paper_ratio"]
+    shown = list(data) or [preset or "cpu"]
+    for p in shown:
+        header += [f"{p}: median ms [p10, p90]", f"{p}: × unguided"]
+        csv_header += [f"{p}_median_ms", f"{p}_p10_ms", f"{p}_p90_ms", f"{p}_ratio"]
+    lines, rows = [], []
+    for row in spec["rows"]:
+        paper = row.get("paper")
+        ratio = paper / unguided if paper and unguided else None
+        line = row["label"] + [_paper(paper), "–" if ratio is None else f"{ratio:.2f}"]
+        rec = row["label"] + [row["config"], _num(paper), _num(ratio)]
+        for p in shown:
+            r = data.get(p, {}).get(row["config"])
+            if r is None:
+                line += ["missing", "–"]
+                rec += ["", "", "", ""]
+            else:
+                line += [f"{r['median_ms']:.1f} [{r['p10_ms']:.1f}, {r['p90_ms']:.1f}]", f"{r['ratio']:.2f}"]
+                rec += [_num(r["median_ms"]), _num(r["p10_ms"]), _num(r["p90_ms"]), _num(r["ratio"])]
+        lines.append(line)
+        rows.append(rec)
+    out = [f"### {spec['paper_ref']}: {spec['title']}; ours from {', '.join(f'bench/latency-{p}.csv' for p in shown)}", "",
+           "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in lines]
+    out += ["", f"The paper's ms are on an RTX 5090 (bimanual policy, mean of 50 trials); ours are medians on "
+                f"this machine at the named preset, so compare the × unguided ratios, not the ms."]
+    lacking = [p for p in shown if p not in data or any(r["config"] not in data[p] for r in spec["rows"])]
+    for p in lacking:
+        out.append(f"Missing cells come from: `harness bench latency --preset {p}` "
+                   f"(writes {bench / f'latency-{p}.csv'})")
+    md = "\n".join(out) + "\n"
+    stem = f"latency-{preset}" if preset else "latency"
+    return md, *_write(root, stem, md, csv_header, rows)
+
+
+def _write(root: Path, stem: str, md: str, csv_header: list, csv_rows: list) -> tuple[Path, Path]:
+    out = root / "tables"
+    out.mkdir(parents=True, exist_ok=True)
+    md_path, csv_path = out / f"{stem}.md", out / f"{stem}.csv"
+    md_path.write_text(md)
+    with csv_path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(csv_header)
+        w.writerows(csv_rows)
+    return md_path, csv_path
+
+
+# ---- CLI -------------------------------------------------------------------------------------------------
+def cmd_table(args) -> None:
+    """``harness table NAME`` for a paper table (args: name, suite, allow_mismatch, results)."""
+    from harness.store import results_root
+
+    md, md_path, csv_path = render(args.name, results_root(getattr(args, "results", None)),
+                                   getattr(args, "suite", None), getattr(args, "allow_mismatch", False),
+                                   getattr(args, "preset", None))
+    print(md)
+    print(f"written: {md_path}, {csv_path}")
