@@ -113,7 +113,7 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
     """Train (or find) the policy of ``cfg``; returns its run directory (model.pt inside)."""
     cls = method_class(cfg)
     cfg.method_options(cls.Options)
-    run = store.run_dir(root, cfg, cls.uses_tokenizer)
+    run = store.run_dir(root, cfg, cls)
     if (run / "model.pt").exists():
         return run
     data = build_data(cfg, root, progress)
@@ -122,7 +122,7 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
         tokenizer, _ = ensure_tokenizer(cfg, root, data, progress)
     torch.manual_seed(cfg.train.seed)
     model = cls(data.spec, cfg, tokenizer)
-    store.write_json(run / "config.json", store.train_preimage(cfg, cls.uses_tokenizer) | {"resolved": to_dict(cfg)})
+    store.write_json(run / "config.json", store.train_preimage(cfg, cls) | {"resolved": to_dict(cfg)})
     store.write_json(run / "manifest.json", store.manifest())
     tr = cfg.train
     loop = LoopConfig(steps=tr.steps, batch_size=tr.batch_size, lr=tr.lr, weight_decay=tr.weight_decay,

@@ -11,6 +11,7 @@ eval.json). The git commit and versions go in manifest.json, never in a key.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -52,14 +53,17 @@ def tokenizer_preimage(cfg: RunConfig) -> dict:
     return {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": d["data"], "tokenizer": d["tokenizer"]}
 
 
-def train_preimage(cfg: RunConfig, uses_tokenizer: bool) -> dict:
+def train_preimage(cfg: RunConfig, method_cls) -> dict:
+    """The training key's preimage; the method's options are the RESOLVED ones (defaults included),
+    so changing an Options default can never silently reuse an old run."""
     d = to_dict(cfg)
+    options = cfg.method_options(method_cls.Options)
     pre = {
         "protocol": PROTOCOL_VERSION, "stage": "policy", "method": cfg.method,
-        "options": d["methods"].get(cfg.method, {}), "data": d["data"], "text": d["text"],
+        "options": dataclasses.asdict(options) if options is not None else {}, "data": d["data"], "text": d["text"],
         "model": d["model"], "train": {k: v for k, v in d["train"].items() if k not in ("threads", "log_every")},
     }
-    if uses_tokenizer:
+    if method_cls.uses_tokenizer:
         pre["tokenizer"] = d["tokenizer"]
     return pre
 
@@ -91,8 +95,8 @@ def tokenizer_dir(root: Path, cfg: RunConfig) -> Path:
     return root / "tokenizers" / cfg.data.suite / key_of(tokenizer_preimage(cfg))
 
 
-def run_dir(root: Path, cfg: RunConfig, uses_tokenizer: bool) -> Path:
-    return root / "runs" / cfg.data.suite / cfg.method / key_of(train_preimage(cfg, uses_tokenizer))
+def run_dir(root: Path, cfg: RunConfig, method_cls) -> Path:
+    return root / "runs" / cfg.data.suite / cfg.method / key_of(train_preimage(cfg, method_cls))
 
 
 def eval_dir(run: Path, preimage: dict) -> Path:

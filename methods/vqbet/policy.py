@@ -1,0 +1,211 @@
+"""VQ-BeT (Lee et al., ICML 2024): residual-VQ action codes predicted by a GPT, plus a continuous offset.
+
+A Table I baseline. It has its OWN residual VQ-VAE, as in the public code (jayLEE0301/vq_bet_official
+``vqvae/vqvae.py``, ``vq_behavior_transformer/bet.py``; LeRobot ``policies/vqbet``): the harness's shared
+flat tokenizer is not used (``uses_tokenizer = False``). Both stages run inside the shared trainer, told
+apart by a counter kept in a registered buffer, so a resumed run (``ckpt/last.pt``) continues in the
+right phase.
+
+Stage 1, the first ``vq_steps`` training calls of ``loss`` (default: a third of train.steps; official
+``VqVae.vqvae_update``):
+    e = Enc(a)  (B, d),  a = the chunk a_{t:t+H} flattened to (B, H*A)
+    residual VQ with G = 2 layers of C codes: r_1 = e, k_g = argmin_k ||r_g - E_g[k]||, r_{g+1} = r_g - E_g[k_g],
+    z_q = sum_g E_g[k_g];  codebooks E_g updated by EMA (vector_quantize_pytorch.ResidualVQ)
+    loss = |a - Dec(z_q)|_1 + 5 * commitment
+Stage 2, every later call: Enc, RVQ and Dec are frozen (no gradients, no EMA updates) and give the
+target codes k (B, G). A causal GPT reads [language token, observation token]; its output h at the
+observation token feeds
+    the code head    → logits (B, G, C)          (layer 1 = "primary", layer 2 = "secondary" code)
+    the offset head  → offsets (B, G, C, H*A)
+    k~_g ~ Cat(softmax(logits_g))                          (sampled, as the reference does in training)
+    a^ = Dec(sum_g E_g[k~_g]) (detached) + sum_g offsets[g, k~_g]
+    loss = 5 * focal(logits_1, k_1) + 0.5 * focal(logits_2, k_2) + w_off * |a - a^|_1,  focal gamma = 2
+Inference: the same a^ with k~_g ~ Cat(softmax(logits_g / T)), T = 0.1 (LeRobot ``bet_softmax_temperature``),
+drawn by ``torch.multinomial`` from generators[b] for row b, so an episode's codes never depend on the
+batch it shares. No CFG (``guidance = None``; ``Method.check_guidance`` rejects w != 1).
+
+Deviations from the references, and why:
+- Language. The public VQ-BeT has no language input. Its goal-conditioned mode (``GOAL_SPEC.concat``)
+  prepends goal tokens to the observation tokens and reads the GPT outputs after them; here the frozen
+  instruction embedding, projected to one token, takes the place of that goal token. The paper does
+  not say how VQActFlow conditioned its VQ-BeT (it reports 24.1 % on LIBERO-90).
+- Observation window 1: the harness gives a method the current observation only (reference: 5 or 10
+  past observations). One chunk of H actions is predicted per call (reference: action windows 1-5,
+  LeRobot 3 prediction tokens x 5 actions), executed by the shared chunk executor.
+- Codebook upkeep: k-means initialisation and dead-code replacement are on (``kmeans_init``,
+  ``dead_code_ratio``), as in the shared tokenizer and the authors' own vqflow VQ-VAE; with LeRobot's
+  setting (both off) about half of the 2 x 16 codes stay unused on the small demo sets here and the
+  chunk reconstruction error is ~1.5x larger (0.13 vs 0.09 L1 after 300 steps on pointmass-goal).
+  ``--set methods.vqbet.kmeans_init=false --set methods.vqbet.dead_code_ratio=0`` restores it.
+- Offset weight 100 (``offset_weight``): the official kitchen value. LeRobot uses 10000 on min-max
+  [-1, 1] actions together with gradient clip 10 and lr 1e-4; with the shared trainer (clip 1.0,
+  train.lr) an offset term of ~1-5 % of the action range then weighs about as much as the primary
+  focal term, instead of drowning it. The official PushT value is 10.
+- Optimiser: the shared trainer's single AdamW and warm-up + cosine schedule cover both stages
+  (reference: separate VQ lr 1e-3 / wd 1e-4 and GPT lr 1e-4..5.5e-5). The GPT's Adam state starts at
+  stage 2, when its parameters first receive gradients.
+- Sizes. CPU defaults are small; the references use RVQ latent 512 (official) / 256 (LeRobot), encoder
+  hidden 128, GPT 6 layers x 6 heads x 120 (official) or 8 x 8 x 512 with dropout 0.1 (LeRobot), heads'
+  MLP hidden 1024, 20000 RVQ steps; a config file sets them in its [methods.vqbet] table.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from vector_quantize_pytorch import ResidualVQ
+
+from harness.config import ConfigError
+from methods.base import Method, PolicySpec
+from methods.common.flow import Guidance
+
+G = 2  # residual VQ layers: the reference fixes two (primary and secondary code)
+
+
+def _o(default, help: str):
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass(frozen=True)
+class VQBeTOptions:
+    """[methods.vqbet] in the TOML config (``--set methods.vqbet.<key>=<value>``)."""
+
+    codebook_size: int = _o(16, "codes per residual-VQ layer C (reference vqvae_n_embed = 16)")
+    latent_dim: int = _o(64, "residual-VQ latent width (official 512, LeRobot 256)")
+    enc_hidden: int = _o(128, "hidden width of the MLP chunk encoder / decoder (reference 128)")
+    vq_steps: int = _o(0, "first steps that fit the RVQ before it is frozen (0 = train.steps // 3; LeRobot 20000)")
+    commitment: float = _o(5.0, "weight of the RVQ commitment loss in stage 1 (official 5)")
+    ema_decay: float = _o(0.8, "EMA decay of the RVQ codebooks (vector_quantize_pytorch / LeRobot 0.8)")
+    kmeans_init: bool = _o(True, "initialise the RVQ codebooks by k-means on the first batch (LeRobot: off)")
+    dead_code_ratio: float = _o(0.1, "replace codes with EMA cluster size < this fraction of the mean (LeRobot: off)")
+    gpt_layers: int = _o(2, "GPT blocks (official 6, LeRobot 8)")
+    gpt_width: int = _o(128, "GPT width n_embd (official 120, LeRobot 512)")
+    gpt_heads: int = _o(4, "GPT attention heads (official 6, LeRobot 8)")
+    dropout: float = _o(0.1, "dropout in the GPT (LeRobot 0.1)")
+    head_hidden: int = _o(256, "hidden width of the code and offset MLP heads (reference 1024)")
+    focal_gamma: float = _o(2.0, "focal-loss gamma of the code heads (reference 2)")
+    primary_weight: float = _o(5.0, "weight of the primary (layer-1) code loss (reference 5)")
+    secondary_weight: float = _o(0.5, "weight of the secondary (layer-2) code loss (reference 0.5)")
+    offset_weight: float = _o(100.0, "weight of the L1 offset loss on [-1, 1] actions (official kitchen 100)")
+    temperature: float = _o(0.1, "softmax temperature of the code sampling at inference (LeRobot 0.1)")
+
+
+def mlp(sizes: list[int]) -> nn.Sequential:
+    """Linear layers with ReLU between them (the reference's ``MLP`` / ``EncoderMLP``)."""
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers += [nn.Linear(a, b)] + ([nn.ReLU()] if i < len(sizes) - 2 else [])
+    return nn.Sequential(*layers)
+
+
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Mean over rows of -(1 - p_k)^gamma log p_k, p = softmax(logits) (B, C), k = target (B,)."""
+    logp = F.log_softmax(logits, dim=-1).gather(-1, target[:, None]).squeeze(-1)  # (B,)
+    return (-((1 - logp.exp()) ** gamma) * logp).mean()
+
+
+class VQBeT(Method):
+    name = "vqbet"
+    guidance = None
+    uses_tokenizer = False
+    Options = VQBeTOptions
+
+    def __init__(self, spec: PolicySpec, cfg, tokenizer=None):
+        super().__init__(spec, cfg)
+        o = self.opts = cfg.method_options(VQBeTOptions)
+        self.vq_steps = o.vq_steps or max(1, cfg.train.steps // 3)
+        if not 0 < self.vq_steps < cfg.train.steps:
+            raise ConfigError(
+                f"methods.vqbet.vq_steps={o.vq_steps} must be in 1..train.steps-1={cfg.train.steps - 1} "
+                f"(the RVQ trains first, the GPT in the remaining steps)"
+            )
+        H, A, C, d = spec.horizon, spec.action_dim, o.codebook_size, o.gpt_width
+        # ---- stage 1: residual VQ-VAE over the flattened chunk ----
+        self.encoder = mlp([H * A, o.enc_hidden, o.enc_hidden, o.latent_dim])
+        self.rvq = ResidualVQ(dim=o.latent_dim, num_quantizers=G, codebook_size=C, decay=o.ema_decay,
+                              kmeans_init=o.kmeans_init, dead_code_threshold_ratio=o.dead_code_ratio)
+        self.decoder = mlp([o.latent_dim, o.enc_hidden, o.enc_hidden, H * A])
+        self.register_buffer("vq_calls", torch.zeros((), dtype=torch.long))  # stage-1 calls done so far
+        # ---- stage 2: GPT over [language, observation] + code and offset heads ----
+        self.text_token = nn.Linear(spec.text_dim, d)
+        self.obs_token = nn.Linear(spec.obs_dim, d)
+        self.pos = nn.Parameter(torch.zeros(1, 2, d))
+        nn.init.normal_(self.pos, std=0.02)
+        block = nn.TransformerEncoderLayer(d, o.gpt_heads, 4 * d, o.dropout, activation="gelu",
+                                           batch_first=True, norm_first=True)
+        self.gpt = nn.TransformerEncoder(block, o.gpt_layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
+        self.register_buffer("causal", nn.Transformer.generate_square_subsequent_mask(2), persistent=False)
+        self.code_head = mlp([d, o.head_hidden, o.head_hidden, G * C])
+        self.offset_head = mlp([d, o.head_hidden, o.head_hidden, G * C * H * A])
+
+    @property
+    def in_stage1(self) -> bool:
+        return int(self.vq_calls) < self.vq_steps
+
+    # ---- the residual VQ-VAE -----------------------------------------------------------------------
+    def quantise(self, actions: torch.Tensor, freeze: bool):
+        """(B, H, A) → z_q (B, d), codes (B, G), commitment (G,)."""
+        e = self.encoder(actions.flatten(1))[:, None]  # (B, 1, d): one "position" per chunk
+        z_q, codes, commit = self.rvq(e, freeze_codebook=freeze)
+        return z_q[:, 0], codes[:, 0], commit
+
+    def centroids(self, codes: torch.Tensor) -> torch.Tensor:
+        """(B, G) codes → sum_g E_g[k_g] (B, d)."""
+        E = self.rvq.codebooks  # (G, C, d)
+        return sum(E[g][codes[:, g]] for g in range(G))
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        return self.decoder(z).view(-1, self.spec.horizon, self.spec.action_dim)  # (B, H, A)
+
+    # ---- the GPT and its heads -----------------------------------------------------------------------
+    def heads(self, obs: torch.Tensor, text: torch.Tensor):
+        """→ code logits (B, G, C), offsets (B, G, C, H*A) from the GPT output at the observation token."""
+        B, C = obs.shape[0], self.opts.codebook_size
+        x = torch.stack([self.text_token(text), self.obs_token(obs)], dim=1) + self.pos  # (B, 2, d)
+        h = self.gpt(x, mask=self.causal, is_causal=True)[:, -1]  # (B, d)
+        return self.code_head(h).view(B, G, C), self.offset_head(h).view(B, G, C, -1)
+
+    def chunk(self, codes: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        """a^ = Dec(sum_g E_g[k_g]) + sum_g offsets[g, k_g]: (B, G) codes, (B, G, C, H*A) → (B, H, A)."""
+        B = codes.shape[0]
+        with torch.no_grad():
+            decoded = self.decode(self.centroids(codes))  # the frozen decoder's part carries no gradient
+        rows, layers = torch.arange(B, device=codes.device)[:, None], torch.arange(G, device=codes.device)[None]
+        off = offsets[rows, layers, codes].sum(1)  # (B, H*A)
+        return decoded + off.view_as(decoded)
+
+    # ---- training ----------------------------------------------------------------------------------
+    def loss(self, batch):
+        a = batch["actions"]  # (B, H, A)
+        if self.in_stage1:
+            if self.training:
+                self.vq_calls += 1
+            z_q, codes, commit = self.quantise(a, freeze=False)
+            recon = (a - self.decode(z_q)).abs().mean()
+            loss = recon + self.opts.commitment * commit.sum()
+            return loss, {"vq_l1": recon.item(), "vq_commit": commit.sum().item(), "stage": 1.0}
+        o = self.opts
+        with torch.no_grad():
+            _, k, _ = self.quantise(a, freeze=True)  # target codes (B, G)
+        logits, offsets = self.heads(batch["obs"], batch["text"])
+        with torch.no_grad():
+            k_sampled = torch.multinomial(logits.softmax(-1).flatten(0, 1), 1).view(-1, G)  # (B, G)
+        offset_l1 = (a - self.chunk(k_sampled, offsets)).abs().mean()
+        primary = focal_loss(logits[:, 0], k[:, 0], o.focal_gamma)
+        secondary = focal_loss(logits[:, 1], k[:, 1], o.focal_gamma)
+        loss = o.primary_weight * primary + o.secondary_weight * secondary + o.offset_weight * offset_l1
+        acc = (logits.argmax(-1) == k).float().mean(0)
+        return loss, {"focal_primary": primary.item(), "focal_secondary": secondary.item(),
+                      "offset_l1": offset_l1.item(), "acc_primary": acc[0].item(), "acc_secondary": acc[1].item(),
+                      "stage": 2.0}
+
+    # ---- inference ---------------------------------------------------------------------------------
+    @torch.no_grad()
+    def predict_chunk(self, obs, text, guidance: Guidance, generators):
+        logits, offsets = self.heads(obs, text)  # (B, G, C), (B, G, C, H*A)
+        probs = (logits / self.opts.temperature).softmax(-1)
+        # row b: one code per RVQ layer (the G rows of probs[b]) from the episode's own generator
+        codes = torch.stack([torch.multinomial(probs[b], 1, generator=g)[:, 0] for b, g in enumerate(generators)])
+        return self.chunk(codes, offsets)  # (B, H, A)
