@@ -294,6 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train the tokenizer (if used) and a method; cached by config")
     _common(p)
     p.set_defaults(fn=cmd_train)
+    from harness import critic_cli
+
+    critic_cli.add_parser(sub, _common)
     p = sub.add_parser("eval", help="evaluate a trained method (trains it first if needed)")
     _common(p)
     _eval_args(p)

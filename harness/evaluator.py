@@ -166,7 +166,7 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
     train_key = run_dir.name
     pre = store.eval_preimage(cfg, train_key, suite.version, policy.step)
     if critic_dir is not None and ev.critic_lambda > 0:
-        pre["critic"] = Path(critic_dir).name
+        pre["critic"] = store.key_of(store.read_json(Path(critic_dir) / "config.json"))
     out = store.eval_dir(run_dir, pre)
     done, path = out / "DONE", out / "episodes.csv"
     if force and out.exists():

@@ -1,0 +1,351 @@
+"""The contrastive codebook critic and critic guidance (paper Sec. IV-D, Eqs. 11-12).
+
+Critic C(o, c, p, t) → scalar feasibility score:
+  o (B, D) normalised obs → the POLICY's frozen observation encoder (``conditioner.obs``, no gradient)
+  c (B, Dt) frozen text embedding;  [enc(o), c] → fusion MLP → one conditioning token (B, 1, d)
+  p (B, L, K) simplex positions → Linear(K, d) + learned positional embedding + sinusoidal(t) → (B, L, d)
+  [cond; codes] → pre-norm transformer encoder → mean pool over the L + 1 tokens → MLP head → (B,)
+
+Training (InfoNCE, demonstrations only, after the policy): every positive (o, c, codes of the demo
+chunk from the policy's frozen tokenizer) is scored against one negative of each of the seven kinds
+of ``NEGATIVES``; all eight inputs of a row are noised to the same t ~ U(t_min, t_max) by
+p_t = (1 - t) / K + t onehot(codes); logits = C / temperature; cross-entropy with the positive at
+index 0. A negative that equals its positive (a shuffle of a constant sequence, a swapped chunk with
+the same codes, a "wrong" language of the same task) is not a violation and is masked out.
+
+Guidance (Eqs. 11-12), in ``Critic.guide``:
+  g = dC/dp,  lambda = lambda_max (1 - H(p^(l)) / log K) per position l,
+  p~ = Proj_simplex[p + lambda (g - mean_k g)].
+"""
+from __future__ import annotations
+
+import copy
+import csv
+import math
+from pathlib import Path
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from harness.config import ConfigError, CriticConfig, from_dict, to_dict
+from methods.common.dit import TimestepEmbedder
+from methods.common.simplex import entropy_weight, project_simplex, tangent
+
+NEGATIVES = ("temporal_shuffle", "code_replacement", "wrong_observation", "cross_demo_swap",
+             "temporal_shift", "wrong_language", "wrong_vision")
+CRITIC_VERSION = "1"  # bump when the meaning of the critic's inputs or training changes
+
+
+class Critic(nn.Module):
+    def __init__(self, obs_encoder: nn.Module, obs_feat: int, text_dim: int, seq_len: int, codebook_size: int,
+                 cfg: CriticConfig):
+        super().__init__()
+        d, K = cfg.d_model, codebook_size
+        self.cfg, self.K, self.L = cfg, K, seq_len
+        self.obs_encoder = obs_encoder.requires_grad_(False)  # the policy's, frozen
+        self.fuse = nn.Sequential(nn.Linear(obs_feat + text_dim, d), nn.SiLU(), nn.Linear(d, d))
+        self.inp = nn.Linear(K, d)
+        nn.init.normal_(self.inp.weight, std=1.0)  # Linear(onehot_k) = an embedding lookup: init like nn.Embedding
+        self.pos = nn.Parameter(torch.zeros(1, seq_len, d))
+        nn.init.normal_(self.pos, std=0.02)
+        self.time = TimestepEmbedder(d)  # sinusoidal features of t → MLP
+        layer = nn.TransformerEncoderLayer(d, cfg.heads, 4 * d, dropout=0.0, activation="gelu",
+                                           batch_first=True, norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, cfg.layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
+        self.head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 1))
+
+    @classmethod
+    def for_policy(cls, policy, cfg: CriticConfig) -> "Critic":
+        """A fresh critic around a LoadedPolicy's frozen observation encoder and tokenizer sizes."""
+        m = policy.method
+        if not (hasattr(m, "conditioner") and hasattr(m, "tokenizer")):
+            raise ConfigError(f"the codebook critic needs a tokenizer method (vqactflow), not {m.name!r}")
+        enc = copy.deepcopy(m.conditioner.obs)
+        obs_feat = enc[-1].out_features
+        tok = m.tokenizer
+        return cls(enc, obs_feat, policy.text.shape[1], tok.seq_len, tok.codebook_size, cfg)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.obs_encoder.train(False)
+        return self
+
+    def forward(self, obs: torch.Tensor, text: torch.Tensor, p: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """obs (B, D), text (B, Dt), p (B, L, K) on the simplex, t (B,) → (B,) scores."""
+        with torch.no_grad():
+            f = self.obs_encoder(obs)  # (B, n * d_policy), frozen
+        cond = self.fuse(torch.cat([f, text], -1))[:, None]  # (B, 1, d)
+        x = self.inp(p) + self.pos + self.time(t)[:, None]  # (B, L, d)
+        h = self.encoder(torch.cat([cond, x], 1))  # (B, L + 1, d)
+        return self.head(h.mean(1)).squeeze(-1)  # (B,)
+
+    # ---- training: InfoNCE over [positive, 7 negatives] ------------------------------------------
+    def noised(self, codes: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """(..., L) codes, t broadcastable to (...) → (..., L, K): p_t = (1 - t) / K + t onehot."""
+        tt = t[..., None, None]
+        return (1 - tt) / self.K + tt * F.one_hot(codes, self.K).float()
+
+    def scores(self, batch: dict, t: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 8) scores of [positive, *NEGATIVES] and (B, 8) validity; t (B,) defaults to U(t_min, t_max)."""
+        obs, text, codes, valid = candidates(batch, self.K, self.cfg.replace_frac)  # (B, 8, ·)
+        B, M = valid.shape
+        if t is None:
+            t = self.cfg.t_min + (self.cfg.t_max - self.cfg.t_min) * torch.rand(B)
+        tt = t[:, None].expand(B, M)  # one t per positive and its negatives
+        s = self(obs.flatten(0, 1), text.flatten(0, 1), self.noised(codes, tt).flatten(0, 1), tt.flatten())
+        return s.view(B, M), valid
+
+    def loss(self, batch):
+        s, valid = self.scores(batch)
+        logits = (s / self.cfg.temperature).masked_fill(~valid, float("-inf"))
+        loss = F.cross_entropy(logits, torch.zeros(len(s), dtype=torch.long))
+        with torch.no_grad():
+            beats = (s[:, :1] > s[:, 1:]) | ~valid[:, 1:]  # (B, 7)
+            metrics = {"loss": loss.item(), "top1": beats.all(1).float().mean().item()}
+        return loss, metrics
+
+    # ---- guidance: Eqs. 11-12 -----------------------------------------------------------------------
+    def guide(self, p: torch.Tensor, t: float, obs: torch.Tensor, text: torch.Tensor, lambda_max: float) -> torch.Tensor:
+        """(B, L, K) probabilities at flow time t → p~ = Proj_simplex[p + lambda(p) Pi_T(dC/dp)].
+
+        lambda(p) = lambda_max (1 - H(p^(l)) / log K) is taken per position l. lambda_max = 0 returns
+        ``p`` itself. Rows never interact, so a row's result does not depend on the rest of the batch.
+        """
+        if lambda_max == 0:
+            return p
+        x = p.detach().float().requires_grad_(True)
+        with torch.enable_grad():
+            score = self(obs, text, x, torch.full((p.shape[0],), float(t)))
+            (g,) = torch.autograd.grad(score.sum(), x)  # rows are independent: sum gives per-row grads
+        lam = entropy_weight(x.detach(), lambda_max)  # (B, L, 1)
+        return project_simplex(x.detach() + lam * tangent(g)).to(p.dtype)
+
+
+# ---- negatives -------------------------------------------------------------------------------------
+def _partner(B: int) -> torch.Tensor:
+    """A random derangement of 0..B-1 (row i is paired with another row); identity when B = 1."""
+    perm = torch.randperm(B)
+    out = torch.empty(B, dtype=torch.long)
+    out[perm] = perm.roll(-1)
+    return out
+
+
+def _differs(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return (a != b).flatten(1).any(1)
+
+
+def candidates(batch: dict, K: int, replace_frac: float):
+    """[positive, *NEGATIVES] inputs of every row: obs (B, 8, D), text (B, 8, Dt), codes (B, 8, L), valid (B, 8).
+
+    batch: obs (B, D), text (B, Dt), task (B,), codes (B, L), and from ``ContrastiveData``: codes_swap
+    (a chunk of another demo), codes_shift (the same demo at another timestep), obs_vision (another
+    observation of the same task). Randomness comes from the global torch RNG (seeded and checkpointed
+    by the shared trainer).
+    """
+    obs, text, task, codes = batch["obs"], batch["text"], batch["task"], batch["codes"]
+    B, L = codes.shape
+    rows = torch.arange(B)
+    yes = torch.ones(B, dtype=torch.bool)
+    # temporal shuffle: a random permutation of the L positions, forced to differ (swap two distinct
+    # codes) unless the sequence is constant, where no permutation is a violation
+    shuf = codes.gather(1, torch.rand(B, L).argsort(1))
+    const = (codes == codes[:, :1]).all(1)
+    fix = ~_differs(shuf, codes) & ~const
+    if fix.any():
+        j = (codes != codes[:, :1]).float().argmax(1)
+        swapped = codes.clone()
+        swapped[rows, 0], swapped[rows, j] = codes[rows, j], codes[rows, 0]
+        shuf = torch.where(fix[:, None], swapped, shuf)
+    # random code replacement: round(replace_frac L) >= 1 positions get a uniformly drawn *other* code
+    n = max(1, round(replace_frac * L))
+    where = torch.rand(B, L).argsort(1)[:, :n]
+    repl = codes.scatter(1, where, (codes.gather(1, where) + torch.randint(1, K, (B, n))) % K)
+    # wrong observation: the observation of another row of the batch
+    j_obs = _partner(B)
+    # wrong language, correct vision: the text of a row of another task when the batch has one
+    other_task = task[None, :] != task[:, None]  # (B, B)
+    j_txt = torch.where(other_task, torch.rand(B, B), torch.full((B, B), -1.0)).argmax(1)
+    txt_wrong = text[j_txt]
+
+    obs_c = torch.stack([obs, obs, obs, obs[j_obs], obs, obs, obs, batch["obs_vision"]], 1)
+    text_c = torch.stack([text, text, text, text, text, text, txt_wrong, text], 1)
+    codes_c = torch.stack([codes, shuf, repl, codes, batch["codes_swap"], batch["codes_shift"], codes, codes], 1)
+    valid = torch.stack([yes, ~const, yes, _differs(obs[j_obs], obs), _differs(batch["codes_swap"], codes),
+                         _differs(batch["codes_shift"], codes), _differs(txt_wrong, text),
+                         _differs(batch["obs_vision"], obs)], 1)
+    return obs_c, text_c, codes_c, valid
+
+
+class ContrastiveData:
+    """A ChunkDataset plus its frozen-tokenizer codes and the dataset-level negative draws.
+
+    ``batch(idx)`` adds codes (B, L); codes_swap: a uniformly drawn chunk of any OTHER demo;
+    codes_shift: the same demo at a uniformly drawn other timestep; obs_vision: an observation of
+    another demo of the SAME task (so codes and language still agree; only the scene is wrong).
+    """
+
+    def __init__(self, ds, text_table: torch.Tensor, tokenizer, chunk: int = 4096):
+        self.ds, self.text = ds, text_table
+        with torch.no_grad():
+            self.codes = torch.cat([tokenizer.codes(ds.actions[i:i + chunk])[1] for i in range(0, len(ds), chunk)])
+        N, ep = len(ds), ds.episode
+        self.ep_len = torch.bincount(ep)[ep]  # (N,) length of each sample's episode
+        self.ep_start = torch.arange(N) - ds.t  # (N,) samples of an episode are contiguous, t = 0..T-1
+        by_task = torch.argsort(ds.task * N + torch.arange(N))  # indices grouped by task, in order
+        counts = torch.bincount(ds.task, minlength=len(text_table))
+        starts = counts.cumsum(0) - counts
+        self.by_task, self.task_start, self.task_count = by_task, starts[ds.task], counts[ds.task]
+        pos = torch.empty(N, dtype=torch.long)
+        pos[by_task] = torch.arange(N) - starts[ds.task[by_task]]
+        self.pos_in_task = pos  # (N,) rank of each sample among its task's samples
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def batch(self, idx: torch.Tensor) -> dict:
+        b = self.ds.batch(idx)
+        b["text"] = self.text[b["task"]]
+        b["codes"] = self.codes[idx]
+        N, B = len(self.ds), len(idx)
+        T, s = self.ep_len[idx], self.ep_start[idx]
+        u = torch.rand(B, 3)
+        # the same episode at a different timestep
+        shift = 1 + (u[:, 0] * (T - 1)).long().clamp(max=(T - 2).clamp(min=0))
+        b["codes_shift"] = self.codes[s + (b["t"] + shift) % T]
+        # any sample outside the episode's block [s, s + T)
+        out = (u[:, 1] * (N - T)).long().clamp(max=(N - T - 1).clamp(min=0))
+        b["codes_swap"] = self.codes[(s + T + out) % N]
+        # a sample of the same task outside the episode (the episode is a contiguous run of the task's list)
+        n, first = self.task_count[idx], self.pos_in_task[s]
+        rest = (n - T).clamp(min=1)
+        k = (first + T + (u[:, 2] * rest).long().clamp(max=rest - 1)) % n
+        b["obs_vision"] = self.ds.obs[self.by_task[self.task_start[idx] + k]]
+        return b
+
+
+# ---- diagnostics -------------------------------------------------------------------------------------
+@torch.no_grad()
+def accuracy(critic: Critic, data: ContrastiveData, seed: int = 0, repeats: int = 4, batch_size: int = 512) -> list[dict]:
+    """Per negative kind: how often the positive scores above the negative, over ``repeats`` draws of
+    every sample of ``data``; at t ~ U(t_min, t_max) (as trained) and at t = 1 (clean codes)."""
+    critic.eval()
+    wins = {k: torch.zeros(2) for k in ("all",) + NEGATIVES}
+    count = {k: 0 for k in wins}
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        for _ in range(repeats):
+            for i in range(0, len(data), batch_size):
+                batch = data.batch(torch.arange(i, min(i + batch_size, len(data))))
+                state = torch.get_rng_state()
+                s_noisy, valid = critic.scores(batch)
+                torch.set_rng_state(state)  # the same negatives for the clean pass
+                s_clean, _ = critic.scores(batch, t=torch.ones(len(valid)))
+                for c, s in enumerate((s_noisy, s_clean)):
+                    beats = s[:, :1] > s[:, 1:]  # (B, 7)
+                    wins["all"][c] += (beats | ~valid[:, 1:]).all(1).sum()
+                    for k, name in enumerate(NEGATIVES):
+                        wins[name][c] += (beats[:, k] & valid[:, k + 1]).sum()
+                count["all"] += len(valid)
+                for k, name in enumerate(NEGATIVES):
+                    count[name] += int(valid[:, k + 1].sum())
+    return [{"negative": k, "acc_noised": float(wins[k][0]) / max(1, count[k]),
+             "acc_clean": float(wins[k][1]) / max(1, count[k]), "n": count[k]} for k in wins]
+
+
+def write_accuracy(rows: list[dict], folder: Path, note: str) -> str:
+    with (folder / "critic_accuracy.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows({**r, "acc_noised": f"{r['acc_noised']:.4f}", "acc_clean": f"{r['acc_clean']:.4f}"} for r in rows)
+    lines = [f"Critic accuracy ({note}): the positive scored above the negative; `all` = above all seven "
+             f"(InfoNCE top-1, chance 1/8).", "",
+             "| negative | t ~ U(t_min, t_max) | t = 1 | pairs |", "|---|---:|---:|---:|"]
+    lines += [f"| {r['negative']} | {100 * r['acc_noised']:.1f} % | {100 * r['acc_clean']:.1f} % | {r['n']} |" for r in rows]
+    text = "\n".join(lines) + "\n"
+    (folder / "critic_accuracy.md").write_text(text)
+    return text
+
+
+# ---- the stage: train after the policy, cache under <run>/critic/ -----------------------------------
+def critic_preimage(cfg, train_key: str) -> dict:
+    return {"stage": "critic", "version": CRITIC_VERSION, "train_key": train_key, "critic": to_dict(cfg.critic)}
+
+
+def train_critic(cfg, root: Path, progress: bool = True, force: bool = False) -> Path:
+    """Train (or find) the critic of the policy of ``cfg``; returns ``<run_dir>/critic``.
+
+    A critic already there with a different [critic] config is an error (one critic per policy: the
+    evaluator reads ``<run_dir>/critic``) unless ``force``, which retrains it from scratch.
+    """
+    import shutil
+
+    from harness import store
+    from harness.pipeline import build_data, ensure_policy, load_policy, log
+    from harness.trainer import LoopConfig, train
+
+    root = Path(root)
+    run = ensure_policy(cfg, root, progress)
+    folder = run / "critic"
+    want = critic_preimage(cfg, run.name)
+    if (folder / "critic.pt").exists() and not force:
+        have = store.read_json(folder / "config.json")
+        if have != want:
+            raise ConfigError(f"{folder} holds a critic trained with other [critic] settings "
+                              f"({have.get('critic')}); pass --force to retrain it")
+        return folder
+    stale = (folder / "config.json").exists() and store.read_json(folder / "config.json") != want
+    if folder.exists() and (force or stale):
+        shutil.rmtree(folder)  # a forced or differently configured critic starts over, never resumes
+    policy = load_policy(run)
+    data = build_data(cfg, root, progress)
+    tok = policy.method.tokenizer
+    train_data = ContrastiveData(data.train, data.text, tok)
+    c = cfg.critic
+    torch.manual_seed(c.seed)
+    critic = Critic.for_policy(policy, c)
+    store.write_json(folder / "config.json", want)
+    store.write_json(folder / "manifest.json", store.manifest())
+    loop = LoopConfig(steps=c.steps, batch_size=c.batch_size, lr=c.lr, warmup=min(200, c.steps // 10), seed=c.seed,
+                      threads=cfg.train.threads, ckpt_every=max(1000, c.steps // 4))
+    n_params = sum(p.numel() for p in critic.parameters() if p.requires_grad)
+    log(f"[critic] {n_params / 1e6:.2f} M trainable parameters, {len(train_data)} positives "
+        f"× (1 + {len(NEGATIVES)} negatives), {c.steps} steps")
+    summary = train(critic, len(train_data), train_data.batch, loop, folder, desc="critic", progress=progress)
+    torch.save({"model": critic.state_dict(), "critic": to_dict(c), "train_key": run.name, "step": summary["step"],
+                "dims": {"obs_dim": data.spec.obs_dim, "text_dim": data.text.shape[1], "seq_len": tok.seq_len,
+                         "codebook_size": tok.codebook_size}}, folder / "critic.pt")
+    held_out = data.val is not None
+    eval_data = ContrastiveData(data.val, data.text, tok) if held_out else train_data
+    rows = accuracy(critic, eval_data, seed=c.seed)
+    text = write_accuracy(rows, folder, "held-out demos" if held_out else "TRAINING demos (data.val_every = 0)")
+    store.write_json(folder / "summary.json", summary | {"accuracy": rows})
+    log(f"[critic] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}\n{text}")
+    return folder
+
+
+def load_critic(critic_dir: Path, policy) -> Critic:
+    """The trained critic of ``policy`` (a LoadedPolicy), frozen and in eval mode, for ``Guidance.critic``."""
+    path = Path(critic_dir) / "critic.pt"
+    if not path.exists():
+        raise FileNotFoundError(f"no critic at {path}: run `harness train-critic` with the policy's options first")
+    state = torch.load(path, weights_only=True)
+    if state["train_key"] != policy.run_dir.name:
+        raise ConfigError(f"{path} was trained for policy {state['train_key']}, not {policy.run_dir.name}")
+    critic = Critic.for_policy(policy, from_dict(CriticConfig, state["critic"], "critic"))
+    critic.load_state_dict(state["model"])
+    for name, w in policy.method.conditioner.obs.state_dict().items():
+        if not torch.equal(w, critic.obs_encoder.state_dict()[name]):
+            raise ConfigError(f"{path}: its frozen observation encoder differs from the policy's ({name})")
+    return critic.requires_grad_(False).eval()
+
+
+def guidance_scale(critic: Critic, data: ContrastiveData, t: float = 0.9, n: int = 256) -> float:
+    """Median per-position norm of Pi_T(dC/dp) at flow time t on demo codes: the size of the step
+    lambda = 1 takes before the simplex projection (to read a lambda sweep against)."""
+    idx = torch.arange(min(n, len(data)))
+    b = data.batch(idx)
+    p = critic.noised(b["codes"], torch.full((len(idx),), t)).requires_grad_(True)
+    with torch.enable_grad():
+        (g,) = torch.autograd.grad(critic(b["obs"], b["text"], p, torch.full((len(idx),), t)).sum(), p)
+    return float(tangent(g).norm(dim=-1).median())

@@ -1,0 +1,192 @@
+"""The codebook critic (paper Sec. IV-D): simplex pieces of Eqs. 11-12, the InfoNCE critic on
+pointmass-goal, and critic guidance inside VQActFlow's sampler.
+
+The trained-critic tests share one tiny run (tokenizer 200 steps, a 1-layer policy 50 steps, a
+2 × 64 × 4 critic 500 steps): about 40 s on a quiet 2-core machine."""
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+import torch
+
+from methods.common.simplex import entropy_weight, project_simplex, tangent
+
+
+# ---- simplex pieces ---------------------------------------------------------------------------------
+def brute_force_projection(v: torch.Tensor) -> torch.Tensor:
+    """argmin_{w in simplex} ||w - v|| by enumerating every support set S (the KKT solution on S is
+    w_S = v_S - (sum v_S - 1) / |S|, zero elsewhere); exact for small K."""
+    K = len(v)
+    best, best_d = None, math.inf
+    for r in range(1, K + 1):
+        for S in itertools.combinations(range(K), r):
+            S = list(S)
+            w = torch.zeros(K, dtype=v.dtype)
+            w[S] = v[S] - (v[S].sum() - 1) / r
+            if (w >= -1e-12).all():
+                d = float(((w - v) ** 2).sum())
+                if d < best_d:
+                    best, best_d = w, d
+    return best
+
+
+def test_projection_is_on_the_simplex_and_matches_brute_force():
+    g = torch.Generator().manual_seed(0)
+    for K in (1, 2, 3, 4, 5):
+        v = torch.randn(60, K, generator=g, dtype=torch.float64) * 2
+        w = project_simplex(v)
+        assert (w >= 0).all()
+        torch.testing.assert_close(w.sum(-1), torch.ones(60, dtype=torch.float64))
+        for i in range(len(v)):
+            torch.testing.assert_close(w[i], brute_force_projection(v[i]), atol=1e-10, rtol=0)
+
+
+def test_projection_is_vectorised_and_idempotent_on_simplex_points():
+    g = torch.Generator().manual_seed(1)
+    v = torch.randn(3, 4, 7, generator=g)
+    w = project_simplex(v)
+    torch.testing.assert_close(w[1, 2], project_simplex(v[1, 2]))
+    p = torch.randn(5, 4, 9, generator=g).softmax(-1)
+    torch.testing.assert_close(project_simplex(p), p, atol=1e-6, rtol=0)
+    onehot = torch.eye(6)
+    assert torch.equal(project_simplex(onehot), onehot)
+    torch.testing.assert_close(project_simplex(w), w, atol=1e-6, rtol=0)
+
+
+def test_tangent_sums_to_zero_per_position():
+    g = torch.randn(4, 3, 16, generator=torch.Generator().manual_seed(2))
+    torch.testing.assert_close(tangent(g).sum(-1), torch.zeros(4, 3), atol=1e-5, rtol=0)
+
+
+def test_entropy_weight():
+    K = 32
+    uniform = torch.full((2, 3, K), 1.0 / K)
+    onehot = torch.nn.functional.one_hot(torch.tensor([[0, 5, 31]]), K).float()
+    torch.testing.assert_close(entropy_weight(uniform, 2.0), torch.zeros(2, 3, 1), atol=1e-5, rtol=0)
+    assert torch.equal(entropy_weight(onehot, 2.0), torch.full((1, 3, 1), 2.0))
+    mid = torch.randn(10, K).softmax(-1)
+    lam = entropy_weight(mid, 1.0)
+    assert lam.shape == (10, 1) and ((lam > 0) & (lam < 1)).all()
+
+
+# ---- a trained tiny critic ----------------------------------------------------------------------------
+SETS = ["tokenizer.steps=200", "tokenizer.batch_size=128", "tokenizer.channels=32", "model.layers=1",
+        "model.d_model=64", "train.steps=50", "train.batch_size=32", "train.threads=1", "critic.layers=2",
+        "critic.d_model=64", "critic.steps=500", "critic.batch_size=32"]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from harness.config import resolve
+    from harness.pipeline import load_policy
+    from methods.vqactflow.critic import load_critic, train_critic
+
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("critic-results")
+    cfg = resolve("cpu", None, SETS, method="vqactflow", suite="pointmass-goal")
+    folder = train_critic(cfg, root, progress=False)
+    policy = load_policy(folder.parent)
+    return cfg, root, folder, policy, load_critic(folder, policy)
+
+
+def test_critic_stage_outputs_and_cache(trained):
+    from harness.config import ConfigError, resolve
+    from methods.vqactflow.critic import train_critic
+
+    cfg, root, folder, _, _ = trained
+    state = torch.load(folder / "critic.pt", weights_only=True)
+    assert state["critic"]["steps"] == 500 and (folder / "config.json").exists()
+    assert (folder / "critic_accuracy.md").exists() and (folder / "critic_accuracy.csv").exists()
+    mtime = (folder / "critic.pt").stat().st_mtime_ns
+    assert train_critic(cfg, root, progress=False) == folder  # cache hit
+    assert (folder / "critic.pt").stat().st_mtime_ns == mtime
+    other = resolve("cpu", None, SETS + ["critic.lr=1e-3"], method="vqactflow", suite="pointmass-goal")
+    with pytest.raises(ConfigError, match="--force"):
+        train_critic(other, root, progress=False)
+
+
+def test_load_critic_without_a_critic_is_a_clear_error(trained, tmp_path):
+    from methods.vqactflow.critic import load_critic
+
+    with pytest.raises(FileNotFoundError, match="harness train-critic"):
+        load_critic(tmp_path / "critic", trained[3])
+
+
+def test_critic_ranks_positives_above_every_negative_kind(trained):
+    """Chance is 50 % per pair (12.5 % for beating all seven). The held-out set is 8 demos (123
+    chunks, 4 draws of negatives each), so 75 % is many standard errors above chance; wrong language
+    must be clearly learnt because on pointmass the instruction alone decides the corner."""
+    import csv
+
+    with (trained[2] / "critic_accuracy.csv").open() as f:
+        acc = {r["negative"]: float(r["acc_noised"]) for r in csv.DictReader(f)}
+    assert set(acc) == {"all", "temporal_shuffle", "code_replacement", "wrong_observation", "cross_demo_swap",
+                        "temporal_shift", "wrong_language", "wrong_vision"}
+    low = {k: v for k, v in acc.items() if k != "all" and v < 0.75}
+    assert not low, f"critic accuracy below 75 % for {low}"
+    assert acc["wrong_language"] >= 0.85, acc
+    assert acc["all"] >= 0.4, acc
+
+
+def test_negatives_differ_from_their_positives(trained):
+    from harness.pipeline import build_data
+    from methods.vqactflow.critic import ContrastiveData, candidates
+
+    cfg, root, _, policy, _ = trained
+    data = build_data(cfg, root, progress=False)
+    cd = ContrastiveData(data.train, data.text, policy.method.tokenizer)
+    torch.manual_seed(0)
+    batch = cd.batch(torch.randint(len(cd), (256,)))
+    obs, text, codes, valid = candidates(batch, policy.method.tokenizer.codebook_size, 0.5)
+    changed = ((obs != obs[:, :1]).flatten(2).any(2) | (text != text[:, :1]).flatten(2).any(2)
+               | (codes != codes[:, :1]).flatten(2).any(2))  # (B, 8)
+    assert not changed[:, 0].any() and changed[:, 1:][valid[:, 1:]].all()
+    assert valid[:, 1:].float().mean() > 0.9
+    ep, t = batch["episode"], batch["t"]
+    shift_idx = cd.ep_start[batch["index"]] + (t + 1) % cd.ep_len[batch["index"]]
+    assert (cd.ds.episode[shift_idx] == ep).all()
+    same_task = data.train.task[torch.cdist(batch["obs_vision"], data.train.obs).argmin(1)]
+    assert (same_task == batch["task"]).all()
+
+
+def test_lambda_zero_gives_exactly_the_unguided_trajectory(trained):
+    from methods.common.flow import Guidance
+
+    _, _, _, policy, critic = trained
+    B = 3
+    obs = torch.randn(B, policy.method.spec.obs_dim, generator=torch.Generator().manual_seed(0))
+    text = policy.text[torch.tensor([0, 1, 2])]
+    p = torch.rand(B, 4, 128).softmax(-1)
+    assert critic.guide(p, 0.5, obs, text, 0.0) is p
+
+    def run(g):
+        gens = [torch.Generator().manual_seed(10 + b) for b in range(B)]
+        return policy.method.sample(obs, text, g, gens)
+
+    plain = run(Guidance(euler_steps=6))
+    zero = run(Guidance(euler_steps=6, critic_lambda=0.0, critic=critic))
+    assert torch.equal(plain.actions, zero.actions) and torch.equal(plain.probs, zero.probs)
+    guided = run(Guidance(euler_steps=6, critic_lambda=5.0, critic=critic))
+    assert not torch.equal(guided.probs, plain.probs)
+    assert (guided.probs >= 0).all()
+    torch.testing.assert_close(guided.probs.sum(-1), torch.ones(B, 6, 4), atol=1e-5, rtol=0)
+    # row 1 alone gives the same guided chunk as inside the batch (rows never interact)
+    alone = policy.method.sample(obs[1:2], text[1:2], Guidance(euler_steps=6, critic_lambda=5.0, critic=critic),
+                                 [torch.Generator().manual_seed(11)])
+    torch.testing.assert_close(alone.probs[0], guided.probs[1], atol=1e-5, rtol=0)
+
+
+def test_guidance_step_follows_eqs_11_12(trained):
+    _, _, _, policy, critic = trained
+    K, L = critic.K, critic.L
+    obs = torch.randn(2, policy.method.spec.obs_dim)
+    text = policy.text[:2]
+    p = (torch.randn(2, L, K) * 3).softmax(-1)
+    x = p.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(critic(obs, text, x, torch.full((2,), 0.7)).sum(), x)
+    H = -(p * p.log()).sum(-1, keepdim=True)
+    lam = 0.3 * (1 - H / math.log(K))
+    want = project_simplex(p + lam * (g - g.mean(-1, keepdim=True)))
+    torch.testing.assert_close(critic.guide(p, 0.7, obs, text, 0.3), want, atol=1e-6, rtol=0)
