@@ -1,0 +1,70 @@
+"""Sweep expansion, cache hits on re-run, and resume after an interrupted sweep."""
+import pytest
+
+from harness.config import ConfigError
+from harness.evaluator import TIMING_COLUMNS, read_rows
+from harness.sweeps import expand, load_spec, parse_grid, run_sweep, spec_names
+from tests.conftest import TINY
+
+
+def labels(cells):
+    return [c.label for c in cells]
+
+
+def test_shipped_specs_expand():
+    assert {"cfg", "critic", "codebook", "table1"} <= set(spec_names())
+    assert len(expand(load_spec("cfg"))) == 16
+    assert labels(expand(load_spec("critic"))) == ["vqactflow w=1 λ=0", "vqactflow w=1 λ=1",
+                                                   "vqactflow w=2 λ=0", "vqactflow w=2 λ=1"]
+    assert len(expand(load_spec("table1"))) == 9
+
+
+def test_product_zip_and_collapse_of_guidance_for_methods_without_it():
+    spec = {"methods": ["cfm", "vqbet"], "grid": {"eval.cfg_weight": [1.0, 2.0]},
+            "zip": [{"model.layers": [2, 4], "model.d_model": [64, 128]}]}
+    cells = expand(spec)
+    assert labels(cells) == [
+        "cfm w=1 model.layers=2 model.d_model=64", "cfm w=1 model.layers=4 model.d_model=128",
+        "cfm w=2 model.layers=2 model.d_model=64", "cfm w=2 model.layers=4 model.d_model=128",
+        "vqbet w=1 model.layers=2 model.d_model=64", "vqbet w=1 model.layers=4 model.d_model=128",
+    ]  # VQ-BeT has no CFG: its w collapses to 1 and the duplicates go
+    assert parse_grid(["train.lr=1e-3,3e-4"]) == {"train.lr": [1e-3, 3e-4]}
+
+
+def test_bad_specs_are_one_line_errors():
+    with pytest.raises(ConfigError, match="unknown sweep 'cgf'"):
+        load_spec("cgf")
+    with pytest.raises(ConfigError, match="equal lengths"):
+        expand({"methods": ["cfm"], "zip": [{"a.b": [1, 2], "c.d": [1]}]})
+    with pytest.raises(ConfigError, match="unknown key 'grids'"):
+        expand({"methods": ["cfm"], "grids": {}})
+
+
+def _rows(out):
+    return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in read_rows(out / "episodes.csv")]
+
+
+def test_guidance_sweep_trains_nothing_hits_cache_and_resumes(tiny_run, results_root, monkeypatch):
+    cells = expand({"methods": ["vqactflow"], "grid": {"eval.cfg_weight": [1.0, 2.0]}})
+    base = TINY + ["eval.episodes=2", "eval.workers=1"]
+    import harness.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "train", lambda *a, **k: pytest.fail("a guidance sweep must not train"))
+    first = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
+    assert len(first) == 2 and all(out.parent.parent == tiny_run for _, out in first)
+    done = {out: (out / "DONE").stat().st_mtime_ns for _, out in first}
+    rows = {out: _rows(out) for _, out in first}
+    # re-run: every cell is a cache hit (no evaluation happens)
+    import harness.evaluator as evaluator
+
+    monkeypatch.setattr(evaluator, "run_episode", lambda *a, **k: pytest.fail("cached cell re-evaluated"))
+    run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
+    assert {out: (out / "DONE").stat().st_mtime_ns for _, out in first} == done
+    monkeypatch.undo()
+    # interrupt the second cell after 5 of its 8 episodes, then resume the sweep
+    _, out = first[1]
+    (out / "DONE").unlink()
+    lines = (out / "episodes.csv").read_text().splitlines(keepends=True)
+    (out / "episodes.csv").write_text("".join(lines[:6]))
+    run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
+    assert _rows(out) == rows[out]  # no lost, no duplicated rows
