@@ -32,9 +32,13 @@ def results_root(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def tiny_run(results_root) -> Path:
     """Train the tiny VQActFlow through the CLI once; returns its run directory."""
+    from harness import store
     from harness.cli import main
+    from harness.config import resolve
+    from harness.pipeline import method_class
 
     assert main(["train", "--results", str(results_root), *tiny_args()]) == 0
-    runs = list((results_root / "runs" / "pointmass-goal" / "vqactflow").iterdir())
-    assert len(runs) == 1
-    return runs[0]
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=TINY)
+    run = store.run_dir(results_root, cfg, method_class(cfg))
+    assert (run / "model.pt").exists()
+    return run

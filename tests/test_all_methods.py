@@ -57,12 +57,15 @@ def test_guidance_capabilities(name, short_runs):
             cls.check_guidance(Guidance(cfg_weight=2.0))
         return
     # w = 1 is the plain conditional model: the null branch must not matter at all
-    obs, text = torch.randn(2, 4), policy.text[[0, 3]]
-    before = policy.method.predict_chunk(obs, text, Guidance(cfg_weight=1.0, euler_steps=4), gens(2))
+    with torch.no_grad():  # a 5-step model is near its zero-initialised output: give guidance something to move
+        for p in policy.method.net.parameters():
+            p.normal_(std=0.2)
+    obs, text = torch.randn(8, 4), policy.text[[0, 1, 2, 3] * 2]
+    before = policy.method.predict_chunk(obs, text, Guidance(cfg_weight=1.0, euler_steps=4), gens(8))
     with torch.no_grad():
         policy.method.conditioner.null.normal_(std=5.0)
-    after = policy.method.predict_chunk(obs, text, Guidance(cfg_weight=1.0, euler_steps=4), gens(2))
-    guided = policy.method.predict_chunk(obs, text, Guidance(cfg_weight=3.0, euler_steps=4), gens(2))
+    after = policy.method.predict_chunk(obs, text, Guidance(cfg_weight=1.0, euler_steps=4), gens(8))
+    guided = policy.method.predict_chunk(obs, text, Guidance(cfg_weight=3.0, euler_steps=4), gens(8))
     assert torch.equal(before, after)
     assert not torch.equal(before, guided)
 
