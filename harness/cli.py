@@ -208,14 +208,17 @@ def cmd_reproduce(args) -> None:
     suite = args.suite or plan["suite"]
     overrides = list(plan.get("overrides", [])) + list(args.overrides)
     progress = not args.quiet
+    jobs = args.jobs or plan.get("jobs", 1)
     t_all = time.perf_counter()
     print(f"reproduce --preset {args.preset} on {suite}: {plan['note']}", file=sys.stderr)
+    outs = set()
     for sweep in plan["sweeps"]:
         spec = load_spec(sweep["name"])
         values = {"eval.cfg_weight": sweep["weights"]} if "weights" in sweep else None
         cells = expand(spec, sweep.get("methods"), values)
         t0 = time.perf_counter()
-        run_sweep(cells, plan["preset"], args.config, overrides, suite, root, jobs=args.jobs, progress=progress)
+        outs |= {out for _, out in run_sweep(cells, plan["preset"], args.config, overrides, suite, root,
+                                            jobs=jobs, progress=progress)}
         print(f"[reproduce] sweep {sweep['name']}: {len(cells)} cells in {time.perf_counter() - t0:.0f} s",
               file=sys.stderr)
     t0 = time.perf_counter()
@@ -223,12 +226,23 @@ def cmd_reproduce(args) -> None:
     if not bench_csv.exists():
         latency(plan["preset"], plan.get("latency_repeats", 10), 1, root, progress=progress)
     print(f"[reproduce] latency benchmark {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    # tables and figures over every evaluation run under this reproduction's protocol
+    from harness.registry import make_suite
+    from harness.tables import collect, markdown, per_task
+
+    prints = {c.fingerprint for c in collect(root, suite) if c.eval_dir in outs}
     for name in plan["tables"]:
-        text, md, _ = paper_tables.render(name, root, suite=suite, allow_mismatch=False)
+        text, md, _ = paper_tables.render(name, root, suite=suite, fingerprints=prints)
         print(text)
+    # the quick-start view: VQActFlow per task, unguided and at the largest CFG weight this run evaluated
+    vqa = sorted((c for c in collect(root, suite, ["vqactflow"]) if c.eval_dir in outs and c.critic_lambda == 0),
+                 key=lambda c: c.cfg_weight)
+    if vqa:
+        pick = [vqa[0]] + ([vqa[-1]] if vqa[-1].cfg_weight != vqa[0].cfg_weight else [])
+        print(markdown(per_task(pick, make_suite(suite).task_ids), f"VQActFlow on {suite}: success % per task"))
     for name in plan["figures"]:
         try:
-            paths = figures.render(name, root, suite=suite)
+            paths = figures.render(name, root, suite=suite, fingerprints=prints)
             print(f"figure {name}: {', '.join(str(p) for p in paths)}")
         except (ValueError, FileNotFoundError) as exc:
             print(f"figure {name}: not drawn ({exc})")
@@ -324,7 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sizes", help="codebook sizes, e.g. 128,256,512,1024")
     p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
                    help="any config field over a list of values (product with the spec's grid; repeatable)")
-    p.add_argument("--jobs", type=int, default=1, help="evaluate this many cells in parallel processes")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="processes for independent trainings and evaluations (each then uses one thread)")
     p.add_argument("--force", action="store_true", help="recompute the evaluations even when cached")
     p.set_defaults(fn=cmd_sweep)
     p = sub.add_parser("bench", help="benchmarks: `bench latency` (ms per chunk for the 4 guidance settings)")
@@ -337,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_bench)
     p = sub.add_parser("reproduce", help="the paper's pipeline end to end: sweeps, tables, figures (cached)")
     _common(p, method=False)
-    p.add_argument("--jobs", type=int, default=1, help="evaluate this many sweep cells in parallel")
+    p.add_argument("--jobs", type=int, help="processes for independent trainings and evaluations (default: the plan's)")
     p.set_defaults(fn=cmd_reproduce)
     p = sub.add_parser("quickstart", help="CPU quick-start: demos, tokenizer, VQActFlow, eval at two w, table")
     _common(p, method=False)

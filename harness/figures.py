@@ -40,7 +40,8 @@ def list_figures() -> list[tuple[str, str]]:
     return [(n, f"{s['paper_ref']}: {s['title']}") for n in figure_names() for s in [load_spec("figures", n)]]
 
 
-def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool = False) -> list[Path]:
+def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool = False,
+           fingerprints: set[str] | None = None) -> list[Path]:
     """Draw paper figure ``name`` from the evaluations under results root ``root``; returns [png, pdf].
 
     An unknown name is a one-line ``TableError`` (a ValueError) listing the figures; missing data is a
@@ -51,7 +52,7 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
     spec = load_spec("figures", name)
     suite = suite or spec["default_suite"]
     root = Path(root)
-    cells = collect(root, suite)
+    cells = [c for c in collect(root, suite) if fingerprints is None or c.fingerprint in fingerprints]
     if not cells:
         raise FileNotFoundError(f"no evaluations of suite {suite!r} under {root}: run "
                                 f"`{spec['command'].format(suite=suite)}` first")

@@ -259,17 +259,18 @@ def _suite_version(suite: str) -> str:
 
 
 def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool = False,
-           preset: str | None = None) -> tuple[str, Path, Path]:
+           preset: str | None = None, fingerprints: set[str] | None = None) -> tuple[str, Path, Path]:
     """Render paper table ``name`` from the evaluations under results root ``root``.
 
     suite: the suite tabulated (default: the spec's stand-in); preset: for ``latency`` only, the bench
-    preset to read (default: every ``bench/latency-*.csv`` found). Returns (markdown, md path, csv path)."""
+    preset to read (default: every ``bench/latency-*.csv`` found); fingerprints: only evaluations run
+    under one of these protocols (``reproduce`` passes its own). Returns (markdown, md path, csv path)."""
     spec = _check_table_spec(load_spec("tables", name))
     root = Path(root)
     if spec["kind"] == "latency":
         return _render_latency(spec, root, preset)
     suite = suite or spec["default_suite"]
-    cells = collect(root, suite)
+    cells = [c for c in collect(root, suite) if fingerprints is None or c.fingerprint in fingerprints]
     suite_K = main_K(cells)
     task_ids = suite_task_ids(suite, cells)
     own = suite == spec["paper_suite"]

@@ -12,6 +12,7 @@ their neutral values, so they contribute one cell instead of repeating it.
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import tomllib
@@ -136,27 +137,74 @@ def _run_cell(args) -> tuple[Cell, str]:
     return cell, str(evaluate(run, cfg, progress=progress, force=force, critic_dir=critic))
 
 
-def prepare(cfg: RunConfig, root: Path, progress: bool = True) -> tuple[Path, Path | None]:
-    """Stages 1-3 of one cell (cache hits when done): the policy's run dir and, with lambda > 0, its critic."""
+def _train(args) -> str:
+    cfg, root, progress = args
     from harness.pipeline import ensure_policy
 
-    run = ensure_policy(cfg, root, progress=progress)
-    critic = None
-    if cfg.eval.critic_lambda > 0:
-        from methods.vqactflow.critic import train_critic
+    return str(ensure_policy(cfg, root, progress=progress))
 
-        critic = train_critic(cfg, root, progress=progress)
-    return run, critic
+
+def _train_critic(args) -> str:
+    cfg, root, progress = args
+    from methods.vqactflow.critic import train_critic
+
+    return str(train_critic(cfg, root, progress=progress))
+
+
+def _pool_map(fn, items: list, jobs: int):
+    """``map`` in ``jobs`` spawned processes (results in order), or in this process when jobs <= 1."""
+    if jobs <= 1 or len(items) <= 1:
+        return list(map(fn, items))
+    with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=get_context("spawn")) as pool:
+        return list(pool.map(fn, items))
+
+
+def _one_thread(cfg: RunConfig) -> RunConfig:
+    """With several processes on the cores, each trains and evaluates on one thread (threads and workers
+    are not part of any key, so results are unchanged)."""
+    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, threads=1),
+                               eval=dataclasses.replace(cfg.eval, workers=1, threads=1))
+
+
+def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool = True) -> list[tuple[Path, Path | None]]:
+    """Stages 1-3 of every cell, each distinct artefact once (cache hits when done): shared tokenizers
+    first, then the policies (``jobs`` at a time), then the critics. Returns (run dir, critic dir or None)."""
+    from harness import store
+    from harness.pipeline import ensure_tokenizer, method_class
+
+    par = jobs > 1
+    tokenizers = {}
+    for cfg in configs:
+        if method_class(cfg).uses_tokenizer:
+            tokenizers.setdefault(store.tokenizer_dir(root, cfg), cfg)
+    for cfg in tokenizers.values():
+        ensure_tokenizer(cfg, root, progress=progress)
+    runs = {store.run_dir(root, cfg, method_class(cfg)): cfg for cfg in configs}
+    todo = [(_one_thread(cfg) if par else cfg, root, progress and not par)
+            for run, cfg in runs.items() if not (run / "model.pt").exists()]
+    _pool_map(_train, todo, jobs)
+    critics = {}
+    for cfg in configs:
+        if cfg.eval.critic_lambda > 0:
+            critics.setdefault(store.run_dir(root, cfg, method_class(cfg)), cfg)
+    _pool_map(_train_critic, [(_one_thread(c) if par else c, root, progress and not par) for c in critics.values()], jobs)
+    out = []
+    for cfg in configs:
+        run = store.run_dir(root, cfg, method_class(cfg))
+        out.append((run, run / "critic" if cfg.eval.critic_lambda > 0 else None))
+    return out
 
 
 def run_sweep(cells: list[Cell], preset, config_file, base_overrides, suite, root: Path, force=False,
               jobs: int = 1, progress: bool = True) -> list[tuple[Cell, Path]]:
-    """Run every cell. Training runs first, once per distinct training config and in order (guidance
-    cells share one checkpoint); then the evaluations, in parallel processes when ``jobs`` > 1."""
+    """Run every cell: training first, each distinct artefact once (guidance cells share one
+    checkpoint), then the evaluations; with ``jobs`` > 1 both phases use that many processes."""
     from harness.pipeline import log
 
     configs = [cell_config(c, preset, config_file, base_overrides, suite) for c in cells]  # validate all first
-    prepared = [prepare(cfg, root, progress) for cfg in configs]
+    prepared = prepare(configs, root, jobs, progress)
+    if jobs > 1:
+        configs = [_one_thread(cfg) for cfg in configs]
     results: list[tuple[Cell, Path]] = []
     bar = tqdm(total=len(cells), desc="sweep cells", disable=not progress)
     args = [(c, cfg, run, critic, force, progress and jobs <= 1)

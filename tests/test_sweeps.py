@@ -68,3 +68,13 @@ def test_guidance_sweep_trains_nothing_hits_cache_and_resumes(tiny_run, results_
     (out / "episodes.csv").write_text("".join(lines[:6]))
     run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
     assert _rows(out) == rows[out]  # no lost, no duplicated rows
+
+
+def test_parallel_cells_give_identical_rows(tiny_run, results_root):
+    cells = expand({"methods": ["vqactflow"], "grid": {"eval.cfg_weight": [1.0, 3.0]}})
+    base = TINY + ["eval.episodes=1", "eval.workers=1"]
+    serial = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
+    rows = [_rows(out) for _, out in serial]
+    parallel = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, force=True, jobs=2, progress=False)
+    assert [out for _, out in parallel] == [out for _, out in serial]
+    assert [_rows(out) for _, out in parallel] == rows
