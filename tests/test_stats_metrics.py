@@ -1,0 +1,102 @@
+"""Statistics against hand-computed values, the jerk metric against an analytic trajectory, and
+trainer resume."""
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from harness.metrics import jerk
+from harness.stats import bootstrap_mean, mean_std, paired_difference, wilson
+from harness.trainer import LoopConfig, lr_at, train
+
+
+def test_wilson_hand_computed():
+    # 8 of 10: p = 0.8, z = 1.96: centre = (0.8 + 0.19208) / 1.38416, half = 1.96 sqrt(0.016 + 0.0096040) / 1.38416
+    lo, hi = wilson(8, 10)
+    z = 1.959963984540054
+    centre = (0.8 + z * z / 20) / (1 + z * z / 10)
+    half = z * math.sqrt(0.8 * 0.2 / 10 + z * z / 400) / (1 + z * z / 10)
+    assert (lo, hi) == pytest.approx((centre - half, centre + half))
+    assert (lo, hi) == pytest.approx((0.4902, 0.9433), abs=1e-4)  # textbook value for 8/10
+    assert wilson(0, 5)[0] == 0.0 and wilson(5, 5)[1] == 1.0
+    assert all(math.isnan(v) for v in wilson(0, 0))
+
+
+def test_mean_std_and_bootstrap():
+    m, s = mean_std([0.2, 0.4, 0.9])
+    assert m == pytest.approx(0.5) and s == pytest.approx(math.sqrt(((0.3) ** 2 + 0.1 ** 2 + 0.4 ** 2) / 3))
+    lo, hi = bootstrap_mean([0.5] * 6)
+    assert lo == hi == 0.5
+    lo, hi = bootstrap_mean([0.0, 1.0] * 10)
+    assert lo < 0.5 < hi
+
+
+def test_paired_difference_hand_computed():
+    a = {("t", 0): 0, ("t", 1): 1, ("t", 2): 0, ("t", 3): 1, ("u", 0): 1}
+    b = {("t", 0): 1, ("t", 1): 1, ("t", 2): 1, ("t", 3): 0}  # ("u", 0) unpaired: left out
+    d = paired_difference(a, b)
+    diffs = np.array([1, 0, 1, -1])
+    assert d["n"] == 4 and d["diff"] == pytest.approx(0.25)
+    se = diffs.std(ddof=1) / 2
+    assert (d["lo"], d["hi"]) == pytest.approx((0.25 - 1.959963984540054 * se, 0.25 + 1.959963984540054 * se))
+
+
+def test_jerk_of_cubic_is_its_analytic_value():
+    # x(t) = 2 t^3 (m): jerk = 12 m/s^3 everywhere; the third finite difference of a cubic is exact
+    dt = 0.0125
+    t = np.arange(40) * dt
+    pos = np.stack([2 * t**3, np.zeros_like(t), -t**3], axis=1)  # jerk vector (12, 0, -6)
+    peak, rms = jerk(pos, dt)
+    assert peak == pytest.approx(math.sqrt(12**2 + 6**2), rel=1e-6)
+    assert rms == pytest.approx(peak, rel=1e-6)
+    assert math.isnan(jerk(pos[:3], dt)[0])
+
+
+def test_lr_schedule_warmup_then_cosine():
+    cfg = LoopConfig(steps=100, batch_size=1, lr=1.0, warmup=10)
+    assert lr_at(0, cfg) == pytest.approx(0.1) and lr_at(9, cfg) == pytest.approx(1.0)
+    assert lr_at(10, cfg) == pytest.approx(1.0) and lr_at(100, cfg) == pytest.approx(0.0, abs=1e-12)
+
+
+class Tiny(torch.nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.lin = torch.nn.Linear(3, 1)
+
+    def loss(self, batch):
+        noise = torch.randn(len(batch["x"]), 1) * 0.01  # uses the global RNG, which resume restores
+        err = ((self.lin(batch["x"]) + noise - batch["y"]) ** 2).mean()
+        return err, {"mse": err.item()}
+
+
+def test_trainer_resume_is_exact(tmp_path):
+    g = torch.Generator().manual_seed(0)
+    X, Y = torch.randn(64, 3, generator=g), torch.randn(64, 1, generator=g)
+    cfg = LoopConfig(steps=30, batch_size=8, lr=1e-2, warmup=3, ckpt_every=10, log_every=5)
+
+    def make(fail_at=None):
+        calls = {"n": 0}
+
+        def batch(idx):
+            calls["n"] += 1
+            if fail_at and calls["n"] > fail_at:
+                raise KeyboardInterrupt
+            return {"x": X[idx], "y": Y[idx]}
+        return batch
+
+    torch.manual_seed(1)
+    straight = Tiny()
+    train(straight, 64, make(), cfg, tmp_path / "a", progress=False)
+    torch.manual_seed(1)
+    broken = Tiny()
+    with pytest.raises(KeyboardInterrupt):
+        train(broken, 64, make(fail_at=25), cfg, tmp_path / "b", progress=False)
+    torch.manual_seed(1)
+    resumed = Tiny()  # a fresh process would build a fresh model: the checkpoint at step 20 restores it
+    train(resumed, 64, make(), cfg, tmp_path / "b", progress=False)
+    for p, q in zip(straight.parameters(), resumed.parameters()):
+        assert torch.equal(p, q)
+    rows_a = (tmp_path / "a" / "train.csv").read_text().splitlines()
+    rows_b = (tmp_path / "b" / "train.csv").read_text().splitlines()
+    assert [r.split(",")[:2] for r in rows_a] == [r.split(",")[:2] for r in rows_b]  # no duplicated rows
