@@ -39,7 +39,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cfg = _cfg(args)
     folder = train_critic(cfg, _root(args), progress=not args.quiet)
-    policy = load_policy(folder.parent)
+    policy = load_policy(folder.parent.parent)
     critic = load_critic(folder, policy)
     N = args.euler_steps or cfg.eval.euler_steps
     w, lam = args.cfg_weight, args.critic_lambda

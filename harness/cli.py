@@ -113,7 +113,11 @@ def cmd_eval(args) -> None:
     root = _root(args)
     method_class(cfg).check_guidance(Guidance(cfg.eval.cfg_weight, cfg.eval.critic_lambda))  # before training
     run = ensure_policy(cfg, root, progress=not args.quiet)
-    critic = run / "critic" if cfg.eval.critic_lambda > 0 else None
+    critic = None
+    if cfg.eval.critic_lambda > 0:
+        from methods.vqactflow.critic import critic_dir
+
+        critic = critic_dir(cfg, run)
     t0 = time.perf_counter()
     out = evaluate(run, cfg, progress=not args.quiet, force=args.force, critic_dir=critic)
     from harness.registry import make_suite

@@ -1,7 +1,7 @@
 """``harness train-critic``: train (or find) the codebook critic of a VQActFlow policy (paper Sec. IV-D).
 
 Wired into harness/cli.py's ``build_parser`` with ``critic_cli.add_parser(sub, _common)``. The critic
-lands in ``<run_dir>/critic/`` (critic.pt, config.json, train.csv, critic_accuracy.md/csv), which is
+lands in ``<run_dir>/critics/<critic_key>/`` (critic.pt, config.json, train.csv, critic_accuracy.md/csv), which is
 where ``harness eval --critic-lambda L`` looks for it.
 """
 from __future__ import annotations

@@ -186,12 +186,19 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
     critics = {}
     for cfg in configs:
         if cfg.eval.critic_lambda > 0:
-            critics.setdefault(store.run_dir(root, cfg, method_class(cfg)), cfg)
+            from methods.vqactflow.critic import critic_dir
+
+            critics.setdefault(critic_dir(cfg, store.run_dir(root, cfg, method_class(cfg))), cfg)
     _pool_map(_train_critic, [(_one_thread(c) if par else c, root, progress and not par) for c in critics.values()], jobs)
     out = []
     for cfg in configs:
         run = store.run_dir(root, cfg, method_class(cfg))
-        out.append((run, run / "critic" if cfg.eval.critic_lambda > 0 else None))
+        critic = None
+        if cfg.eval.critic_lambda > 0:
+            from methods.vqactflow.critic import critic_dir
+
+            critic = critic_dir(cfg, run)
+        out.append((run, critic))
     return out
 
 

@@ -87,13 +87,13 @@ def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("critic-results")
     cfg = resolve("cpu", None, SETS, method="vqactflow", suite="pointmass-goal")
     folder = train_critic(cfg, root, progress=False)
-    policy = load_policy(folder.parent)
+    policy = load_policy(folder.parent.parent)
     return cfg, root, folder, policy, load_critic(folder, policy)
 
 
 def test_critic_stage_outputs_and_cache(trained):
-    from harness.config import ConfigError, resolve
-    from methods.vqactflow.critic import train_critic
+    from harness.config import resolve
+    from methods.vqactflow.critic import critic_dir, train_critic
 
     cfg, root, folder, _, _ = trained
     state = torch.load(folder / "critic.pt", weights_only=True)
@@ -103,8 +103,7 @@ def test_critic_stage_outputs_and_cache(trained):
     assert train_critic(cfg, root, progress=False) == folder  # cache hit
     assert (folder / "critic.pt").stat().st_mtime_ns == mtime
     other = resolve("cpu", None, SETS + ["critic.lr=1e-3"], method="vqactflow", suite="pointmass-goal")
-    with pytest.raises(ConfigError, match="--force"):
-        train_critic(other, root, progress=False)
+    assert critic_dir(other, folder.parent.parent) != folder  # other settings: a critic of their own
 
 
 def test_load_critic_without_a_critic_is_a_clear_error(trained, tmp_path):

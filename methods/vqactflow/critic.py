@@ -267,16 +267,23 @@ def write_accuracy(rows: list[dict], folder: Path, note: str) -> str:
     return text
 
 
-# ---- the stage: train after the policy, cache under <run>/critic/ -----------------------------------
+# ---- the stage: train after the policy, cache under <run>/critics/<key>/---------------------------------
 def critic_preimage(cfg, train_key: str) -> dict:
     return {"stage": "critic", "version": CRITIC_VERSION, "train_key": train_key, "critic": to_dict(cfg.critic)}
 
 
-def train_critic(cfg, root: Path, progress: bool = True, force: bool = False) -> Path:
-    """Train (or find) the critic of the policy of ``cfg``; returns ``<run_dir>/critic``.
+def critic_dir(cfg, run: Path) -> Path:
+    """``<run_dir>/critics/<critic_key>``: content-addressed by the [critic] settings and the policy."""
+    from harness import store
 
-    A critic already there with a different [critic] config is an error (one critic per policy: the
-    evaluator reads ``<run_dir>/critic``) unless ``force``, which retrains it from scratch.
+    return Path(run) / "critics" / store.key_of(critic_preimage(cfg, Path(run).name))
+
+
+def train_critic(cfg, root: Path, progress: bool = True, force: bool = False) -> Path:
+    """Train (or find) the critic of the policy of ``cfg``; returns ``critic_dir(cfg, run)``.
+
+    Critics of one policy with different [critic] settings live side by side; ``force`` retrains
+    this one from scratch.
     """
     import shutil
 
@@ -286,17 +293,12 @@ def train_critic(cfg, root: Path, progress: bool = True, force: bool = False) ->
 
     root = Path(root)
     run = ensure_policy(cfg, root, progress)
-    folder = run / "critic"
+    folder = critic_dir(cfg, run)
     want = critic_preimage(cfg, run.name)
     if (folder / "critic.pt").exists() and not force:
-        have = store.read_json(folder / "config.json")
-        if have != want:
-            raise ConfigError(f"{folder} holds a critic trained with other [critic] settings "
-                              f"({have.get('critic')}); pass --force to retrain it")
         return folder
-    stale = (folder / "config.json").exists() and store.read_json(folder / "config.json") != want
-    if folder.exists() and (force or stale):
-        shutil.rmtree(folder)  # a forced or differently configured critic starts over, never resumes
+    if folder.exists() and force:
+        shutil.rmtree(folder)  # a forced critic starts over, never resumes
     policy = load_policy(run)
     data = build_data(cfg, root, progress)
     tok = policy.method.tokenizer
