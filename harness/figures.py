@@ -276,14 +276,16 @@ def _jerk(ctx: _Context):
     if not data:
         raise ctx.missing("no unguided (w = 1, lambda = 0) evaluations with peak-jerk values")
     ctx.check(drawn)
-    fig, ax = _figure(max(4.5, 1.2 * len(data) + 2), 4.5)
+    fig, ax = _figure(max(7.0, 1.2 * len(data) + 2), 4.5)  # wide enough for the two-line title
     ax.boxplot(data, showfliers=False, widths=0.5)
     ax.set_xticks(np.arange(1, len(data) + 1), names, fontsize=8)
     rng = np.random.default_rng(0)
     for i, (v, c) in enumerate(zip(data, drawn), start=1):
         ax.scatter(i + rng.uniform(-0.15, 0.15, len(v)), v, s=6, alpha=0.5, color=COLORS.get(c.method, "k"))
     ax.set_yscale("log")
-    ax.set_ylabel("peak jerk per episode (trajectory units / s³, log)")
+    # suites record joint positions where they have them (Metaworld: the 7 arm joints, rad), else the
+    # end effector (m); the metric is the norm of the third finite difference at the control rate
+    ax.set_ylabel("peak jerk per episode (rad/s³ for joints, m/s³ for the end effector; log)")
     ax.grid(alpha=0.3, axis="y", which="both")
     ctx.title(fig)
     return fig
