@@ -86,7 +86,7 @@ def cmd_demos(args) -> None:
     for e in episodes:
         lengths.setdefault(e.task_id, []).append(len(e.actions))
     print(f"{suite.name} v{suite.version}: {len(episodes)} demos ({cfg.data.n_demos} per task), "
-          f"{sum(map(len, lengths.values())) and sum(sum(v) for v in lengths.values())} steps, {seconds:.1f} s")
+          f"{sum(sum(v) for v in lengths.values())} steps, {seconds:.1f} s")
     for t in suite.tasks:
         ls = lengths.get(t.id, [])
         print(f"  {t.id:28s} {len(ls):3d} demos, length {min(ls, default=0)}–{max(ls, default=0)}  \"{t.instruction}\"")

@@ -151,12 +151,21 @@ def _train_critic(args) -> str:
     return str(train_critic(cfg, root, progress=progress))
 
 
-def _pool_map(fn, items: list, jobs: int):
-    """``map`` in ``jobs`` spawned processes (results in order), or in this process when jobs <= 1."""
+def _pool_map(fn, items: list, jobs: int, desc: str = "", progress: bool = True):
+    """``map`` in ``jobs`` spawned processes (results in order, a progress bar over finished items),
+    or in this process when jobs <= 1 (the items then show their own progress bars)."""
     if jobs <= 1 or len(items) <= 1:
         return list(map(fn, items))
+    from concurrent.futures import as_completed
+
+    out = [None] * len(items)
     with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=get_context("spawn")) as pool:
-        return list(pool.map(fn, items))
+        futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+        with tqdm(total=len(items), desc=f"{desc} ({min(jobs, len(items))} in parallel)", disable=not progress) as bar:
+            for fut in as_completed(futures):
+                out[futures[fut]] = fut.result()
+                bar.update(1)
+    return out
 
 
 def _one_thread(cfg: RunConfig) -> RunConfig:
@@ -172,7 +181,6 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
     from harness import store
     from harness.pipeline import ensure_tokenizer, method_class
 
-    par = jobs > 1
     tokenizers = {}
     for cfg in configs:
         if method_class(cfg).uses_tokenizer:
@@ -180,16 +188,20 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
     for cfg in tokenizers.values():
         ensure_tokenizer(cfg, root, progress=progress)
     runs = {store.run_dir(root, cfg, method_class(cfg)): cfg for cfg in configs}
-    todo = [(_one_thread(cfg) if par else cfg, root, progress and not par)
-            for run, cfg in runs.items() if not (run / "model.pt").exists()]
-    _pool_map(_train, todo, jobs)
+    todo = [cfg for run, cfg in runs.items() if not (run / "model.pt").exists()]
+    par = jobs > 1 and len(todo) > 1  # a lone training keeps every core
+    todo = [(_one_thread(cfg) if par else cfg, root, progress and not par) for cfg in todo]
+    _pool_map(_train, todo, jobs, f"training {len(todo)} policies", progress)
     critics = {}
     for cfg in configs:
         if cfg.eval.critic_lambda > 0:
             from methods.vqactflow.critic import critic_dir
 
             critics.setdefault(critic_dir(cfg, store.run_dir(root, cfg, method_class(cfg))), cfg)
-    _pool_map(_train_critic, [(_one_thread(c) if par else c, root, progress and not par) for c in critics.values()], jobs)
+    todo = [c for d, c in critics.items() if not (d / "critic.pt").exists()]
+    par = jobs > 1 and len(todo) > 1
+    _pool_map(_train_critic, [(_one_thread(c) if par else c, root, progress and not par) for c in todo],
+              jobs, "training critics", progress)
     out = []
     for cfg in configs:
         run = store.run_dir(root, cfg, method_class(cfg))
