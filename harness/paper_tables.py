@@ -276,9 +276,22 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
     own = suite == spec["paper_suite"]
     paper_head = "paper" if own else f"paper ({spec['paper_suite_label']})"
     chosen, notes, missing = [], [], []
-    for row in spec["rows"]:
-        sel = Selector.of(row["select"])
-        cell, note = select(cells, sel, suite_K)
+    # Where a results root holds several protocols (say a 5-episode quick-start beside a 3-episode
+    # reproduction), each row takes its cell from the protocol that fills the most rows; a row only
+    # another protocol fills still shows, and the fingerprint check below then refuses or footnotes it.
+    sels = [Selector.of(row["select"]) for row in spec["rows"]]
+    by_fp: dict[str, list] = {}
+    for c in cells:
+        by_fp.setdefault(c.fingerprint, []).append(c)
+    main_fp = max(by_fp, key=lambda fp: sum(select(by_fp[fp], s, suite_K)[0] is not None for s in sels),
+                  default=None)
+    if len(by_fp) > 1:
+        notes.append(f"rows are taken from protocol {main_fp} where it has them "
+                     f"({len(cells) - len(by_fp[main_fp])} evaluations of other protocols are not shown)")
+    for sel in sels:
+        cell, note = select(by_fp.get(main_fp, []), sel, suite_K)
+        if cell is None:
+            cell, note = select(cells, sel, suite_K)
         chosen.append(cell)
         if note:
             notes.append(note)

@@ -18,7 +18,7 @@ from tests.fixtures.rows import write_eval, write_paper_grid
 
 SUITE = "metaworld-goal"
 TASKS = make_suite(SUITE).task_ids
-PAPER_TEX = Path("/work/shared/paper/vqactflow.tex")
+PAPER_TEX = Path(__file__).resolve().parents[2] / "shared" / "paper" / "vqactflow.tex"  # ../shared beside the repo
 SUCCESS_TABLES = [n for n, _ in pt.list_tables() if n != "latency"]
 
 
@@ -210,3 +210,12 @@ def test_every_paper_number_in_the_specs_appears_in_the_paper_source():
             for v in values + row.get("paper_tasks", []):
                 if v is not None:
                     assert f"{v:.1f}" in found, (name, row["label"], v)
+
+
+def test_a_second_protocol_in_the_root_does_not_block_the_table(tmp_path):
+    """Regression: a 5-episode quick-start beside a complete 3-episode grid used to make every table
+    refuse (fingerprint mismatch); rows now come from the protocol that fills the most of them."""
+    write_paper_grid(tmp_path, SUITE, TASKS, episodes=3)
+    write_eval(tmp_path, SUITE, "vqactflow", TASKS, K=128, episodes=5, fields={"eval_episodes": 5})
+    md, _, _ = pt.render("libero90", tmp_path)
+    assert "evaluations of other protocols are not shown" in md and "mismatch" not in md
