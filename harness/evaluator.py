@@ -88,6 +88,17 @@ def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: st
               guidance=Guidance(critic=critic, **guidance_args))
 
 
+class SimError(RuntimeError):
+    """The simulator raised during reset or step."""
+
+
+def _sim(fn, *args, **kwargs):
+    try:
+        return fn(*args, **kwargs)
+    except Exception as exc:
+        raise SimError(f"{type(exc).__name__}: {exc}") from exc
+
+
 def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict) -> dict:
     task_id, episode = job
     policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
@@ -99,7 +110,7 @@ def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed:
     summary, ret, policy_s, n_plans, traj = EpisodeSummary(), 0.0, 0.0, 0, []
     t0 = time.perf_counter()
     try:
-        obs, info = env.reset(seed=env_seed, options={"init_index": init_index})
+        obs, info = _sim(env.reset, seed=env_seed, options={"init_index": init_index})
         traj.append(info.get("qpos", info.get("ee_pos")))
         for _ in range(suite.max_steps):
             if executor.needs_plan():
@@ -109,7 +120,7 @@ def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed:
                 n_plans += 1
                 executor.push(chunk)
             action = np.clip(executor.next(), env.action_space.low, env.action_space.high)
-            obs, reward, terminated, truncated, info = env.step(action)
+            obs, reward, terminated, truncated, info = _sim(env.step, action)
             summary.steps += 1
             ret += float(reward)
             traj.append(info.get("qpos", info.get("ee_pos")))
@@ -120,7 +131,7 @@ def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed:
                 break
             if terminated or truncated:
                 break
-    except Exception as exc:  # a simulator failure is an outcome, not a crash of the whole evaluation
+    except SimError as exc:  # a simulator failure is an outcome; a policy bug still raises
         summary.sim_error = True
         base_row = base_row | {"error": f"{type(exc).__name__}: {exc}"}
     traj = [p for p in traj if p is not None]

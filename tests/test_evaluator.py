@@ -99,3 +99,28 @@ def test_cli_errors_are_one_line(results_root, capsys):
     assert main(["eval", "--results", str(results_root), "--method", "vqbet", "--suite", "pointmass-goal",
                  "--cfg-weight", "2", "--set", "train.steps=1"]) == 2
     assert "no classifier-free guidance" in capsys.readouterr().err
+
+
+def test_simulator_errors_are_outcomes_but_policy_errors_raise(tiny_run, monkeypatch):
+    """Regression: every exception in an episode used to become a `sim_error` row, hiding policy bugs."""
+    import harness.evaluator as ev
+    from suites.pointmass import PointmassEnv
+
+    cfg = _cfg(workers=1, episodes=1, cfg_weight=4.0)
+
+    def broken_step(self, action):
+        raise RuntimeError("physics exploded")
+
+    monkeypatch.setattr(PointmassEnv, "step", broken_step)
+    out = evaluate(tiny_run, cfg, progress=False)
+    rows = read_rows(out / "episodes.csv")
+    assert len(rows) == 4 and {r["outcome"] for r in rows} == {"sim_error"}
+    monkeypatch.undo()
+    import harness.pipeline as pipeline
+
+    def broken_act(self, *a, **k):
+        raise ValueError("policy bug")
+
+    monkeypatch.setattr(pipeline.LoadedPolicy, "act", broken_act)
+    with pytest.raises(ValueError, match="policy bug"):
+        evaluate(tiny_run, _cfg(workers=1, episodes=1, cfg_weight=5.0), progress=False)
