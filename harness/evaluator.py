@@ -102,7 +102,9 @@ def _sim(fn, *args, **kwargs):
 def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict) -> dict:
     task_id, episode = job
     policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
-    env = _W["envs"].get(task_id) or _W["envs"].setdefault(task_id, suite.make_env(task_id))
+    if task_id not in _W["envs"]:  # one env per task per worker, reused across its episodes
+        _W["envs"][task_id] = suite.make_env(task_id)
+    env = _W["envs"][task_id]
     env_seed, init_index = suite.eval_init(task_id, episode)
     gen = torch.Generator().manual_seed(stable_seed(eval_seed, suite.name, task_id, episode))
     policy.method.reset()
