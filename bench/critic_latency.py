@@ -21,7 +21,7 @@ import torch
 def main() -> None:
     from harness.cli import _cfg, _common, _root
     from harness.pipeline import load_policy
-    from methods.common.flow import Guidance
+    from methods.base import Guidance
     from methods.vqactflow.critic import load_critic, train_critic
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -77,7 +77,7 @@ def effect(cfg, root, policy, critic, N: int, lam: float, n: int) -> None:
     """What guidance does on held-out observations: how many chunks change codes, and the critic
     score (at t = 1) of the chosen codes, unguided vs guided."""
     from harness.pipeline import build_data
-    from methods.common.flow import Guidance
+    from methods.base import Guidance
 
     if n <= 0:
         return

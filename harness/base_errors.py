@@ -1,8 +1,11 @@
 """The exceptions the CLI reports as one line (bad input, missing prerequisites), never as a traceback."""
 from harness.config import ConfigError
+from harness.evaluator import PolicyError, RowsError
+from harness.registry import UnknownName
+from harness.store import ArtefactError
 from harness.tables import TableError
 from harness.text import TextEncoderError
-from harness.registry import UnknownName
 from methods.base import GuidanceError
 
-USER_ERRORS = (ConfigError, TableError, TextEncoderError, GuidanceError, FileNotFoundError, ImportError, UnknownName)
+USER_ERRORS = (ConfigError, TableError, TextEncoderError, GuidanceError, FileNotFoundError, ImportError, UnknownName,
+               ArtefactError, PolicyError, RowsError)

@@ -26,20 +26,20 @@ CONFIGS = {  # name → (cfg_weight, critic_lambda)
 }
 
 
-def build(preset: str, obs_dim: int = 39, action_dim: int = 4, text_dim: int = 384):
+def build(preset: str, obs_dim: int = 39, action_dim: int = 4, text_dim: int = 384, method: str = "vqactflow"):
+    """The preset's ``method`` (from the registry; it must have a codebook critic) and its critic, fresh weights."""
     from harness.config import resolve
+    from harness.registry import METHODS
     from harness.tokenizer import VQVAE
     from methods.base import PolicySpec
-    from methods.vqactflow.critic import Critic
-    from methods.vqactflow.policy import VQActFlow
 
-    cfg = resolve(preset)
+    cfg = resolve(preset, method=method)
+    cls, crit = METHODS.load(method), METHODS.critic_module(method)
     spec = PolicySpec(obs_dim, action_dim, cfg.data.horizon, text_dim, ("a",))
     torch.manual_seed(0)
-    policy = VQActFlow(spec, cfg, VQVAE(action_dim, cfg.data.horizon, cfg.tokenizer)).eval()
-    tok = policy.tokenizer
-    critic = Critic(policy.conditioner.obs, cfg.model.obs_tokens * cfg.model.d_model, text_dim, tok.seq_len,
-                    tok.codebook_size, cfg.critic).eval()
+    tok = VQVAE(action_dim, cfg.data.horizon, cfg.tokenizer) if cls.uses_tokenizer else None
+    policy = cls(spec, cfg, tok).eval()
+    critic = crit.Critic.for_method(policy, text_dim, cfg.critic).eval()
     return cfg, policy, critic
 
 
@@ -47,7 +47,7 @@ def latency(preset: str = "cpu", repeats: int = 20, threads: int = 1, root: Path
             progress: bool = True) -> list[dict]:
     from tqdm import tqdm
 
-    from methods.common.flow import Guidance
+    from methods.base import Guidance
 
     torch.set_num_threads(threads)
     cfg, policy, critic = build(preset)

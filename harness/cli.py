@@ -7,48 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-
-def _common(p: argparse.ArgumentParser, suite=True, method=True) -> None:
-    p.add_argument("--preset", default="cpu", help="config preset (cpu, paper); default cpu")
-    p.add_argument("--config", help="a TOML file applied over the preset")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override any config field, e.g. --set train.steps=500 (repeatable)")
-    if suite:
-        p.add_argument("--suite", help="suite name (overrides data.suite)")
-    if method:
-        p.add_argument("--method", help="method name (see `harness methods`)")
-    p.add_argument("--results", help="results root (default ./results or $HARNESS_RESULTS)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-
-
-def _eval_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cfg-weight", type=float, help="classifier-free guidance weight w (1 = conditional)")
-    p.add_argument("--critic-lambda", type=float, help="critic guidance lambda_max (0 = off)")
-    p.add_argument("--episodes", type=int, help="evaluation episodes per task")
-    p.add_argument("--workers", type=int, help="env worker processes")
-    p.add_argument("--force", action="store_true", help="recompute even if the evaluation is cached")
-
-
-def _cfg(args, **extra_sets):
-    from harness.config import resolve
-
-    overrides = list(args.overrides)
-    for key, value in extra_sets.items():
-        if value is not None:
-            overrides.append(f"{key}={json.dumps(value)}")
-    return resolve(args.preset, args.config, overrides, method=getattr(args, "method", None),
-                   suite=getattr(args, "suite", None))
-
-
-def _eval_cfg(args):
-    return _cfg(args, **{"eval.cfg_weight": args.cfg_weight, "eval.critic_lambda": args.critic_lambda,
-                         "eval.episodes": args.episodes, "eval.workers": args.workers})
-
-
-def _root(args) -> Path:
-    from harness.store import results_root
-
-    return results_root(args.results)
+from harness.cliargs import _cfg, _common, _eval_args, _eval_cfg, _root, seed_overrides
 
 
 # ---- commands ------------------------------------------------------------------------------------
@@ -101,31 +60,43 @@ def cmd_train(args) -> None:
     print(f"trained: {run}  ({time.perf_counter() - t0:.1f} s)")
 
 
-def cmd_eval(args) -> None:
-    from harness.evaluator import evaluate
-    from harness.pipeline import ensure_policy
-    from harness.tables import collect, markdown, per_task
+def cmd_train_critic(args) -> None:
+    from harness.pipeline import ensure_critic
 
-    from harness.pipeline import method_class
-    from methods.common.flow import Guidance
-
-    cfg = _eval_cfg(args)
-    root = _root(args)
-    method_class(cfg).check_guidance(Guidance(cfg.eval.cfg_weight, cfg.eval.critic_lambda))  # before training
-    run = ensure_policy(cfg, root, progress=not args.quiet)
-    critic = None
-    if cfg.eval.critic_lambda > 0:
-        from methods.vqactflow.critic import critic_dir
-
-        critic = critic_dir(cfg, run)
+    cfg = _cfg(args)
     t0 = time.perf_counter()
-    out = evaluate(run, cfg, progress=not args.quiet, force=args.force, critic_dir=critic)
-    from harness.registry import make_suite
+    folder = ensure_critic(cfg, _root(args), progress=not args.quiet, force=args.force)
+    print((folder / "critic_accuracy.md").read_text(), end="")
+    print(f"critic: {folder / 'critic.pt'}  ({time.perf_counter() - t0:.1f} s)")
 
-    suite = make_suite(cfg.data.suite)
-    cell = [c for c in collect(root, cfg.data.suite) if c.eval_dir == out]
-    print(markdown(per_task(cell, suite.task_ids)))
-    print(f"episodes: {out / 'episodes.csv'}  ({time.perf_counter() - t0:.1f} s)")
+
+def cmd_eval(args) -> None:
+    from harness.cliargs import parse_seeds
+    from harness.evaluator import evaluate
+    from harness.pipeline import critic_dir, ensure_policy, method_class
+    from harness.registry import make_suite
+    from harness.sweeps import cells_of
+    from harness.tables import markdown, per_task
+    from methods.base import Guidance
+
+    root = _root(args)
+    seeds = parse_seeds(args.seeds)
+    cfgs = [_eval_cfg(args, seed_overrides(s)) for s in seeds] if seeds else [_eval_cfg(args)]
+    for cfg in cfgs:  # before any training
+        method_class(cfg).check_guidance(Guidance(cfg.eval.cfg_weight, cfg.eval.critic_lambda))
+    t0 = time.perf_counter()
+    outs = []
+    for cfg in cfgs:
+        run = ensure_policy(cfg, root, progress=not args.quiet)
+        critic = None
+        if cfg.eval.critic_lambda > 0:
+            from harness.pipeline import ensure_critic
+
+            critic = ensure_critic(cfg, root, progress=not args.quiet) if args.train_critic else critic_dir(cfg, run)
+        outs.append(evaluate(run, cfg, progress=not args.quiet, force=args.force, critic_dir=critic))
+    suite = make_suite(cfgs[0].data.suite)
+    print(markdown(per_task(cells_of([(None, o) for o in outs], root, cfgs[0].data.suite), suite.task_ids)))
+    print(f"episodes: {', '.join(str(o / 'episodes.csv') for o in outs)}  ({time.perf_counter() - t0:.1f} s)")
 
 
 def cmd_table(args) -> None:
@@ -155,8 +126,9 @@ def cmd_table(args) -> None:
 
 
 def cmd_sweep(args) -> None:
-    from harness.sweeps import expand, load_spec, parse_grid, parse_values, run_sweep
-    from harness.tables import collect, summary_table, markdown
+    from harness.cliargs import parse_seeds
+    from harness.sweeps import cells_of, expand, load_spec, parse_grid, parse_values, run_sweep
+    from harness.tables import markdown, summary_table
 
     spec = load_spec(args.spec or args.name)
     values = {}
@@ -167,19 +139,18 @@ def cmd_sweep(args) -> None:
             values[key] = vals
     values.update(parse_grid(args.grid))
     methods = args.methods.split(",") if args.methods else None
-    cells = expand(spec, methods, values)
+    cells = expand(spec, methods, values, seeds=parse_seeds(args.seeds))
     if not cells:
         raise FileNotFoundError(f"sweep {spec.get('name', args.name)!r} has no cells for methods {args.methods}")
     root = _root(args)
     cfg = _cfg(args)  # validates the base options once and gives the suite
-    print(f"sweep {spec.get('name', args.name)} on {cfg.data.suite}: {len(cells)} cells", file=sys.stderr)
+    print(f"sweep {spec.get('name', args.name)} on {cfg.data.suite}: {len(cells)} evaluations", file=sys.stderr)
     results = run_sweep(cells, args.preset, args.config, args.overrides, args.suite, root, force=args.force,
                         jobs=args.jobs, progress=not args.quiet)
-    dirs = [out for _, out in results]
-    by_dir = {c.eval_dir: c for c in collect(root, cfg.data.suite)}
-    labels = [cell.label for cell, _ in results]
-    print(markdown(summary_table([by_dir[d] for d in dirs], labels),
-                   f"sweep {spec.get('name', args.name)} on {cfg.data.suite}"))
+    from harness.registry import make_suite
+
+    table = summary_table(cells_of(results, root, cfg.data.suite), task_ids=make_suite(cfg.data.suite).task_ids)
+    print(markdown(table, f"sweep {spec.get('name', args.name)} on {cfg.data.suite}"))
 
 
 def cmd_bench(args) -> None:
@@ -196,62 +167,51 @@ def cmd_bench(args) -> None:
 
 
 def cmd_reproduce(args) -> None:
-    """demos → tokenizer → methods → sweeps → tables and figures, every step cached."""
-    import tomllib
-    from importlib import resources
-
+    """A reproduction plan end to end: every cell trained then evaluated, tables and figures, cached."""
     from harness import figures, paper_tables
     from harness.bench import latency
-    from harness.sweeps import expand, load_spec, run_sweep
-
-    res = resources.files("harness.specs") / "reproduce" / f"{args.preset}.toml"
-    if not res.is_file():
-        raise FileNotFoundError(f"no reproduce plan for preset {args.preset!r}: plans are cpu, paper")
-    plan = tomllib.loads(res.read_text())
-    root = _root(args)
-    suite = args.suite or plan["suite"]
-    overrides = list(plan.get("overrides", [])) + list(args.overrides)
-    progress = not args.quiet
-    jobs = args.jobs or plan.get("jobs", 1)
-    t_all = time.perf_counter()
-    print(f"reproduce --preset {args.preset} on {suite}: {plan['note']}", file=sys.stderr)
-    outs = set()
-    for sweep in plan["sweeps"]:
-        spec = load_spec(sweep["name"])
-        values = {"eval.cfg_weight": sweep["weights"]} if "weights" in sweep else None
-        cells = expand(spec, sweep.get("methods"), values)
-        t0 = time.perf_counter()
-        outs |= {out for _, out in run_sweep(cells, plan["preset"], args.config, overrides, suite, root,
-                                            jobs=jobs, progress=progress)}
-        print(f"[reproduce] sweep {sweep['name']}: {len(cells)} cells in {time.perf_counter() - t0:.0f} s",
-              file=sys.stderr)
-    t0 = time.perf_counter()
-    bench_csv = root / "bench" / f"latency-{plan['preset']}.csv"
-    if not bench_csv.exists():
-        latency(plan["preset"], plan.get("latency_repeats", 10), 1, root, progress=progress)
-    print(f"[reproduce] latency benchmark {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-    # tables and figures over every evaluation run under this reproduction's protocol
+    from harness.plans import describe, estimate, fmt_duration, load_plan, plan_cells
     from harness.registry import make_suite
+    from harness.sweeps import cells_of, run_configs
     from harness.tables import collect, markdown, per_task
 
-    prints = {c.fingerprint for c in collect(root, suite) if c.eval_dir in outs}
-    for name in plan["tables"]:
+    plan = load_plan(args.plan or args.preset)
+    root = _root(args)
+    suite = args.suite or plan["suite"]
+    progress = not args.quiet
+    jobs = args.jobs or plan.get("jobs", 1)
+    planned = plan_cells(plan, suite, args.overrides, args.config)  # every cell validated before any work
+    est = estimate(planned, root, jobs)
+    print(describe(plan | {"jobs": jobs}, planned, est, suite), file=sys.stderr, flush=True)
+    if args.dry_run:
+        return
+    t_all = time.perf_counter()
+    results = run_configs([pc.cell for pc in planned], [pc.cfg for pc in planned], root, jobs=jobs, progress=progress)
+    print(f"[reproduce] {len(results)} evaluations in {fmt_duration(time.perf_counter() - t_all)}", file=sys.stderr)
+    if plan.get("latency_repeats", 0):
+        bench_csv = root / "bench" / f"latency-{plan['preset']}.csv"
+        if not bench_csv.exists():
+            latency(plan["preset"], plan["latency_repeats"], 1, root, progress=progress)
+    outs = {out for _, out in results}
+    prints = {c.fingerprint for c in collect(root, suite) if any(e.eval_dir in outs for e in c.evals)}
+    for name in plan.get("tables", []):
         text, md, _ = paper_tables.render(name, root, suite=suite, fingerprints=prints)
         print(text)
-    # the quick-start view: VQActFlow per task, unguided and at the largest CFG weight this run evaluated
-    vqa = sorted((c for c in collect(root, suite, ["vqactflow"]) if c.eval_dir in outs and c.critic_lambda == 0),
-                 key=lambda c: c.cfg_weight)
-    if vqa:
-        pick = [vqa[0]] + ([vqa[-1]] if vqa[-1].cfg_weight != vqa[0].cfg_weight else [])
-        print(markdown(per_task(pick, make_suite(suite).task_ids), f"VQActFlow on {suite}: success % per task"))
-    for name in plan["figures"]:
+    headline = plan.get("headline")
+    if headline:  # the per-task view of the headline method: unguided and at the largest CFG weight run
+        mine = sorted((c for c in cells_of(results, root, suite) if c.method == headline and c.critic_lambda == 0
+                       and c.K == str(planned[0].cfg.tokenizer.codebook_size)), key=lambda c: c.cfg_weight)
+        if mine:
+            pick = [mine[0]] + ([mine[-1]] if mine[-1].cfg_weight != mine[0].cfg_weight else [])
+            print(markdown(per_task(pick, make_suite(suite).task_ids), f"{headline} on {suite}: success % per task"))
+    for name in plan.get("figures", []):
         try:
             paths = figures.render(name, root, suite=suite, fingerprints=prints)
             print(f"figure {name}: {', '.join(str(p) for p in paths)}")
         except (ValueError, FileNotFoundError) as exc:
             print(f"figure {name}: not drawn ({exc})")
-    print(f"reproduce done in {time.perf_counter() - t_all:.0f} s; tables under {root / 'tables'}, "
-          f"figures under {root / 'figures'}")
+    print(f"reproduce done in {fmt_duration(time.perf_counter() - t_all)} (estimated {fmt_duration(est['seconds'])}); "
+          f"tables under {root / 'tables'}, figures under {root / 'figures'}")
 
 
 def cmd_quickstart(args) -> None:
@@ -260,7 +220,8 @@ def cmd_quickstart(args) -> None:
 
     from harness.evaluator import evaluate
     from harness.pipeline import build_data, ensure_policy, ensure_tokenizer, log
-    from harness.tables import collect, markdown, per_task, write
+    from harness.sweeps import cells_of
+    from harness.tables import markdown, per_task, write
 
     cfg = _cfg(args)
     root = _root(args)
@@ -282,8 +243,7 @@ def cmd_quickstart(args) -> None:
         t0 = time.perf_counter()
         outs.append(evaluate(run, ecfg, progress=progress))
         evals.append(time.perf_counter() - t0)
-    cells = [c for c in collect(root, cfg.data.suite) if c.eval_dir in outs]
-    cells.sort(key=lambda c: c.cfg_weight)
+    cells = sorted(cells_of([(None, o) for o in outs], root, cfg.data.suite), key=lambda c: c.cfg_weight)
     table = per_task(cells, data.suite.task_ids)
     title = f"quick-start: VQActFlow on {data.suite.name} (cpu preset), success % per task"
     print(markdown(table, title))
@@ -308,17 +268,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demos", help="generate (or find cached) scripted-expert demos and describe them")
     _common(p, method=False)
     p.add_argument("--n", type=int, help="demos per task (overrides data.n_demos)")
-    p.set_defaults(fn=cmd_demos)
+    p.set_defaults(fn=cmd_demos, writes=True)
     p = sub.add_parser("train", help="train the tokenizer (if used) and a method; cached by config")
     _common(p)
-    p.set_defaults(fn=cmd_train)
-    from harness import critic_cli
-
-    critic_cli.add_parser(sub, _common)
+    p.set_defaults(fn=cmd_train, writes=True)
+    p = sub.add_parser("train-critic", help="train the contrastive codebook critic of a policy (trains the policy first if needed)",
+                       description="Train the InfoNCE codebook critic (settings: the [critic] table, e.g. "
+                                   "--set critic.steps=1500) on the demonstrations of the policy selected by the "
+                                   "same --preset/--config/--set/--suite/--method options as `harness train`.")
+    _common(p)
+    p.add_argument("--force", action="store_true", help="retrain the critic even if one is stored")
+    p.set_defaults(fn=cmd_train_critic, writes=True)
     p = sub.add_parser("eval", help="evaluate a trained method (trains it first if needed)")
     _common(p)
     _eval_args(p)
-    p.set_defaults(fn=cmd_eval)
+    p.set_defaults(fn=cmd_eval, writes=True)
     p = sub.add_parser("table", help="per-task success table of every evaluation of a suite")
     p.add_argument("name", nargs="?", default="metaworld-goal",
                    help="a paper table (libero-goal, libero90, codebook, g1, bimanual, latency) or a suite "
@@ -328,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-mismatch", action="store_true", help="tabulate cells of different protocols, footnoted")
     p.add_argument("--preset", help="latency table: only this preset's benchmark")
     p.add_argument("--results", help="results root")
-    p.set_defaults(fn=cmd_table)
+    p.set_defaults(fn=cmd_table, writes=True)
     from harness import figures
 
     figures.add_parser(sub)
@@ -345,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1,
                    help="processes for independent trainings and evaluations (each then uses one thread)")
     p.add_argument("--force", action="store_true", help="recompute the evaluations even when cached")
-    p.set_defaults(fn=cmd_sweep)
+    p.set_defaults(fn=cmd_sweep, writes=True)
     p = sub.add_parser("bench", help="benchmarks: `bench latency` (ms per chunk for the 4 guidance settings)")
     p.add_argument("what", choices=["latency"])
     p.add_argument("--preset", default="cpu", help="network sizes: cpu or paper")
@@ -353,23 +317,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--results", help="results root")
     p.add_argument("--quiet", action="store_true")
-    p.set_defaults(fn=cmd_bench)
-    p = sub.add_parser("reproduce", help="the paper's pipeline end to end: sweeps, tables, figures (cached)")
+    p.set_defaults(fn=cmd_bench, writes=True)
+    p = sub.add_parser("reproduce", help="a reproduction plan end to end: sweeps, tables, figures (cached, resumable)")
     _common(p, method=False)
+    p.add_argument("--plan", help="a plan in harness/specs/reproduce (cpu, cpu-powered, paper, repro-ci) or a TOML "
+                                  "file; default: the preset's name")
     p.add_argument("--jobs", type=int, help="processes for independent trainings and evaluations (default: the plan's)")
-    p.set_defaults(fn=cmd_reproduce)
+    p.add_argument("--dry-run", action="store_true", help="print what the plan would compute and its estimated time")
+    p.set_defaults(fn=cmd_reproduce, writes=True)
     p = sub.add_parser("quickstart", help="CPU quick-start: demos, tokenizer, VQActFlow, eval at two w, table")
     _common(p, method=False)
     p.add_argument("--cfg-weight", type=float, default=3.0, help="the larger CFG weight (default 3)")
-    p.set_defaults(fn=cmd_quickstart)
+    p.set_defaults(fn=cmd_quickstart, writes=True)
     return parser
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from harness.base_errors import USER_ERRORS
+    from harness.cliargs import apply_no_rebuild
 
     try:
+        apply_no_rebuild(args)
+        if getattr(args, "writes", False):
+            from harness.store import check_writable
+
+            check_writable(_root(args))
         args.fn(args)
     except USER_ERRORS as exc:
         print(f"harness: error: {exc}", file=sys.stderr)

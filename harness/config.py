@@ -18,24 +18,65 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-PROTOCOL_VERSION = "1"  # bump when the meaning of a config field or the training/eval protocol changes
+PROTOCOL_VERSION = "2"  # bump when the meaning of a config field or the training/eval protocol changes
+# 2: thread counts in the keys (default 1), Discrete Policy predicts the endpoint, wrong_task needs an
+#    unengaged target, NaN actions stop the run, fingerprints hash the data and its statistics.
+
+
+SEED_KEYS = ("train.seed", "tokenizer.seed", "critic.seed")  # one training seed sets all three (`--seeds`)
 
 
 class ConfigError(ValueError):
     """A bad config key or value; the message is one line naming the key and the fix."""
 
 
-def _f(default, help: str, choices: tuple | None = None):
-    return field(default=default, metadata={"help": help, "choices": choices})
+def _f(default, help: str, choices: tuple | None = None, *, ge=None, gt=None, le=None, lt=None):
+    """A config field: its default, one line of help, and its valid choices or range.
+
+    Ranges are checked when a config is resolved, before any work (``ge``: >=, ``gt``: >, ``le``: <=,
+    ``lt``: <); every float must also be finite."""
+    return field(default=default, metadata={"help": help, "choices": choices, "ge": ge, "gt": gt, "le": le, "lt": lt})
+
+
+setting = _f  # the public name, for the option dataclasses of methods (methods/<name>/options.py)
+
+
+def describe_range(meta: dict) -> str:
+    """The valid range of a field as text, e.g. ">= 1", "in (0, 1]" ('' when any value goes)."""
+    if meta.get("choices"):
+        return "one of " + ", ".join(map(str, meta["choices"]))
+    lo = f"[{meta['ge']:g}" if meta.get("ge") is not None else (f"({meta['gt']:g}" if meta.get("gt") is not None else None)
+    hi = f"{meta['le']:g}]" if meta.get("le") is not None else (f"{meta['lt']:g})" if meta.get("lt") is not None else None)
+    if lo and hi:
+        return f"in {lo}, {hi}"
+    if lo:
+        return (">= " if lo[0] == "[" else "> ") + lo[1:]
+    if hi:
+        return ("<= " if hi[-1] == "]" else "< ") + hi[:-1]
+    return ""
+
+
+def _check_range(key: str, value, meta: dict) -> None:
+    import math
+
+    if isinstance(value, float) and not math.isfinite(value):
+        rng = describe_range(meta)
+        raise ConfigError(f"{key}={value}: must be a finite number{' ' + rng if rng else ''}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    bad = ((meta.get("ge") is not None and value < meta["ge"]) or (meta.get("gt") is not None and value <= meta["gt"])
+           or (meta.get("le") is not None and value > meta["le"]) or (meta.get("lt") is not None and value >= meta["lt"]))
+    if bad:
+        raise ConfigError(f"{key}={value}: must be {describe_range(meta)}")
 
 
 @dataclass(frozen=True)
 class DataConfig:
     suite: str = _f("pointmass-goal", "suite name (see `harness suites`)")
-    n_demos: int = _f(25, "scripted-expert demonstrations per task")
-    demo_seed: int = _f(0, "seed of the demonstration starts (disjoint from evaluation starts)")
-    horizon: int = _f(16, "action chunk length H (must be divisible by 2^S)")
-    val_every: int = _f(10, "every k-th demo of each task is held out for validation (0 = none)")
+    n_demos: int = _f(25, "scripted-expert demonstrations per task", ge=1)
+    demo_seed: int = _f(0, "seed of the demonstration starts (disjoint from evaluation starts)", ge=0)
+    horizon: int = _f(16, "action chunk length H (must be divisible by 2^S)", ge=1)
+    val_every: int = _f(10, "every k-th demo of each task is held out for validation (0 = none)", ge=0)
 
 
 @dataclass(frozen=True)
@@ -46,71 +87,77 @@ class TextConfig:
 
 @dataclass(frozen=True)
 class TokenizerConfig:
-    codebook_size: int = _f(128, "codebook size K")
-    stages: int = _f(2, "stride-2 temporal downsampling stages S (L = H / 2^S)")
-    embed_dim: int = _f(32, "codebook embedding dimension d_e")
-    channels: int = _f(64, "hidden channels of the temporal CNN")
-    steps: int = _f(3000, "VQ-VAE training steps")
-    batch_size: int = _f(256, "VQ-VAE batch size")
-    lr: float = _f(1e-3, "VQ-VAE learning rate (AdamW, cosine)")
-    commitment: float = _f(0.25, "commitment loss weight beta")
-    ema_decay: float = _f(0.95, "EMA decay of the codebook")
-    dead_code_ratio: float = _f(0.1, "a code whose EMA cluster size is below this fraction of the mean is replaced by a batch vector")
+    codebook_size: int = _f(128, "codebook size K", ge=2)
+    stages: int = _f(2, "stride-2 temporal downsampling stages S (L = H / 2^S)", ge=0)
+    embed_dim: int = _f(32, "codebook embedding dimension d_e", ge=1)
+    channels: int = _f(64, "hidden channels of the temporal CNN (a multiple of 8: GroupNorm(8, C))", ge=8)
+    steps: int = _f(3000, "VQ-VAE training steps", ge=1)
+    batch_size: int = _f(256, "VQ-VAE batch size", ge=1)
+    lr: float = _f(1e-3, "VQ-VAE learning rate (AdamW, cosine)", gt=0.0)
+    commitment: float = _f(0.25, "commitment loss weight beta", ge=0.0)
+    ema_decay: float = _f(0.95, "EMA decay of the codebook", gt=0.0, lt=1.0)
+    dead_code_ratio: float = _f(0.1, "a code whose EMA cluster size is below this fraction of the mean is replaced by a batch vector", ge=0.0)
     kmeans_init: bool = _f(True, "initialise the codebook by k-means on the first batch")
-    seed: int = _f(0, "tokenizer training seed")
+    seed: int = _f(0, "tokenizer training seed", ge=0)
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    layers: int = _f(4, "DiT blocks")
-    d_model: int = _f(256, "DiT width")
-    heads: int = _f(4, "attention heads")
-    mlp_ratio: float = _f(4.0, "MLP hidden width / d_model")
-    dropout: float = _f(0.0, "dropout in attention and MLP")
-    obs_tokens: int = _f(2, "context tokens the observation encoder emits")
+    layers: int = _f(4, "DiT blocks", ge=1)
+    d_model: int = _f(256, "DiT width", ge=1)
+    heads: int = _f(4, "attention heads (must divide d_model)", ge=1)
+    mlp_ratio: float = _f(4.0, "MLP hidden width / d_model", gt=0.0)
+    dropout: float = _f(0.0, "dropout in attention and MLP", ge=0.0, lt=1.0)
+    obs_tokens: int = _f(2, "context tokens the observation encoder emits", ge=1)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    steps: int = _f(3000, "optimiser steps")
-    batch_size: int = _f(128, "batch size")
-    lr: float = _f(3e-4, "peak learning rate (AdamW)")
-    weight_decay: float = _f(1e-4, "AdamW weight decay")
-    warmup: int = _f(200, "linear warm-up steps before the cosine decay")
-    grad_clip: float = _f(1.0, "gradient-norm clip")
-    seed: int = _f(0, "initialisation and batch-order seed")
-    cond_drop: float = _f(0.1, "probability that the language condition is replaced by the null embedding (CFG)")
-    threads: int = _f(0, "torch threads for training (0 = all cores)")
-    log_every: int = _f(50, "steps between rows of train.csv")
-    ckpt_every: int = _f(1000, "steps between resumable checkpoints")
+    steps: int = _f(3000, "optimiser steps", ge=1)
+    batch_size: int = _f(128, "batch size", ge=1)
+    lr: float = _f(3e-4, "peak learning rate (AdamW)", gt=0.0)
+    weight_decay: float = _f(1e-4, "AdamW weight decay", ge=0.0)
+    warmup: int = _f(200, "linear warm-up steps before the cosine decay", ge=0)
+    grad_clip: float = _f(1.0, "gradient-norm clip (0 = off)", ge=0.0)
+    seed: int = _f(0, "initialisation and batch-order seed", ge=0)
+    cond_drop: float = _f(0.1, "probability that the language condition is replaced by the null embedding (CFG)", ge=0.0, le=1.0)
+    threads: int = _f(1, "torch intra-op threads for training; part of the training key, because float "
+                         "reductions (hence the weights) depend on it", ge=1)
+    log_every: int = _f(50, "steps between rows of train.csv", ge=1)
+    ckpt_every: int = _f(1000, "steps between resumable checkpoints", ge=1)
+    keep_ckpt: bool = _f(False, "keep ckpt/last.pt (optimizer state, for resuming) after training finished; "
+                                "off: the final weights suffice")
 
 
 @dataclass(frozen=True)
 class EvalConfig:
-    episodes: int = _f(10, "evaluation episodes per task")
-    n_exec: int = _f(8, "actions executed from each predicted chunk before replanning")
-    cfg_weight: float = _f(1.0, "classifier-free guidance weight w (1 = plain conditional)")
-    critic_lambda: float = _f(0.0, "critic guidance lambda_max (0 = off)")
-    euler_steps: int = _f(10, "Euler steps of the flow integration")
-    temporal_ensemble: float = _f(0.0, "temporal ensembling coefficient k (0 = off; needs n_exec = 1)")
-    workers: int = _f(1, "env worker processes (results do not depend on it)")
-    threads: int = _f(1, "torch threads per worker")
-    seed: int = _f(0, "seed of the policy's sampling noise")
+    episodes: int = _f(10, "evaluation episodes per task (and per training seed)", ge=1)
+    n_exec: int = _f(8, "actions executed from each predicted chunk before replanning", ge=1)
+    cfg_weight: float = _f(1.0, "classifier-free guidance weight w (1 = plain conditional, 0 = unconditional)", ge=0.0)
+    critic_lambda: float = _f(0.0, "critic guidance lambda_max (0 = off)", ge=0.0)
+    critic_step: str = _f("eq11", "critic update: eq11 = Eq. 11 as written (lambda times the raw tangent gradient); "
+                                  "unit = the tangent gradient normalised to unit L2 norm per position, so lambda is "
+                                  "the step length on the simplex (scale-free)", ("eq11", "unit"))
+    euler_steps: int = _f(10, "Euler steps of the flow integration", ge=1)
+    temporal_ensemble: float = _f(0.0, "temporal ensembling coefficient k (0 = off; needs n_exec = 1)", ge=0.0)
+    workers: int = _f(1, "env worker processes (results do not depend on it)", ge=1)
+    threads: int = _f(1, "torch threads per worker; part of the evaluation key", ge=1)
+    seed: int = _f(0, "seed of the policy's sampling noise", ge=0)
 
 
 @dataclass(frozen=True)
 class CriticConfig:
-    layers: int = _f(2, "critic transformer encoder layers")
-    d_model: int = _f(128, "critic width")
-    heads: int = _f(4, "critic attention heads")
-    steps: int = _f(1500, "critic training steps (InfoNCE)")
-    batch_size: int = _f(64, "positives per batch (each with one negative of every kind)")
-    lr: float = _f(3e-4, "critic learning rate (AdamW, cosine)")
-    t_min: float = _f(0.2, "lowest flow time the critic inputs are noised to")
-    t_max: float = _f(1.0, "highest flow time the critic inputs are noised to")
-    replace_frac: float = _f(0.5, "fraction of positions changed by the random-code-replacement negative")
-    temperature: float = _f(1.0, "InfoNCE temperature")
-    seed: int = _f(0, "critic training seed")
+    layers: int = _f(2, "critic transformer encoder layers", ge=1)
+    d_model: int = _f(128, "critic width", ge=1)
+    heads: int = _f(4, "critic attention heads (must divide critic.d_model)", ge=1)
+    steps: int = _f(1500, "critic training steps (InfoNCE)", ge=1)
+    batch_size: int = _f(64, "positives per batch (each with one negative of every kind)", ge=2)
+    lr: float = _f(3e-4, "critic learning rate (AdamW, cosine)", gt=0.0)
+    t_min: float = _f(0.2, "lowest flow time the critic inputs are noised to", ge=0.0, le=1.0)
+    t_max: float = _f(1.0, "highest flow time the critic inputs are noised to", ge=0.0, le=1.0)
+    replace_frac: float = _f(0.5, "fraction of positions changed by the random-code-replacement negative", gt=0.0, le=1.0)
+    temperature: float = _f(1.0, "InfoNCE temperature", gt=0.0)
+    seed: int = _f(0, "critic training seed", ge=0)
 
 
 @dataclass(frozen=True)
@@ -141,7 +188,7 @@ def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
-def _coerce(value: Any, tp, key: str, choices):
+def _coerce(value: Any, tp, key: str, meta: dict):
     if tp is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
     ok = (tp is bool and isinstance(value, bool)) or (
@@ -149,8 +196,10 @@ def _coerce(value: Any, tp, key: str, choices):
     )
     if not ok:
         raise ConfigError(f"{key}: expected {_type_name(tp)}, got {value!r}")
+    choices = meta.get("choices")
     if choices and value not in choices:
         raise ConfigError(f"{key}: {value!r} is not one of {', '.join(map(str, choices))}")
+    _check_range(key, value, meta)
     return value
 
 
@@ -181,7 +230,7 @@ def from_dict(cls, data: dict, prefix: str = ""):
                 raise ConfigError(f"{key}: expected a table, got {value!r}")
             kwargs[name] = value
         else:
-            kwargs[name] = _coerce(value, tp, key, fields[name].metadata.get("choices"))
+            kwargs[name] = _coerce(value, tp, key, fields[name].metadata)
     return cls(**kwargs)
 
 
@@ -220,7 +269,11 @@ def load_preset(name: str) -> dict:
 
 
 def resolve(preset: str | None = "cpu", config_file: str | Path | None = None, overrides=(), **top) -> RunConfig:
-    """Defaults ← preset ← config file ← ``top`` (e.g. method=, suite=) ← ``--set`` overrides."""
+    """Defaults ← preset ← config file ← ``top`` (e.g. method=, suite=) ← ``--set`` overrides.
+
+    An override is ``"a.b=v"`` (v read as TOML) or a typed pair ``(("a", "b"), v)``. Every field is
+    validated (type, choices, range) and the cross-field checks run, so a bad value is a one-line
+    ``ConfigError`` before any work starts."""
     data: dict = {}
     if preset:
         data = _deep_merge(data, load_preset(preset))
@@ -240,7 +293,7 @@ def resolve(preset: str | None = "cpu", config_file: str | Path | None = None, o
         else:
             data = _deep_merge(data, {key: value})
     for item in overrides:
-        keys, value = parse_override(item)
+        keys, value = parse_override(item) if isinstance(item, str) else (list(item[0]), item[1])
         nested: dict = {}
         cur = nested
         for k in keys[:-1]:
@@ -253,7 +306,7 @@ def resolve(preset: str | None = "cpu", config_file: str | Path | None = None, o
 
 
 def check(cfg: RunConfig) -> None:
-    """Cross-field checks, each a one-line error naming the fix."""
+    """Cross-field checks, each a one-line error naming the fix (per-field ranges are checked in from_dict)."""
     down = 2 ** cfg.tokenizer.stages
     if cfg.data.horizon % down:
         raise ConfigError(
@@ -266,11 +319,38 @@ def check(cfg: RunConfig) -> None:
         raise ConfigError("eval.temporal_ensemble > 0 queries the policy every step: set eval.n_exec=1")
     if cfg.model.d_model % cfg.model.heads:
         raise ConfigError(f"model.d_model={cfg.model.d_model} is not divisible by model.heads={cfg.model.heads}")
-    for name, value in (("eval.episodes", cfg.eval.episodes), ("train.steps", cfg.train.steps),
-                        ("data.n_demos", cfg.data.n_demos), ("eval.euler_steps", cfg.eval.euler_steps),
-                        ("eval.workers", cfg.eval.workers)):
-        if value < 1:
-            raise ConfigError(f"{name}={value} must be at least 1")
+    if cfg.critic.d_model % cfg.critic.heads:
+        raise ConfigError(f"critic.d_model={cfg.critic.d_model} is not divisible by critic.heads={cfg.critic.heads}")
+    if cfg.tokenizer.channels % 8:
+        raise ConfigError(f"tokenizer.channels={cfg.tokenizer.channels} must be a multiple of 8 (GroupNorm(8, C))")
+    if cfg.critic.t_min > cfg.critic.t_max:
+        raise ConfigError(f"critic.t_min={cfg.critic.t_min} is above critic.t_max={cfg.critic.t_max}")
+    from harness.registry import METHODS, SUITES
+
+    METHODS.entry(cfg.method)  # an unknown name fails here, with the closest names
+    SUITES.entry(cfg.data.suite)
+    check_method_tables(cfg)
+
+
+def check_method_tables(cfg: RunConfig) -> None:
+    """Every ``[methods.<name>]`` table names a registered method and only its options, in range; the
+    selected method's options (defaults included) pass their own cross-field ``check(cfg)``."""
+    from harness.registry import METHODS, UnknownName
+
+    for name in dict.fromkeys([*cfg.methods, cfg.method]):
+        table = cfg.methods.get(name, {})
+        try:
+            METHODS.entry(name)
+        except UnknownName as exc:
+            raise ConfigError(f"methods.{name}: {exc}") from None
+        options_cls = METHODS.options(name)
+        if options_cls is None:
+            if table:
+                raise ConfigError(f"methods.{name}: this method takes no options (got {', '.join(table)})")
+            continue
+        options = from_dict(options_cls, table, f"methods.{name}")
+        if name == cfg.method and hasattr(options, "check"):
+            options.check(cfg)
 
 
 def describe_fields(cls=RunConfig, prefix: str = "") -> list[tuple[str, str, str]]:
@@ -283,5 +363,6 @@ def describe_fields(cls=RunConfig, prefix: str = "") -> list[tuple[str, str, str
             rows += describe_fields(tp, key + ".")
         else:
             default = f.default if f.default is not dataclasses.MISSING else "{}"
-            rows.append((key, json.dumps(default), f.metadata.get("help", "")))
+            rng = describe_range(f.metadata)
+            rows.append((key, json.dumps(default), f.metadata.get("help", "") + (f" [{rng}]" if rng else "")))
     return rows

@@ -8,11 +8,54 @@ action-chunking convention). Observations are z-scored; actions are scaled per d
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from suites.base import Episode
+
+DEMO_KEYS = ("task_ids", "lengths", "obs", "actions")
+
+
+# ---- the demo cache file (one compressed .npz per (suite, version, seed, n)) ---------------------------
+def demo_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int) -> Path:
+    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}-n{n_per_task}.npz"
+
+
+def write_demos(tmp: Path, episodes: list[Episode]) -> None:
+    """Write ``episodes`` to the file ``tmp`` (callers go through ``store.atomic_write``)."""
+    arrays: dict[str, np.ndarray] = {
+        "task_ids": np.array([e.task_id for e in episodes]),
+        "lengths": np.array([len(e.actions) for e in episodes], dtype=np.int64),
+        "obs": np.concatenate([e.obs for e in episodes]).astype(np.float32),
+        "actions": np.concatenate([e.actions for e in episodes]).astype(np.float32),
+    }
+    with open(tmp, "wb") as f:  # a file object: numpy would otherwise append ".npz" to the name
+        np.savez_compressed(f, **arrays)
+
+
+def read_demos(path: Path, suite, n_per_task: int) -> list[Episode]:
+    """The demos in ``path``, checked against ``suite``: every key present, lengths consistent with the
+    arrays, the suite's obs/action sizes, known task ids, ``n_per_task`` demos of each task. Raises
+    ValueError (or the reader's own error) naming what is wrong."""
+    with np.load(path, allow_pickle=False) as z:
+        missing = [k for k in DEMO_KEYS if k not in z.files]
+        if missing:
+            raise ValueError(f"missing arrays {missing}")
+        task_ids, lengths, obs, actions = (z[k] for k in DEMO_KEYS)
+    total = int(lengths.sum())
+    if obs.shape != (total, suite.obs_dim) or actions.shape != (total, suite.action_dim):
+        raise ValueError(f"arrays obs {obs.shape} / actions {actions.shape} do not match {len(lengths)} demos of "
+                         f"{total} steps with obs {suite.obs_dim}-d and actions {suite.action_dim}-d")
+    unknown = set(map(str, task_ids)) - set(suite.task_ids)
+    if unknown:
+        raise ValueError(f"unknown task ids {sorted(unknown)}")
+    counts = {t: int((task_ids == t).sum()) for t in suite.task_ids}
+    if any(c != n_per_task for c in counts.values()):
+        raise ValueError(f"expected {n_per_task} demos per task, found {counts}")
+    ends = np.cumsum(lengths)
+    return [Episode(str(tid), obs[e - n:e], actions[e - n:e]) for tid, n, e in zip(task_ids, lengths, ends)]
 
 
 @dataclass

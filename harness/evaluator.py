@@ -8,8 +8,14 @@ Episodes are independent units of work: episode e of task τ starts from ``suite
 and draws its policy noise from its own generator seeded by (eval seed, suite, τ, e), and the policy
 runs at batch size 1 per episode, so rows do not depend on worker count, order or timing. Rows are
 appended to ``episodes.csv`` as episodes finish; an interrupted evaluation resumes from the rows
-present; at the end the file is rewritten in (task, episode) order and the ``DONE`` marker is
-written last, which makes a finished evaluation a cache hit.
+present (read strictly: a torn last row is dropped with a warning, a malformed row elsewhere is an
+error naming its line); at the end the file is rewritten atomically in (task, episode) order and
+the ``DONE`` marker is written last, which makes a finished evaluation a cache hit.
+
+What becomes a row and what stops the run: an exception raised by the simulator (env reset or step)
+is an outcome, ``sim_error``; a policy that returns a non-finite action is a ``PolicyError`` that stops
+the evaluation and names the method (rows already written are kept, a rerun resumes); a harness
+self-check failure (``suites.base.SelfCheckError``) and any other exception are bugs and raise.
 """
 from __future__ import annotations
 
@@ -27,8 +33,8 @@ from tqdm import tqdm
 
 from harness import store
 from harness.metrics import jerk
-from methods.common.flow import Guidance
-from suites.base import EpisodeSummary, stable_seed
+from methods.base import Guidance
+from suites.base import EpisodeSummary, SelfCheckError, stable_seed
 
 COLUMNS = [
     "suite", "suite_version", "task", "instruction", "episode", "init_index", "env_seed", "method",
@@ -36,6 +42,15 @@ COLUMNS = [
     "peak_jerk", "rms_jerk", "policy_ms", "wall_s", "train_key", "eval_key", "fingerprint",
 ]
 TIMING_COLUMNS = ("policy_ms", "wall_s")  # the only columns that differ between identical runs
+INT_COLUMNS = ("episode", "init_index", "env_seed", "success", "steps")
+
+
+class PolicyError(RuntimeError):
+    """The policy produced something the executor cannot run (a non-finite action): the run stops."""
+
+
+class RowsError(ValueError):
+    """An ``episodes.csv`` is malformed somewhere other than its last line (one line, names the line)."""
 
 
 class ChunkExecutor:
@@ -74,16 +89,12 @@ _W: dict = {}
 
 
 def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: str | None) -> None:
-    from harness.pipeline import load_policy
+    from harness.pipeline import load_critic, load_policy
     from harness.registry import make_suite
 
     torch.set_num_threads(max(1, threads))
     policy = load_policy(Path(run_dir))
-    critic = None
-    if critic_dir:
-        from methods.vqactflow.critic import load_critic
-
-        critic = load_critic(Path(critic_dir), policy)
+    critic = load_critic(Path(critic_dir), policy) if critic_dir else None
     _W.update(policy=policy, suite=make_suite(policy.cfg.data.suite), envs={},
               guidance=Guidance(critic=critic, **guidance_args))
 
@@ -95,6 +106,8 @@ class SimError(RuntimeError):
 def _sim(fn, *args, **kwargs):
     try:
         return fn(*args, **kwargs)
+    except SelfCheckError:
+        raise  # a harness bug, never an outcome
     except Exception as exc:
         raise SimError(f"{type(exc).__name__}: {exc}") from exc
 
@@ -120,6 +133,11 @@ def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed:
                 chunk = policy.act(obs[None], [task_id], guidance, [gen])[0]
                 policy_s += time.perf_counter() - tp
                 n_plans += 1
+                if not np.all(np.isfinite(chunk)):
+                    raise PolicyError(
+                        f"method {policy.cfg.method!r} produced a non-finite action chunk on {suite.name} task "
+                        f"{task_id!r}, episode {episode}, step {summary.steps} (w={guidance.cfg_weight:g}, "
+                        f"lambda={guidance.critic_lambda:g}); the evaluation stopped, finished episodes are kept")
                 executor.push(chunk)
             action = np.clip(executor.next(), env.action_space.low, env.action_space.high)
             obs, reward, terminated, truncated, info = _sim(env.step, action)
@@ -154,11 +172,52 @@ def _run_job(args):
 
 
 # ---- a whole evaluation --------------------------------------------------------------------------
-def read_rows(path: Path) -> list[dict]:
+def read_rows(path: Path, strict: bool = False) -> list[dict]:
+    """The rows of an ``episodes.csv`` ([] when absent).
+
+    strict (resume): every row must have every column and integer fields that parse. A malformed LAST
+    row is a torn write (a crash or a full disk mid-line): it is dropped with a one-line warning naming
+    the file. A malformed row anywhere else raises ``RowsError`` naming the line."""
     if not path.exists():
         return []
     with path.open(newline="") as f:
-        return list(csv.DictReader(f))
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        header = reader.fieldnames or []
+    if not strict:
+        return rows
+    if header != COLUMNS:
+        raise RowsError(f"{path}: header is not the harness's episode columns; move the file aside to restart "
+                        f"this evaluation")
+    bad = [i for i, r in enumerate(rows) if not _row_ok(r)]
+    if bad and bad[-1] == len(rows) - 1:
+        import sys
+
+        print(f"harness: {path}: dropped a torn last row (line {len(rows) + 1}); {len(rows) - 1} rows kept",
+              file=sys.stderr, flush=True)
+        rows, bad = rows[:-1], bad[:-1]
+    if bad:
+        raise RowsError(f"{path}: line {bad[0] + 2} is malformed (missing or non-numeric fields); fix or delete "
+                        f"that line, or move the file aside to restart this evaluation")
+    return rows
+
+
+def _row_ok(r: dict) -> bool:
+    if None in r or any(r.get(c) is None for c in COLUMNS):  # too many / too few fields
+        return False
+    if r["outcome"] == "" or r["task"] == "":
+        return False
+    try:
+        for c in INT_COLUMNS:
+            int(r[c])
+    except ValueError:
+        return False
+    return True
+
+
+def init_states_digest(suite, episodes: int) -> str:
+    """A hash of every evaluation episode's (task, episode, env seed, initial-state index)."""
+    return store.key_of([[t, e, *suite.eval_init(t, e)] for t in suite.task_ids for e in range(episodes)])
 
 
 def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, critic_dir: Path | None = None) -> Path:
@@ -169,7 +228,11 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
     policy = load_policy(run_dir)
     suite = make_suite(policy.cfg.data.suite)
     ev = cfg.eval
-    guidance_args = dict(cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda, euler_steps=ev.euler_steps)
+    if ev.critic_lambda == 0 and ev.critic_step != "eq11":  # no critic: its step rule is moot, one key
+        ev = dataclasses.replace(ev, critic_step="eq11")
+        cfg = dataclasses.replace(cfg, eval=ev)
+    guidance_args = dict(cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda, euler_steps=ev.euler_steps,
+                         critic_step=ev.critic_step)
     policy.method.check_guidance(Guidance(**guidance_args))
     if ev.critic_lambda > 0 and (critic_dir is None or not (Path(critic_dir) / "critic.pt").exists()):
         raise FileNotFoundError(
@@ -178,8 +241,10 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
         )
     train_key = run_dir.name
     pre = store.eval_preimage(cfg, train_key, suite.version, policy.step)
+    critic_pre = None
     if critic_dir is not None and ev.critic_lambda > 0:
-        pre["critic"] = store.key_of(store.read_json(Path(critic_dir) / "config.json"))
+        critic_pre = store.read_json(Path(critic_dir) / "config.json")
+        pre["critic"] = store.key_of(critic_pre)
     out = store.eval_dir(run_dir, pre)
     done, path = out / "DONE", out / "episodes.csv"
     if force and out.exists():
@@ -187,11 +252,15 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
             f.unlink(missing_ok=True)
     if done.exists():
         return out
-    fields = store.fingerprint_fields(dataclasses.replace(policy.cfg, eval=ev), suite.version)
+    fields = store.fingerprint_fields(dataclasses.replace(policy.cfg, eval=ev), suite.version, policy.digests,
+                                      init_states_digest(suite, ev.episodes))
     fp = store.key_of(fields)
-    store.write_json(out / "eval.json", pre | {"fingerprint": fp, "fingerprint_fields": fields})
+    train_pre = store.read_json(run_dir / "config.json")
+    train_pre.pop("resolved", None)
+    store.write_json(out / "eval.json", pre | {"fingerprint": fp, "fingerprint_fields": fields,
+                                               "cell_key": store.cell_key(train_pre, pre, critic_pre)})
     store.write_json(out / "manifest.json", store.manifest())
-    rows = [r for r in read_rows(path) if r.get("episode", "") != ""]
+    rows = read_rows(path, strict=True)
     have = {(r["task"], int(r["episode"])) for r in rows}
     jobs = [(t, e) for e in range(ev.episodes) for t in suite.task_ids if (t, e) not in have]
     base = dict(suite=suite.name, suite_version=suite.version, method=policy.cfg.method,
@@ -203,10 +272,15 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
             f"({len(have)} already done), w={ev.cfg_weight}, lambda={ev.critic_lambda}, {ev.workers} workers")
     init = (str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None)
     args = [(job, ev.n_exec, ev.temporal_ensemble, ev.seed, base) for job in jobs]
-    new_file = not path.exists()
-    with path.open("a", newline="") as f:
+    if rows or path.exists():  # rewrite what was read (a torn last row is gone) before appending
+        _write_rows(path, rows)
+    try:
+        f = path.open("a", newline="")
+    except OSError as exc:
+        raise store.ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    with f:
         writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
-        if new_file:
+        if f.tell() == 0:
             writer.writeheader()
             f.flush()
         bar = tqdm(total=len(jobs), desc=f"eval {policy.cfg.method} w={ev.cfg_weight}", disable=not progress,
@@ -220,9 +294,12 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
             results = pool.imap_unordered(_run_job, args)
         try:
             for row in results:
-                writer.writerow(row)
-                f.flush()
-                os.fsync(f.fileno())
+                try:
+                    writer.writerow(row)
+                    f.flush()
+                    os.fsync(f.fileno())
+                except OSError as exc:
+                    raise store.ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
                 rows.append(row)
                 bar.update(1)
         finally:
@@ -231,11 +308,16 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
                 pool.terminate()
                 pool.join()
     rows.sort(key=lambda r: (suite.task_ids.index(r["task"]), int(r["episode"])))
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    tmp.replace(path)
+    _write_rows(path, rows)
     store.write_json(done, {"episodes": len(rows), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
     return out
+
+
+def _write_rows(path: Path, rows: list[dict]) -> None:
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    store.write_text(path, buf.getvalue())

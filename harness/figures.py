@@ -22,10 +22,11 @@ from pathlib import Path
 # harness.paper_tables / harness.tables are imported inside the functions: they pull in the evaluator
 # (torch), and `add_parser` runs at every CLI start.
 
-LABELS = {"vqactflow": "VQActFlow", "discrete_policy": "Discrete Policy", "cfm": "CFM", "mtact": "MT-ACT",
-          "vqbet": "VQ-BeT"}
-COLORS = {"vqactflow": "#1f77b4", "discrete_policy": "#ff7f0e", "cfm": "#2ca02c", "mtact": "#9467bd",
-          "vqbet": "#8c564b"}
+from harness.registry import METHODS  # light: listing the registry imports no method
+
+_TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#8c564b", "#9467bd", "#d62728", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+LABELS = {e.name: e.display for e in METHODS.entries()}  # display names come from the registry
+COLORS = {e.name: _TAB10[i % len(_TAB10)] for i, e in enumerate(METHODS.entries())}
 
 
 def figure_names() -> list[str]:
@@ -128,7 +129,7 @@ def _figure(w: float, h: float, polar: bool = False):
 
 def _rates(cell, task_ids, outcomes=("success",)) -> tuple[dict, bool, str]:
     """Per-task rates of ``outcomes`` over the episodes present, whether complete, and a partial tag."""
-    from harness.paper_tables import summarise
+    from harness.tables import summarise
 
     s = summarise(cell, task_ids, tuple(outcomes))
     if s.ok:
@@ -303,7 +304,7 @@ def add_parser(subparsers):
     p.add_argument("--suite", help="suite to draw (default: the figure's CPU stand-in suite)")
     p.add_argument("--results", help="results root (default ./results or $HARNESS_RESULTS)")
     p.add_argument("--allow-mismatch", action="store_true", help="draw cells of different protocols, footnoted")
-    p.set_defaults(fn=cmd_figure)
+    p.set_defaults(fn=cmd_figure, writes=True)
     return p
 
 

@@ -20,8 +20,10 @@ match, the suite's main K, the one most evaluations used, is taken). ``kind = "o
 ``metrics = [{name, label, outcomes = [...]}]`` and a table ``paper = {name = number}`` per row;
 ``kind = "per_task"`` adds ``paper_tasks`` (the paper's task names) and a list ``paper_tasks`` per row.
 
-Per cell: success % = mean over tasks of the per-task success rate, ± std across tasks, and a Wilson
-95 % interval on the pooled episodes. A selector with no evaluation shows ``missing`` (with the command
+Per cell (its training seeds pooled): success % = mean over tasks of the per-task success rate, ± std
+across tasks, the interquartile mean (IQM) of the (seed, task) scores, and 95 % stratified-bootstrap
+intervals of both (seeds resampled within each task, then their episodes; ``harness.stats``). Every
+table ends with the detectable-difference (power) footnote. A selector with no evaluation shows ``missing`` (with the command
 that produces it in a note); an evaluation that is unfinished, or has fewer tasks or episodes than
 asked for, shows ``partial (n/N)`` with n episodes present of N expected, never a mean of what is
 there. Cells run under different protocols are refused (``tables.check_fingerprints``) unless
@@ -55,15 +57,14 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from harness.stats import mean_std, wilson
-from harness.tables import Cell, TableError, check_fingerprints, collect
+from harness.tables import Cell, Summary, TableError, check_fingerprints, collect, power_note, summarise
 
 KINDS = ("success", "outcomes", "per_task", "latency")
 LATENCY_CONFIGS = ("unguided", "cfg", "critic", "cfg+critic")
 _SPEC_KEYS = {"title", "paper_ref", "paper_suite", "paper_suite_label", "default_suite", "kind",
               "label_columns", "rows", "metrics", "paper_tasks"}
 _ROW_KEYS = {"label", "select", "paper", "paper_tasks", "config"}
-_SELECT_KEYS = {"method", "cfg_weight", "critic_lambda", "K"}
+_SELECT_KEYS = {"method", "cfg_weight", "critic_lambda", "critic_step", "K"}
 
 
 # ---- specs ---------------------------------------------------------------------------------------
@@ -129,14 +130,17 @@ class Selector:
     cfg_weight: float = 1.0
     critic_lambda: float = 0.0
     K: int | None = None
+    critic_step: str = "eq11"
 
     @classmethod
     def of(cls, d: dict) -> "Selector":
         return cls(d["method"], float(d.get("cfg_weight", 1.0)), float(d.get("critic_lambda", 0.0)),
-                   None if d.get("K") is None else int(d["K"]))
+                   None if d.get("K") is None else int(d["K"]), d.get("critic_step", "eq11"))
 
     def describe(self) -> str:
         parts = [self.method, f"w={self.cfg_weight:g}", f"λ={self.critic_lambda:g}"]
+        if self.critic_step != "eq11":
+            parts.append(f"step={self.critic_step}")
         if self.K is not None:
             parts.append(f"K={self.K}")
         return " ".join(parts)
@@ -148,8 +152,8 @@ class Selector:
         if self.cfg_weight != 1.0:
             cmd += f" --cfg-weight {self.cfg_weight:g}"
         if self.critic_lambda:
-            cmd = (f"harness train-critic --suite {suite} --method {self.method}{sets} && "
-                   f"{cmd} --critic-lambda {self.critic_lambda:g}")
+            step = f" --set eval.critic_step={self.critic_step}" if self.critic_step != "eq11" else ""
+            cmd = f"{cmd} --critic-lambda {self.critic_lambda:g}{step} --train-critic"
         return cmd
 
 
@@ -164,12 +168,13 @@ def main_K(cells: list[Cell]) -> str:
 def select(cells: list[Cell], sel: Selector, suite_K: str) -> tuple[Cell | None, str | None]:
     """The evaluation a selector names, and a note when several evaluations matched."""
     hits = [c for c in cells if c.method == sel.method and math.isclose(c.cfg_weight, sel.cfg_weight)
-            and math.isclose(c.critic_lambda, sel.critic_lambda) and (sel.K is None or c.K == str(sel.K))]
+            and math.isclose(c.critic_lambda, sel.critic_lambda) and (sel.K is None or c.K == str(sel.K))
+            and (sel.critic_lambda == 0 or c.critic_step == sel.critic_step)]
     if sel.K is None and len({c.K for c in hits}) > 1:
         hits = [c for c in hits if c.K == suite_K] or hits
     if not hits:
         return None, None
-    hits.sort(key=lambda c: (c.complete, len(c.rows)), reverse=True)
+    hits.sort(key=lambda c: (c.complete, len(c.evals), len(c.rows)), reverse=True)
     note = None
     if len(hits) > 1:
         note = (f"{len(hits)} evaluations match {sel.describe()}; shown: {_where(hits[0])}; "
@@ -180,43 +185,6 @@ def select(cells: list[Cell], sel: Selector, suite_K: str) -> tuple[Cell | None,
 def _where(c: Cell) -> str:
     d = c.eval_dir
     return f"{d.parents[1].name}/eval/{d.name}" if d is not None else "?"
-
-
-@dataclass
-class Summary:
-    """One cell's numbers. status: ok | partial | missing; rates are fractions in [0, 1]."""
-
-    status: str
-    have: int  # episodes present (over the expected tasks)
-    expected: int  # episodes expected: episodes per task x tasks
-    task_rates: dict  # task -> success fraction (tasks with at least one episode)
-    mean: float = float("nan")
-    std: float = float("nan")
-    lo: float = float("nan")
-    hi: float = float("nan")
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
-
-def summarise(cell: Cell | None, task_ids: tuple[str, ...], outcomes: tuple[str, ...] = ("success",)) -> Summary:
-    """Rate of ``outcomes`` per task, mean ± std across tasks, Wilson 95 % on pooled episodes."""
-    if cell is None:
-        return Summary("missing", 0, 0, {})
-    expected = cell.expected * len(task_ids)
-    rows = [r for r in cell.rows if r["task"] in task_ids]
-    hit = (lambda r: int(r["success"]) == 1) if outcomes == ("success",) else (lambda r: r["outcome"] in outcomes)
-    per: dict[str, list[int]] = {}
-    for r in rows:
-        per.setdefault(r["task"], []).append(int(hit(r)))
-    rates = {t: sum(v) / len(v) for t, v in per.items()}
-    full = cell.complete and len(per) == len(task_ids) and all(len(v) >= cell.expected for v in per.values())
-    s = Summary("ok" if full else "partial", len(rows), expected, rates)
-    if full:
-        s.mean, s.std = mean_std(rates[t] for t in task_ids)
-        s.lo, s.hi = wilson(sum(map(sum, per.values())), len(rows))
-    return s
 
 
 def _pct(x: float) -> str:
@@ -312,8 +280,13 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
     else:
         out.append(f"Ours: {suite} (stand-in for the paper's {spec['paper_suite_label']}); the "
                    f"\"{paper_head}\" column is the paper's number on {spec['paper_suite_label']}, not a result on {suite}.")
-    out.append(f"Success: mean over the {len(task_ids)} tasks of per-task success, ± std across tasks; "
-               f"95 % CI: Wilson on pooled episodes; \"partial (n/N)\": n of N expected episodes present.")
+    out.append(f"Success: mean over the {len(task_ids)} tasks of per-task success (training seeds pooled), ± std "
+               f"across tasks; IQM: interquartile mean of the (seed, task) scores; 95 % CI: stratified bootstrap over "
+               f"tasks × seeds (seeds resampled within each task, then their episodes); \"partial (n/N)\": n of N "
+               f"expected episodes present.")
+    pn = power_note([summarise(c, task_ids) for c in chosen if c is not None], len(task_ids))
+    if pn:
+        out.append(pn)
     if suite_K and any(c is not None and c.K == suite_K for c in chosen) and spec["name"] != "codebook":
         out.append(f"Tokenizer methods at K = {suite_K} where the row does not fix K.")
     for n in ([footnote] if footnote else []) + notes:
@@ -327,16 +300,22 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
 
 
 def _render_success(spec, chosen, task_ids, paper_head):
-    header = spec["label_columns"] + ["success % (mean ± std)", "95 % CI", "episodes", paper_head]
+    header = spec["label_columns"] + ["success % (mean ± std)", "95 % CI", "IQM [95 % CI]", "seeds × episodes",
+                                      paper_head]
     lines, rows = [], []
     for row, cell in zip(spec["rows"], chosen):
         s = summarise(cell, task_ids)
         ci = f"[{_pct(s.lo)}, {_pct(s.hi)}]" if s.ok else "–"
-        lines.append(row["label"] + [_shown(s), ci, f"{s.have}/{s.expected}" if cell else "–", _paper(row.get("paper"))])
-        rows.append(row["label"] + [s.status, s.have, s.expected, _num(100 * s.mean), _num(100 * s.std),
-                                    _num(100 * s.lo), _num(100 * s.hi), _num(row.get("paper"))])
-    csv_header = spec["label_columns"] + ["status", "episodes", "expected", "success_pct", "std_pct",
-                                          "wilson_lo_pct", "wilson_hi_pct", "paper_pct"]
+        iq = f"{_pct(s.iqm)} [{_pct(s.iqm_lo)}, {_pct(s.iqm_hi)}]" if s.ok else "–"
+        design = f"{s.seeds} × {s.have // max(1, s.seeds * len(task_ids))}" if cell else "–"
+        if cell and not s.ok:
+            design = f"{s.have}/{s.expected} episodes"
+        lines.append(row["label"] + [_shown(s), ci, iq, design, _paper(row.get("paper"))])
+        rows.append(row["label"] + [s.status, s.seeds, s.have, s.expected, _num(100 * s.mean), _num(100 * s.std),
+                                    _num(100 * s.lo), _num(100 * s.hi), _num(100 * s.iqm), _num(100 * s.iqm_lo),
+                                    _num(100 * s.iqm_hi), _num(row.get("paper"))])
+    csv_header = spec["label_columns"] + ["status", "seeds", "episodes", "expected", "success_pct", "std_pct",
+                                          "ci_lo_pct", "ci_hi_pct", "iqm_pct", "iqm_lo_pct", "iqm_hi_pct", "paper_pct"]
     return header, lines, csv_header, rows
 
 
@@ -371,13 +350,13 @@ def _render_outcomes(spec, chosen, task_ids, paper_head):
 def _render_per_task(spec, chosen, task_ids, paper_head):
     header = spec["label_columns"] + list(task_ids) + ["avg (mean ± std)", "95 % CI", f"avg, {paper_head}"]
     csv_header = spec["label_columns"] + ["status", "episodes", "expected"] + [f"{t}_pct" for t in task_ids] + \
-        ["avg_pct", "std_pct", "wilson_lo_pct", "wilson_hi_pct", "paper_avg_pct"]
+        ["avg_pct", "std_pct", "ci_lo_pct", "ci_hi_pct", "paper_avg_pct"]
     lines, rows = [], []
     for row, cell in zip(spec["rows"], chosen):
         s = summarise(cell, task_ids)
         per = []
         for t in task_ids:
-            n = sum(r["task"] == t for r in cell.rows) if cell else 0
+            n = sum(r["task"] == t for r in cell.rows) if cell else 0  # over the cell's seeds
             if t not in s.task_rates:
                 per.append("missing")
             elif n < cell.expected:
@@ -463,14 +442,18 @@ def _render_latency(spec, root: Path, preset: str | None):
 
 
 def _write(root: Path, stem: str, md: str, csv_header: list, csv_rows: list) -> tuple[Path, Path]:
+    import io
+
+    from harness import store
+
     out = root / "tables"
-    out.mkdir(parents=True, exist_ok=True)
     md_path, csv_path = out / f"{stem}.md", out / f"{stem}.csv"
-    md_path.write_text(md)
-    with csv_path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(csv_header)
-        w.writerows(csv_rows)
+    store.write_text(md_path, md)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(csv_header)
+    w.writerows(csv_rows)
+    store.write_text(csv_path, buf.getvalue())
     return md_path, csv_path
 
 

@@ -1,11 +1,18 @@
-"""The stages, each content-addressed and cached: demos → tokenizer → policy → (evaluator).
+"""The stages, each content-addressed and cached: demos → tokenizer → policy → critic → (evaluator).
 
 Every ``ensure_*`` returns what is on disk when it is already there and computes it otherwise, so the
-CLI, sweeps and ``reproduce`` all share one path through the data flow of DESIGN.md §2.
+CLI, sweeps and ``reproduce`` all share one path through the data flow of DESIGN.md §2. A stage is
+done only when its artefact loads and its completion marker exists (``report.json`` beside
+``tokenizer.pt``, ``summary.json`` beside ``model.pt`` and ``critic.pt``); an artefact that does not
+load is reported in one line, moved aside (``*.corrupt``) and rebuilt (``store.load_artefact``).
+Every artefact is written with ``store.atomic_write`` (temporary file, fsync, rename).
 """
 from __future__ import annotations
 
+import csv
 import dataclasses
+import io
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -15,14 +22,15 @@ import numpy as np
 import torch
 
 from harness import store
-from harness.config import RunConfig, from_dict, to_dict
-from harness.data import ChunkDataset, Normalizer, split_episodes
+from harness.config import CriticConfig, RunConfig, from_dict, to_dict
+from harness.data import ChunkDataset, Normalizer, demo_cache_path, read_demos, split_episodes, write_demos
 from harness.registry import METHODS, make_suite
 from harness.text import DIMS, embed
 from harness.tokenizer import VQVAE
 from harness.trainer import LoopConfig, train
 from methods.base import PolicySpec
-from suites.base import get_demos
+
+CRITIC_VERSION = "1"  # bump when the meaning of the critic's inputs or training changes
 
 
 def log(msg: str) -> None:
@@ -31,9 +39,15 @@ def log(msg: str) -> None:
 
 # ---- demos ---------------------------------------------------------------------------------------
 def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
+    """(suite, demos, seconds): from the cache file of (suite, version, seed, n), generated on a miss."""
     suite = make_suite(cfg.data.suite)
     t0 = time.perf_counter()
-    episodes = get_demos(suite, cfg.data.n_demos, cfg.data.demo_seed, store.cache_dir(root), progress=progress)
+    n, seed = cfg.data.n_demos, cfg.data.demo_seed
+    path = demo_cache_path(store.cache_dir(root), suite, n, seed)
+    episodes = store.load_artefact(path, lambda p: read_demos(p, suite, n), "demo cache")
+    if episodes is None:
+        episodes = suite.generate_demos(n, seed, progress=progress)
+        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes))
     return suite, episodes, time.perf_counter() - t0
 
 
@@ -51,11 +65,24 @@ class Data:
     norm: Normalizer
     text: torch.Tensor  # (n_tasks, Dt)
     spec: PolicySpec
+    digests: dict  # hashes of what was trained on: data, split, normalisation, text (the fingerprint's)
 
     def make_batch(self, idx: torch.Tensor) -> dict:
         b = self.train.batch(idx)
         b["text"] = self.text[b["task"]]
         return b
+
+
+def data_digests(episodes, train_eps, norm: Normalizer, text: torch.Tensor) -> dict:
+    """The hashes a protocol fingerprint compares: every demo's task, obs and actions (data); which demos
+    trained (split); the normalisation statistics; the instruction embeddings."""
+    ids = {id(e) for e in train_eps}
+    return {
+        "data": store.digest(*[a for e in episodes for a in (np.frombuffer(e.task_id.encode(), np.uint8), e.obs, e.actions)]),
+        "split": store.digest(np.array([id(e) in ids for e in episodes])),
+        "normalisation": store.digest(norm.obs_mean, norm.obs_std, norm.act_min, norm.act_max),
+        "text": store.digest(text.numpy()),
+    }
 
 
 def build_data(cfg: RunConfig, root: Path, progress: bool = True) -> Data:
@@ -67,18 +94,37 @@ def build_data(cfg: RunConfig, root: Path, progress: bool = True) -> Data:
     val_ds = ChunkDataset(val_eps, suite.task_ids, H, norm) if val_eps else None
     text = text_table(cfg, suite, root)
     spec = PolicySpec(suite.obs_dim, suite.action_dim, H, DIMS[cfg.text.encoder], suite.task_ids)
-    return Data(suite, train_ds, val_ds, norm, text, spec)
+    return Data(suite, train_ds, val_ds, norm, text, spec, data_digests(episodes, train_eps, norm, text))
+
+
+def _done(artefact: Path, marker: Path, load, what: str):
+    """The loaded artefact when its stage is complete (artefact loads and marker exists), else None."""
+    if not marker.exists():
+        return None
+    return store.load_artefact(artefact, load, what)
+
+
+def _keep_or_drop_ckpt(folder: Path, keep: bool) -> None:
+    """After a stage's final artefact is written, its resumable checkpoint is no longer needed."""
+    if not keep:
+        shutil.rmtree(folder / "ckpt", ignore_errors=True)
 
 
 # ---- stage 1: tokenizer --------------------------------------------------------------------------
+def _load_tokenizer(cfg: RunConfig, path: Path) -> VQVAE:
+    state = store.load_torch(path)
+    tok = VQVAE(state["action_dim"], state["horizon"], cfg.tokenizer)
+    tok.load_state_dict(state["model"])
+    return tok.freeze()
+
+
 def ensure_tokenizer(cfg: RunConfig, root: Path, data: Data | None = None, progress: bool = True) -> tuple[VQVAE, dict]:
     folder = store.tokenizer_dir(root, cfg)
-    path = folder / "tokenizer.pt"
-    if path.exists():
-        state = torch.load(path, weights_only=True)
-        tok = VQVAE(state["action_dim"], state["horizon"], cfg.tokenizer)
-        tok.load_state_dict(state["model"])
-        return tok.freeze(), store.read_json(folder / "report.json")
+    path, marker = folder / "tokenizer.pt", folder / "report.json"
+    tok = _done(path, marker, lambda p: _load_tokenizer(cfg, p), "tokenizer")
+    if tok is not None:
+        return tok, store.read_json(marker)
+    marker.unlink(missing_ok=True)
     data = data or build_data(cfg, root, progress)
     torch.manual_seed(cfg.tokenizer.seed)
     tok = VQVAE(data.spec.action_dim, cfg.data.horizon, cfg.tokenizer)
@@ -93,8 +139,9 @@ def ensure_tokenizer(cfg: RunConfig, root: Path, data: Data | None = None, progr
     report = {"train": tok.report(data.train.actions), "train_s": summary["train_s"]}
     if data.val is not None:
         report["val"] = tok.report(data.val.actions)
-    torch.save({"model": tok.state_dict(), "action_dim": data.spec.action_dim, "horizon": cfg.data.horizon}, path)
-    store.write_json(folder / "report.json", report)
+    store.save_torch({"model": tok.state_dict(), "action_dim": data.spec.action_dim, "horizon": cfg.data.horizon}, path)
+    store.write_json(marker, report)  # the completion marker, written last
+    _keep_or_drop_ckpt(folder, cfg.train.keep_ckpt)
     return tok, report
 
 
@@ -109,13 +156,19 @@ def build_method(cfg: RunConfig, spec: PolicySpec, tokenizer):
     return cls(spec, cfg, tokenizer)
 
 
+def policy_done(run: Path) -> bool:
+    """Whether the policy stage of ``run`` is complete (``model.pt`` and its marker ``summary.json``)."""
+    return (run / "model.pt").exists() and (run / "summary.json").exists()
+
+
 def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
     """Train (or find) the policy of ``cfg``; returns its run directory (model.pt inside)."""
     cls = method_class(cfg)
     cfg.method_options(cls.Options)
     run = store.run_dir(root, cfg, cls)
-    if (run / "model.pt").exists():
+    if _done(run / "model.pt", run / "summary.json", load_policy_state, "policy checkpoint") is not None:
         return run
+    (run / "summary.json").unlink(missing_ok=True)
     data = build_data(cfg, root, progress)
     tokenizer = None
     if cls.uses_tokenizer:
@@ -130,14 +183,15 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
                       log_every=tr.log_every, ckpt_every=tr.ckpt_every)
     n_params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     log(f"[train] {cfg.method} on {cfg.data.suite}: {n_params / 1e6:.2f} M trainable parameters, "
-        f"{len(data.train)} samples, {tr.steps} steps")
+        f"{len(data.train)} samples, {tr.steps} steps, seed {tr.seed}")
     summary = train(model, len(data.train), data.make_batch, loop, run, desc=f"train {cfg.method}", progress=progress)
-    torch.save({
+    store.save_torch({
         "model": model.state_dict(), "config": to_dict(cfg), "norm": data.norm.state_dict(),
         "text": data.text, "spec": dataclasses.asdict(data.spec) | {"task_ids": list(data.spec.task_ids)},
-        "step": summary["step"],
+        "step": summary["step"], "digests": data.digests,
     }, run / "model.pt")
-    store.write_json(run / "summary.json", summary)
+    store.write_json(run / "summary.json", summary)  # the completion marker, written last
+    _keep_or_drop_ckpt(run, tr.keep_ckpt)
     log(f"[train] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}")
     return run
 
@@ -153,6 +207,7 @@ class LoadedPolicy:
     task_ids: tuple[str, ...]
     step: int
     run_dir: Path
+    digests: dict
 
     def act(self, obs: np.ndarray, task_ids: list[str], guidance, generators) -> np.ndarray:
         """(B, D) raw observations → (B, H, A) actions in env units."""
@@ -163,8 +218,20 @@ class LoadedPolicy:
         return self.norm.unact(a.numpy())
 
 
+def load_policy_state(path: Path) -> dict:
+    """The checkpoint dict of ``model.pt``, checked for every key ``load_policy`` reads."""
+    state = store.load_torch(path)
+    missing = {"model", "config", "norm", "text", "spec", "step", "digests"} - set(state)
+    if missing:
+        raise KeyError(f"missing keys {sorted(missing)}")
+    return state
+
+
 def load_policy(run: Path) -> LoadedPolicy:
-    state = torch.load(Path(run) / "model.pt", weights_only=True)
+    path = Path(run) / "model.pt"
+    state = store.load_artefact(path, load_policy_state, "policy checkpoint")
+    if state is None:
+        raise FileNotFoundError(f"no trained policy at {path}: run `harness train` with the same options first")
     cfg = from_dict(RunConfig, state["config"])
     spec_d = dict(state["spec"])
     spec = PolicySpec(**(spec_d | {"task_ids": tuple(spec_d["task_ids"])}))
@@ -174,4 +241,100 @@ def load_policy(run: Path) -> LoadedPolicy:
     method.load_state_dict(state["model"])
     method.eval()
     return LoadedPolicy(method, cfg, Normalizer.from_state_dict(state["norm"]), state["text"], spec.task_ids,
-                        state["step"], Path(run))
+                        state["step"], Path(run), dict(state["digests"]))
+
+
+# ---- stage 3: the codebook critic (after the policy; paper Sec. IV-D) ------------------------------------
+def critic_preimage(cfg: RunConfig, train_key: str) -> dict:
+    return {"stage": "critic", "version": CRITIC_VERSION, "train_key": train_key, "critic": to_dict(cfg.critic),
+            "threads": cfg.train.threads}
+
+
+def critic_dir(cfg: RunConfig, run: Path) -> Path:
+    """``<run_dir>/critics/<critic_key>``: content-addressed by the [critic] settings and the policy."""
+    return Path(run) / "critics" / store.key_of(critic_preimage(cfg, Path(run).name))
+
+
+def _accuracy_text(rows: list[dict], note: str) -> tuple[str, str]:
+    """(markdown, csv) of the per-negative accuracy rows of ``critic.accuracy``."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows({**r, "acc_noised": f"{r['acc_noised']:.4f}", "acc_clean": f"{r['acc_clean']:.4f}"} for r in rows)
+    lines = [f"Critic accuracy ({note}): the positive scored above the negative; `all` = above all seven "
+             f"(InfoNCE top-1, chance 1/8).", "",
+             "| negative | t ~ U(t_min, t_max) | t = 1 | pairs |", "|---|---:|---:|---:|"]
+    lines += [f"| {r['negative']} | {100 * r['acc_noised']:.1f} % | {100 * r['acc_clean']:.1f} % | {r['n']} |" for r in rows]
+    return "\n".join(lines) + "\n", buf.getvalue()
+
+
+def _load_critic_state(path: Path) -> dict:
+    state = store.load_torch(path)
+    missing = {"model", "critic", "train_key"} - set(state)
+    if missing:
+        raise KeyError(f"missing keys {sorted(missing)}")
+    return state
+
+
+def ensure_critic(cfg: RunConfig, root: Path, progress: bool = True, force: bool = False) -> Path:
+    """Train (or find) the critic of the policy of ``cfg``; returns ``critic_dir(cfg, run)``.
+
+    Critics of one policy with different [critic] settings live side by side; ``force`` retrains this
+    one from scratch. The policy's observation encoder is copied into the critic and frozen."""
+    root = Path(root)
+    crit = METHODS.critic_module(cfg.method)
+    run = ensure_policy(cfg, root, progress)
+    folder = critic_dir(cfg, run)
+    if force and folder.exists():
+        shutil.rmtree(folder)  # a forced critic starts over, never resumes
+    if _done(folder / "critic.pt", folder / "summary.json", _load_critic_state, "critic") is not None:
+        return folder
+    (folder / "summary.json").unlink(missing_ok=True)
+    policy = load_policy(run)
+    data = build_data(cfg, root, progress)
+    tok = policy.method.tokenizer
+    train_data = crit.ContrastiveData(data.train, data.text, tok)
+    c = cfg.critic
+    torch.manual_seed(c.seed)
+    critic = crit.Critic.for_method(policy.method, policy.text.shape[1], c)
+    store.write_json(folder / "config.json", critic_preimage(cfg, run.name))
+    store.write_json(folder / "manifest.json", store.manifest())
+    loop = LoopConfig(steps=c.steps, batch_size=c.batch_size, lr=c.lr, warmup=min(200, c.steps // 10), seed=c.seed,
+                      threads=cfg.train.threads, ckpt_every=max(1000, c.steps // 4))
+    n_params = sum(p.numel() for p in critic.parameters() if p.requires_grad)
+    log(f"[critic] {n_params / 1e6:.2f} M trainable parameters, {len(train_data)} positives "
+        f"× (1 + {len(crit.NEGATIVES)} negatives), {c.steps} steps")
+    summary = train(critic, len(train_data), train_data.batch, loop, folder, desc="critic", progress=progress)
+    store.save_torch({"model": critic.state_dict(), "critic": to_dict(c), "train_key": run.name, "step": summary["step"],
+                      "dims": {"obs_dim": data.spec.obs_dim, "text_dim": data.text.shape[1], "seq_len": tok.seq_len,
+                               "codebook_size": tok.codebook_size}}, folder / "critic.pt")
+    held_out = data.val is not None
+    eval_data = crit.ContrastiveData(data.val, data.text, tok) if held_out else train_data
+    rows = crit.accuracy(critic, eval_data, seed=c.seed)
+    md, table = _accuracy_text(rows, "held-out demos" if held_out else "TRAINING demos (data.val_every = 0)")
+    store.write_text(folder / "critic_accuracy.md", md)
+    store.write_text(folder / "critic_accuracy.csv", table)
+    store.write_json(folder / "summary.json", summary | {"accuracy": rows})  # completion marker, last
+    _keep_or_drop_ckpt(folder, cfg.train.keep_ckpt)
+    log(f"[critic] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}\n{md}")
+    return folder
+
+
+def load_critic(folder: Path, policy: LoadedPolicy):
+    """The trained critic of ``policy``, frozen and in eval mode, for ``Guidance.critic``."""
+    from harness.config import ConfigError
+
+    path = Path(folder) / "critic.pt"
+    state = store.load_artefact(path, _load_critic_state, "critic")
+    if state is None:
+        raise FileNotFoundError(f"no critic at {path}: run `harness train-critic` with the policy's options first")
+    if state["train_key"] != policy.run_dir.name:
+        raise ConfigError(f"{path} was trained for policy {state['train_key']}, not {policy.run_dir.name}")
+    crit = METHODS.critic_module(policy.cfg.method)
+    critic = crit.Critic.for_method(policy.method, policy.text.shape[1], from_dict(CriticConfig, state["critic"], "critic"))
+    critic.load_state_dict(state["model"])
+    try:
+        critic.check_encoder(policy.method)
+    except ValueError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return critic.requires_grad_(False).eval()

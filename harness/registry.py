@@ -21,6 +21,15 @@ class Entry:
     summary: str  # one line, shown by `harness methods` / `harness suites`
     extra: str | None = None  # pip extra that the entry needs, if any
     guidance: str | None = None  # methods only: "logits", "velocity", or None (no CFG)
+    options: str | None = None  # methods only: "module:attr" of the [methods.<name>] options dataclass,
+    #                             in a light module (no torch), so a config validates without the model
+    critic: str | None = None  # methods only: the module of its codebook critic (Critic, ContrastiveData,
+    #                            accuracy, NEGATIVES), when the method supports critic guidance
+    label: str = ""  # display name in tables and figures (default: the name)
+
+    @property
+    def display(self) -> str:
+        return self.label or self.name
 
 
 class Registry:
@@ -59,6 +68,22 @@ class Registry:
             raise TypeError(f"registry entry {entry.target} is not a class")
         return obj
 
+    def options(self, name: str):
+        """The options dataclass of method ``name`` (None when it takes no options)."""
+        entry = self.entry(name)
+        if not entry.options:
+            return None
+        module_name, attr = entry.options.split(":")
+        return getattr(importlib.import_module(module_name), attr)
+
+    def critic_module(self, name: str):
+        """The critic module of method ``name``; a one-line ValueError when it has no critic."""
+        entry = self.entry(name)
+        if not entry.critic:
+            raise UnknownName(f"method {name!r} has no codebook critic (methods with one: "
+                              f"{', '.join(e.name for e in self.entries() if e.critic)})")
+        return importlib.import_module(entry.critic)
+
     def __contains__(self, name: str) -> bool:
         return name in self._entries
 
@@ -67,17 +92,21 @@ METHODS = Registry(
     "method",
     [
         Entry("vqactflow", "methods.vqactflow.policy:VQActFlow",
-              "VQ-VAE action tokens + variational flow matching on a DiT, CFG on logits", guidance="logits"),
+              "VQ-VAE action tokens + variational flow matching on a DiT, CFG on logits", guidance="logits",
+              critic="methods.vqactflow.critic", label="VQActFlow"),
         Entry("discrete_policy", "methods.discrete_policy.policy:DiscretePolicy",
-              "same VQ-VAE and DiT, L2 flow matching in codebook-embedding space, CFG on the velocity",
-              guidance="velocity"),
+              "same VQ-VAE and DiT, L2 regression toward codebook embeddings (flow matching), CFG on the velocity",
+              guidance="velocity", options="methods.discrete_policy.options:DiscretePolicyOptions",
+              label="Discrete Policy"),
         Entry("cfm", "methods.cfm.policy:CFM",
               "continuous flow matching on raw action chunks with the same DiT, CFG on the velocity",
-              guidance="velocity"),
+              guidance="velocity", label="CFM"),
         Entry("vqbet", "methods.vqbet.policy:VQBeT",
-              "VQ-BeT: residual VQ over chunks, GPT with code and offset heads (+ a language token)"),
+              "VQ-BeT: residual VQ over chunks, GPT with code and offset heads (+ a language token)",
+              options="methods.vqbet.options:VQBeTOptions", label="VQ-BeT"),
         Entry("mtact", "methods.mtact.policy:MTACT",
-              "MT-ACT: CVAE transformer over chunks, language as FiLM and an encoder token"),
+              "MT-ACT: CVAE transformer over chunks, language as FiLM and an encoder token",
+              options="methods.mtact.options:MTACTOptions", label="MT-ACT"),
     ],
 )
 

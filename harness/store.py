@@ -36,32 +36,147 @@ def key_of(obj) -> str:
     return hashlib.sha256(canonical(obj).encode()).hexdigest()[:16]
 
 
-def write_json(path: Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+class ArtefactError(RuntimeError):
+    """A stored artefact cannot be read, or the results root cannot be written (one line, names the path)."""
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: Path, write) -> Path:
+    """The one way the harness writes an artefact: ``write(tmp)`` writes a temporary file in the same
+    folder, which is flushed to disk and renamed over ``path`` (a reader sees the old file or the whole
+    new one, never a part). A failure leaves no temporary file; an OSError (no space, read-only,
+    permissions) becomes one ``ArtefactError`` line naming the path and the cause."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        _fsync_dir(path.parent)
+    except OSError as exc:
+        raise ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    finally:
+        if tmp.exists():
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+    return path
+
+
+def write_text(path: Path, text: str) -> Path:
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def write_json(path: Path, obj) -> Path:
+    return write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def save_torch(obj, path: Path) -> Path:
+    import torch
+
+    return atomic_write(path, lambda tmp: torch.save(obj, tmp))
+
+
+def load_torch(path: Path):
+    """``torch.load(path, weights_only=True)``: tensors and plain values only, no code runs from a file."""
+    import torch
+
+    return torch.load(path, weights_only=True, map_location="cpu")
 
 
 def read_json(path: Path):
     return json.loads(Path(path).read_text())
 
 
+def rebuild_allowed() -> bool:
+    """False under ``--no-rebuild`` (HARNESS_NO_REBUILD=1, inherited by worker processes)."""
+    return os.environ.get("HARNESS_NO_REBUILD", "") in ("", "0")
+
+
+def _cause(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0][:160]}" if text else type(exc).__name__
+
+
+def quarantine(path: Path) -> Path:
+    """Move an unreadable artefact aside to ``<name>.corrupt`` (kept for inspection, never read again)."""
+    bad = path.with_name(path.name + ".corrupt")
+    os.replace(path, bad)
+    return bad
+
+
+def load_artefact(path: Path, load, what: str):
+    """``load(path)``, or None when ``path`` does not exist or cannot be read.
+
+    An unreadable artefact (truncated, zero bytes, garbage, missing keys) is reported in one line that
+    names the file, moved aside to ``*.corrupt`` and treated as absent, so the stage rebuilds it; under
+    ``--no-rebuild`` the same line is raised as an ``ArtefactError`` instead."""
+    import sys
+
+    path = Path(path)
+    if not path.exists():
+        return None
+    try:
+        return load(path)
+    except Exception as exc:  # whatever a damaged file raises: every one of them means "unreadable"
+        if not rebuild_allowed():
+            raise ArtefactError(f"{what} {path} is unreadable ({_cause(exc)}); rerun without --no-rebuild "
+                                f"to move it aside and rebuild it") from exc
+        bad = quarantine(path)
+        print(f"harness: {what} {path} is unreadable ({_cause(exc)}); moved to {bad.name}, rebuilding",
+              file=sys.stderr, flush=True)
+        return None
+
+
+def check_writable(root: Path) -> Path:
+    """Fail early, in one line, when the results root cannot be written (read-only, permissions, full)."""
+    root = Path(root)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        probe = root / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"ok")
+        probe.unlink()
+    except OSError as exc:
+        raise ArtefactError(f"results root {root} is not writable: {exc.strerror or exc} "
+                            f"(pass --results DIR or set HARNESS_RESULTS to a writable folder)") from exc
+    return root
+
+
 # ---- preimages -----------------------------------------------------------------------------------
+SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)}  # what varies across seeds of a cell
+
+
 def tokenizer_preimage(cfg: RunConfig) -> dict:
     d = to_dict(cfg)
-    return {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": d["data"], "tokenizer": d["tokenizer"]}
+    return {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": d["data"], "tokenizer": d["tokenizer"],
+            "threads": cfg.train.threads}
 
 
 def train_preimage(cfg: RunConfig, method_cls) -> dict:
     """The training key's preimage; the method's options are the RESOLVED ones (defaults included),
-    so changing an Options default can never silently reuse an old run."""
+    so changing an Options default can never silently reuse an old run. ``train.threads`` is in it:
+    float reductions, hence the trained weights, depend on the intra-op thread count."""
     d = to_dict(cfg)
     options = cfg.method_options(method_cls.Options)
     pre = {
         "protocol": PROTOCOL_VERSION, "stage": "policy", "method": cfg.method,
         "options": dataclasses.asdict(options) if options is not None else {}, "data": d["data"], "text": d["text"],
-        "model": d["model"], "train": {k: v for k, v in d["train"].items() if k not in ("threads", "log_every")},
+        "model": d["model"], "train": {k: v for k, v in d["train"].items() if k not in ("log_every", "keep_ckpt")},
     }
     if method_cls.uses_tokenizer:
         pre["tokenizer"] = d["tokenizer"]
@@ -69,20 +184,58 @@ def train_preimage(cfg: RunConfig, method_cls) -> dict:
 
 
 def eval_preimage(cfg: RunConfig, train_key: str, suite_version: str, step: int) -> dict:
-    ev = {k: v for k, v in to_dict(cfg)["eval"].items() if k not in ("workers", "threads")}
+    """The evaluation key's preimage: every eval setting but the worker count (rows do not depend on it)."""
+    ev = {k: v for k, v in to_dict(cfg)["eval"].items() if k != "workers"}
     return {"protocol": PROTOCOL_VERSION, "train_key": train_key, "step": step,
             "suite": cfg.data.suite, "suite_version": suite_version, "eval": ev}
 
 
-def fingerprint_fields(cfg: RunConfig, suite_version: str) -> dict:
-    """The matched-protocol fields (DESIGN.md §5): cells whose fingerprints differ are not comparable."""
+def without_seeds(preimage: dict) -> dict:
+    """A preimage with the seed fields removed: evaluations of one setting at several seeds share it."""
+    out = dict(preimage)
+    for section, keys in SEED_FIELDS.items():
+        if isinstance(out.get(section), dict):
+            out[section] = {k: v for k, v in out[section].items() if k not in keys}
+    return out
+
+
+def cell_key(train_pre: dict, eval_pre: dict, critic_pre: dict | None) -> str:
+    """The key of a table cell: one setting (training, evaluation and critic settings) across its
+    training seeds. Evaluations with the same cell key are the seeds of one cell."""
+    ev = {k: v for k, v in eval_pre.items() if k not in ("train_key", "step")}
+    crit = without_seeds({k: v for k, v in (critic_pre or {}).items() if k != "train_key"})
+    return key_of({"train": without_seeds(train_pre), "eval": ev, "critic": crit})
+
+
+def digest(*arrays) -> str:
+    """A short hash of the exact bytes of numpy arrays / tensors (dtype and shape included)."""
+    import numpy as np
+
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(np.asarray(a))
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def fingerprint_fields(cfg: RunConfig, suite_version: str, digests: dict, init_states: str) -> dict:
+    """The matched-protocol fields (DESIGN.md §5): cells whose fingerprints differ are not comparable.
+
+    digests: hashes of the training data actually used (``data``: every demo's obs and actions;
+    ``split``: which demos trained; ``normalisation``: the statistics; ``text``: the instruction
+    embeddings), as ``pipeline.Data.digests`` computes them and checkpoints store them. init_states: a
+    hash of every evaluation episode's (env seed, initial state). The training seed is not a field:
+    a cell pools its seeds, and a table checks that the cells it compares ran the same seeds."""
     return {
-        "suite": cfg.data.suite, "suite_version": suite_version, "n_demos": cfg.data.n_demos,
-        "demo_seed": cfg.data.demo_seed, "val_every": cfg.data.val_every, "normalisation": "obs-zscore/act-minmax",
-        "text_encoder": cfg.text.encoder, "train_steps": cfg.train.steps, "batch_size": cfg.train.batch_size,
-        "train_seed": cfg.train.seed, "horizon": cfg.data.horizon, "n_exec": cfg.eval.n_exec,
-        "temporal_ensemble": cfg.eval.temporal_ensemble, "eval_episodes": cfg.eval.episodes,
-        "protocol": PROTOCOL_VERSION,
+        "suite": cfg.data.suite, "suite_version": suite_version, "protocol": PROTOCOL_VERSION,
+        "data": {"n_demos": cfg.data.n_demos, "demo_seed": cfg.data.demo_seed, "hash": digests["data"]},
+        "split": {"val_every": cfg.data.val_every, "hash": digests["split"]},
+        "normalisation": digests["normalisation"],
+        "text_encoder": {"encoder": cfg.text.encoder, "embeddings": digests["text"]},
+        "train_steps": cfg.train.steps, "batch_size": cfg.train.batch_size,
+        "horizon": cfg.data.horizon, "n_exec": cfg.eval.n_exec, "temporal_ensemble": cfg.eval.temporal_ensemble,
+        "eval_episodes": cfg.eval.episodes, "eval_seed": cfg.eval.seed, "init_states": init_states,
     }
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import tomllib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -24,9 +23,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from harness.config import ConfigError, RunConfig, parse_override, resolve
+from harness.config import SEED_KEYS, ConfigError, RunConfig, parse_override, resolve
 
-NEUTRAL = {"eval.cfg_weight": 1.0, "eval.critic_lambda": 0.0}
+NEUTRAL = {"eval.cfg_weight": 1.0, "eval.critic_lambda": 0.0, "eval.critic_step": "eq11"}
 
 
 @dataclass(frozen=True)
@@ -34,14 +33,17 @@ class Cell:
     method: str
     settings: tuple[tuple[str, object], ...]  # (dotted field, value), in spec order
 
-    def overrides(self) -> list[str]:
-        return [f"{k}={json.dumps(v)}" for k, v in self.settings]
+    def overrides(self) -> list[tuple[tuple[str, ...], object]]:
+        """Typed overrides for ``config.resolve`` (no round trip through text)."""
+        return [(tuple(k.split(".")), v) for k, v in self.settings]
 
     @property
     def label(self) -> str:
-        short = {"eval.cfg_weight": "w", "eval.critic_lambda": "λ", "tokenizer.codebook_size": "K"}
+        short = {"eval.cfg_weight": "w", "eval.critic_lambda": "λ", "tokenizer.codebook_size": "K",
+                 "train.seed": "seed", "eval.critic_step": "step"}
+        skip = {"tokenizer.seed", "critic.seed"}  # shown once, as the training seed
         return " ".join([self.method] + [f"{short.get(k, k)}={v:g}" if isinstance(v, float) else
-                                         f"{short.get(k, k)}={v}" for k, v in self.settings])
+                                         f"{short.get(k, k)}={v}" for k, v in self.settings if k not in skip])
 
 
 def spec_names() -> list[str]:
@@ -69,11 +71,14 @@ def _method_caps(method: str) -> tuple[bool, bool]:
     from harness.registry import METHODS
 
     entry = METHODS.entry(method)  # unknown names fail here, with the closest names
-    return entry.guidance is not None, method == "vqactflow"
+    return entry.guidance is not None, entry.critic is not None
 
 
-def expand(spec: dict, methods: list[str] | None = None, values: dict[str, list] | None = None) -> list[Cell]:
-    """Spec (+ CLI ``--methods`` and value overrides such as ``--weights``) → unique cells in order."""
+def expand(spec: dict, methods: list[str] | None = None, values: dict[str, list] | None = None,
+           seeds: list[int] | None = None) -> list[Cell]:
+    """Spec (+ CLI ``--methods``, value overrides such as ``--weights``, ``--seeds``) → unique cells in order.
+
+    seeds: every cell once per training seed (train.seed, tokenizer.seed and critic.seed together)."""
     unknown = set(spec) - {"name", "description", "methods", "grid", "zip", "cells"}
     if unknown:
         raise ConfigError(f"sweep spec: unknown key {sorted(unknown)[0]!r}; valid: name, description, methods, grid, zip, cells")
@@ -107,6 +112,8 @@ def expand(spec: dict, methods: list[str] | None = None, values: dict[str, list]
             base = list(zip(keys, combo))
             for zrow in itertools.product(*zip_rows):
                 cells.append(_cell(m, base + [kv for part in zrow for kv in part]))
+    if seeds:  # every cell once per training seed, the seeds of one cell side by side
+        cells = [Cell(c.method, c.settings + tuple((k, s) for k in SEED_KEYS)) for c in cells for s in seeds]
     seen, unique = set(), []
     for c in cells:
         if c not in seen:
@@ -118,8 +125,11 @@ def expand(spec: dict, methods: list[str] | None = None, values: dict[str, list]
 def _cell(method: str, settings: list[tuple[str, object]]) -> Cell:
     has_cfg, has_critic = _method_caps(method)
     out = []
+    lam = dict(settings).get("eval.critic_lambda")
     for k, v in settings:
-        if (k == "eval.cfg_weight" and not has_cfg) or (k == "eval.critic_lambda" and not has_critic):
+        if (k == "eval.cfg_weight" and not has_cfg) or (k in ("eval.critic_lambda", "eval.critic_step") and not has_critic):
+            v = NEUTRAL[k]
+        if k == "eval.critic_step" and lam == 0:  # no critic guidance: the step rule is moot
             v = NEUTRAL[k]
         out.append((k, v))
     return Cell(method, tuple(out))
@@ -146,9 +156,9 @@ def _train(args) -> str:
 
 def _train_critic(args) -> str:
     cfg, root, progress = args
-    from methods.vqactflow.critic import train_critic
+    from harness.pipeline import ensure_critic
 
-    return str(train_critic(cfg, root, progress=progress))
+    return str(ensure_critic(cfg, root, progress=progress))
 
 
 def _pool_map(fn, items: list, jobs: int, desc: str = "", progress: bool = True):
@@ -168,18 +178,18 @@ def _pool_map(fn, items: list, jobs: int, desc: str = "", progress: bool = True)
     return out
 
 
-def _one_thread(cfg: RunConfig) -> RunConfig:
-    """With several processes on the cores, each trains and evaluates on one thread (threads and workers
-    are not part of any key, so results are unchanged)."""
-    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, threads=1),
-                               eval=dataclasses.replace(cfg.eval, workers=1, threads=1))
+def _one_worker(cfg: RunConfig) -> RunConfig:
+    """With several cells evaluated in parallel processes, each runs its episodes in-process (the worker
+    count is not part of any key, so rows are unchanged). Thread counts ARE part of the keys and are
+    never changed here: with the default of one thread per process, ``--jobs 2`` fills 2 cores."""
+    return dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, workers=1))
 
 
 def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool = True) -> list[tuple[Path, Path | None]]:
     """Stages 1-3 of every cell, each distinct artefact once (cache hits when done): shared tokenizers
     first, then the policies (``jobs`` at a time), then the critics. Returns (run dir, critic dir or None)."""
     from harness import store
-    from harness.pipeline import ensure_tokenizer, method_class
+    from harness.pipeline import critic_dir, ensure_tokenizer, method_class, policy_done
 
     tokenizers = {}
     for cfg in configs:
@@ -188,29 +198,20 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
     for cfg in tokenizers.values():
         ensure_tokenizer(cfg, root, progress=progress)
     runs = {store.run_dir(root, cfg, method_class(cfg)): cfg for cfg in configs}
-    todo = [cfg for run, cfg in runs.items() if not (run / "model.pt").exists()]
-    par = jobs > 1 and len(todo) > 1  # a lone training keeps every core
-    todo = [(_one_thread(cfg) if par else cfg, root, progress and not par) for cfg in todo]
-    _pool_map(_train, todo, jobs, f"training {len(todo)} policies", progress)
+    todo = [cfg for run, cfg in runs.items() if not policy_done(run)]
+    par = jobs > 1 and len(todo) > 1
+    _pool_map(_train, [(cfg, root, progress and not par) for cfg in todo], jobs, f"training {len(todo)} policies", progress)
     critics = {}
     for cfg in configs:
         if cfg.eval.critic_lambda > 0:
-            from methods.vqactflow.critic import critic_dir
-
             critics.setdefault(critic_dir(cfg, store.run_dir(root, cfg, method_class(cfg))), cfg)
-    todo = [c for d, c in critics.items() if not (d / "critic.pt").exists()]
+    todo = [c for d, c in critics.items() if not (d / "summary.json").exists()]
     par = jobs > 1 and len(todo) > 1
-    _pool_map(_train_critic, [(_one_thread(c) if par else c, root, progress and not par) for c in todo],
-              jobs, "training critics", progress)
+    _pool_map(_train_critic, [(c, root, progress and not par) for c in todo], jobs, "training critics", progress)
     out = []
     for cfg in configs:
         run = store.run_dir(root, cfg, method_class(cfg))
-        critic = None
-        if cfg.eval.critic_lambda > 0:
-            from methods.vqactflow.critic import critic_dir
-
-            critic = critic_dir(cfg, run)
-        out.append((run, critic))
+        out.append((run, critic_dir(cfg, run) if cfg.eval.critic_lambda > 0 else None))
     return out
 
 
@@ -218,14 +219,20 @@ def run_sweep(cells: list[Cell], preset, config_file, base_overrides, suite, roo
               jobs: int = 1, progress: bool = True) -> list[tuple[Cell, Path]]:
     """Run every cell: training first, each distinct artefact once (guidance cells share one
     checkpoint), then the evaluations; with ``jobs`` > 1 both phases use that many processes."""
+    configs = [cell_config(c, preset, config_file, base_overrides, suite) for c in cells]  # validate all first
+    return run_configs(cells, configs, root, force, jobs, progress)
+
+
+def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=False, jobs: int = 1,
+                progress: bool = True) -> list[tuple[Cell, Path]]:
+    """``run_sweep`` on resolved configs (one per cell), e.g. a whole reproduction plan at once."""
     from harness.pipeline import log
 
-    configs = [cell_config(c, preset, config_file, base_overrides, suite) for c in cells]  # validate all first
     prepared = prepare(configs, root, jobs, progress)
     if jobs > 1:
-        configs = [_one_thread(cfg) for cfg in configs]
+        configs = [_one_worker(cfg) for cfg in configs]
     results: list[tuple[Cell, Path]] = []
-    bar = tqdm(total=len(cells), desc="sweep cells", disable=not progress)
+    bar = tqdm(total=len(cells), desc="evaluations", disable=not progress)
     args = [(c, cfg, run, critic, force, progress and jobs <= 1)
             for c, cfg, (run, critic) in zip(cells, configs, prepared)]
     pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) if jobs > 1 else None
@@ -238,8 +245,22 @@ def run_sweep(cells: list[Cell], preset, config_file, base_overrides, suite, roo
         bar.close()
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    log(f"[sweep] {len(results)} cells done")
+    log(f"[sweep] {len(results)} evaluations done")
     return results
+
+
+def cells_of(results: list[tuple[Cell, Path]], root: Path, suite: str):
+    """The table cells (``tables.Cell``, seeds pooled) of the evaluations in ``results``, in sweep order;
+    a cell holds only these evaluations (not other seeds the results root may have of it)."""
+    from harness.tables import Cell as TableCell, evaluations
+
+    pos = {out: i for i, (_, out) in enumerate(results)}
+    groups: dict[str, list] = {}
+    for e in evaluations(root, suite):
+        if e.eval_dir in pos:
+            groups.setdefault(e.cell_key, []).append(e)
+    cells = [TableCell(evs) for evs in groups.values()]
+    return sorted(cells, key=lambda c: min(pos[e.eval_dir] for e in c.evals))
 
 
 def parse_values(text: str | None, cast=float) -> list | None:

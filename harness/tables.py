@@ -1,18 +1,24 @@
-"""Tables computed only from episode rows (DESIGN.md §7): per task, then mean ± std across tasks and a
-95 % interval; missing or partial cells show as such, never averaged away.
+"""Tables computed only from episode rows (DESIGN.md §7): per task, then mean ± std across tasks, the
+interquartile mean, and stratified-bootstrap intervals over tasks × seeds; missing or partial cells
+show as such, never averaged away.
 
-A *cell* is one evaluation (one eval directory): a method at one (w, lambda, K) on one suite. Cells
-are put side by side only when their protocol fingerprints agree (DESIGN.md §5).
+An *evaluation* is one eval directory: one trained policy (one training seed) at one guidance setting.
+A *cell* is a setting across its training seeds: the evaluations that share a ``cell_key`` (the same
+training, evaluation and critic settings but for the seeds; ``store.cell_key``). Cells are put side by
+side only when their protocol fingerprints agree and they ran the same training seeds (DESIGN.md §5).
 """
 from __future__ import annotations
 
 import csv
+import io
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from harness import store
-from harness.evaluator import read_rows
-from harness.stats import bootstrap_mean, mean_std, wilson
+from harness.stats import cell_variance, detectable_difference, mean_std, stratified_bootstrap, bootstrap_se
 from suites.base import OUTCOMES
 
 
@@ -21,60 +27,157 @@ class TableError(ValueError):
 
 
 @dataclass
-class Cell:
+class Evaluation:
+    """One eval directory: ``episodes.csv`` rows of one trained policy at one guidance setting."""
+
     method: str
     cfg_weight: float
     critic_lambda: float
+    critic_step: str
     K: str
+    seed: int
     rows: list[dict]
     fingerprint: str
     fields: dict
     complete: bool
     expected: int  # episodes per task the evaluation asked for
-    eval_dir: Path = field(default=None)
+    eval_dir: Path
+    cell_key: str
+
+
+@dataclass
+class Cell:
+    """The evaluations of one setting at its training seeds (sorted by seed)."""
+
+    evals: list[Evaluation]
+    rows: list[dict] = field(init=False)
+
+    def __post_init__(self):
+        self.evals.sort(key=lambda e: e.seed)
+        self.rows = [r for e in self.evals for r in e.rows]
+
+    def _first(self, name):
+        return getattr(self.evals[0], name)
+
+    method = property(lambda self: self._first("method"))
+    cfg_weight = property(lambda self: self._first("cfg_weight"))
+    critic_lambda = property(lambda self: self._first("critic_lambda"))
+    critic_step = property(lambda self: self._first("critic_step"))
+    K = property(lambda self: self._first("K"))
+    fingerprint = property(lambda self: self._first("fingerprint"))
+    fields = property(lambda self: self._first("fields"))
+    eval_dir = property(lambda self: self._first("eval_dir"))
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        return tuple(e.seed for e in self.evals)
+
+    @property
+    def complete(self) -> bool:
+        return all(e.complete for e in self.evals)
+
+    @property
+    def expected(self) -> int:
+        """Episodes per task expected over all seeds."""
+        return sum(e.expected for e in self.evals)
 
     @property
     def label(self) -> str:
+        from harness.registry import METHODS
+
         parts = [self.method]
-        if self.method in ("vqactflow", "discrete_policy", "cfm"):
+        if self.method in METHODS and METHODS.entry(self.method).guidance:
             parts.append(f"w={self.cfg_weight:g}")
         if self.critic_lambda:
-            parts.append(f"λ={self.critic_lambda:g}")
+            parts.append(f"λ={self.critic_lambda:g}" + (f" ({self.critic_step})" if self.critic_step != "eq11" else ""))
         return " ".join(parts)
 
     def task_success(self, task: str) -> tuple[int, int]:
         rs = [r for r in self.rows if r["task"] == task]
         return sum(int(r["success"]) for r in rs), len(rs)
 
+    def scores(self, task_ids: tuple[str, ...], hit=None) -> tuple[np.ndarray, np.ndarray]:
+        """rates (S, T) and episode counts n (S, T) per (training seed, task); rate NaN where n = 0.
+        hit(row) -> 0/1 (default: success)."""
+        hit = hit or (lambda r: int(r["success"]))
+        col = {t: i for i, t in enumerate(task_ids)}
+        s_, n = np.zeros((len(self.evals), len(task_ids))), np.zeros((len(self.evals), len(task_ids)), dtype=np.int64)
+        for i, e in enumerate(self.evals):
+            for r in e.rows:
+                if r["task"] in col:
+                    s_[i, col[r["task"]]] += hit(r)
+                    n[i, col[r["task"]]] += 1
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, s_ / np.maximum(n, 1), np.nan), n
+
+    def outcomes(self, task_ids: tuple[str, ...]) -> np.ndarray:
+        """(S, T, E) success in {0, 1} by (seed, task, episode index); needs complete, equal episode counts."""
+        E = min(e.expected for e in self.evals)
+        out = np.full((len(self.evals), len(task_ids), E), np.nan)
+        col = {t: i for i, t in enumerate(task_ids)}
+        for i, e in enumerate(self.evals):
+            for r in e.rows:
+                ep = int(r["episode"])
+                if r["task"] in col and ep < E:
+                    out[i, col[r["task"]], ep] = int(r["success"])
+        return out
+
+
+def _evaluation(meta_path: Path) -> Evaluation:
+    folder = meta_path.parent
+    meta = store.read_json(meta_path)
+    from harness.evaluator import read_rows
+
+    rows = read_rows(folder / "episodes.csv")
+    e = meta["eval"]
+    seed = int(rows[0]["train_seed"]) if rows and rows[0].get("train_seed", "") != "" else 0
+    return Evaluation(
+        method=folder.parents[2].name, cfg_weight=float(e["cfg_weight"]), critic_lambda=float(e["critic_lambda"]),
+        critic_step=e.get("critic_step", "eq11"), K=rows[0]["K"] if rows else "", seed=seed, rows=rows,
+        fingerprint=meta["fingerprint"], fields=meta["fingerprint_fields"], complete=(folder / "DONE").exists(),
+        expected=int(e["episodes"]), eval_dir=folder, cell_key=meta.get("cell_key") or folder.name,
+    )
+
+
+def evaluations(root: Path, suite: str, methods: list[str] | None = None) -> list[Evaluation]:
+    """Every evaluation of ``suite`` under ``root`` (optionally only some methods)."""
+    out = []
+    for ev in sorted((Path(root) / "runs" / suite).glob("*/*/eval/*/eval.json")):
+        if methods and ev.parents[3].name not in methods:
+            continue
+        out.append(_evaluation(ev))
+    return out
+
 
 def collect(root: Path, suite: str, methods: list[str] | None = None) -> list[Cell]:
-    """Every evaluation of ``suite`` under ``root`` (optionally only some methods)."""
+    """Every cell of ``suite`` under ``root``: its evaluations grouped by cell key (one per seed)."""
+    groups: dict[str, list[Evaluation]] = {}
+    for e in evaluations(root, suite, methods):
+        groups.setdefault(e.cell_key, []).append(e)
     cells = []
-    for ev in sorted((root / "runs" / suite).glob("*/*/eval/*/eval.json")):
-        folder = ev.parent
-        meta = store.read_json(ev)
-        rows = read_rows(folder / "episodes.csv")
-        method = folder.parents[2].name
-        if methods and method not in methods:
-            continue
-        e = meta["eval"]
-        cells.append(Cell(
-            method=method, cfg_weight=float(e["cfg_weight"]), critic_lambda=float(e["critic_lambda"]),
-            K=rows[0]["K"] if rows else "", rows=rows, fingerprint=meta["fingerprint"],
-            fields=meta["fingerprint_fields"], complete=(folder / "DONE").exists(), expected=int(e["episodes"]),
-            eval_dir=folder,
-        ))
+    for evs in groups.values():
+        by_seed: dict[int, Evaluation] = {}
+        for e in evs:  # one evaluation per seed: a duplicate (same setting, same seed) keeps the fuller one
+            if e.seed not in by_seed or (e.complete, len(e.rows)) > (by_seed[e.seed].complete, len(by_seed[e.seed].rows)):
+                by_seed[e.seed] = e
+        cells.append(Cell(list(by_seed.values())))
     return cells
 
 
+def compared_fields(c: Cell) -> dict:
+    """What must agree between cells of one table: the protocol fingerprint and the training seeds."""
+    return dict(c.fields) | {"train_seeds": list(c.seeds)}
+
+
 def check_fingerprints(cells: list[Cell], allow_mismatch: bool) -> str | None:
-    """Raise TableError if cells were not run under one protocol; with ``allow_mismatch`` return a footnote."""
-    prints = {c.fingerprint for c in cells}
-    if len(prints) <= 1:
+    """Raise TableError if cells were not run under one protocol (fingerprint and training seeds);
+    with ``allow_mismatch`` return a footnote naming the fields that differ."""
+    if len({(c.fingerprint, c.seeds) for c in cells}) <= 1:
         return None
-    ref = cells[0].fields
-    diff = sorted({k for c in cells for k in set(ref) | set(c.fields) if c.fields.get(k) != ref.get(k)})
-    detail = "; ".join(f"{k}: " + ", ".join(sorted({str(c.fields.get(k)) for c in cells})) for k in diff)
+    ref = compared_fields(cells[0])
+    fields = [compared_fields(c) for c in cells]
+    diff = sorted({k for f in fields for k in set(ref) | set(f) if f.get(k) != ref.get(k)})
+    detail = "; ".join(f"{k}: " + ", ".join(sorted({store.canonical(f.get(k)) for f in fields})) for k in diff)
     if not allow_mismatch:
         raise TableError(
             f"cells were run under different protocols ({detail}); rerun them matched, "
@@ -87,39 +190,102 @@ def pct(x: float) -> str:
     return "–" if x != x else f"{100 * x:.1f}"
 
 
+@dataclass
+class Summary:
+    """One cell's numbers over ``task_ids``. status: ok | partial | missing; rates are fractions.
+
+    mean ± std: the mean over tasks of the per-task rate (seeds pooled) and its spread across tasks
+    (the paper's band); iqm: the interquartile mean of the (seed, task) scores; lo/hi and iqm_lo/iqm_hi:
+    95 % two-level stratified-bootstrap intervals (``stats.stratified_bootstrap``); se: the bootstrap
+    standard error of the mean."""
+
+    status: str
+    have: int  # episodes present (over the expected tasks)
+    expected: int  # episodes expected: episodes per task x tasks x seeds
+    task_rates: dict  # task -> success fraction (tasks with at least one episode), seeds pooled
+    seeds: int = 0
+    mean: float = float("nan")
+    std: float = float("nan")
+    lo: float = float("nan")
+    hi: float = float("nan")
+    iqm: float = float("nan")
+    iqm_lo: float = float("nan")
+    iqm_hi: float = float("nan")
+    se: float = float("nan")
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def summarise(cell: Cell | None, task_ids: tuple[str, ...], outcomes: tuple[str, ...] = ("success",)) -> Summary:
+    """Rate of ``outcomes`` per task, mean ± std across tasks, IQM, stratified-bootstrap intervals."""
+    if cell is None:
+        return Summary("missing", 0, 0, {})
+    expected = cell.expected * len(task_ids)
+    rows = [r for r in cell.rows if r["task"] in task_ids]
+    hit = (lambda r: int(r["success"]) == 1) if outcomes == ("success",) else (lambda r: r["outcome"] in outcomes)
+    per: dict[str, list[int]] = {}
+    for r in rows:
+        per.setdefault(r["task"], []).append(int(hit(r)))
+    rates = {t: sum(v) / len(v) for t, v in per.items()}
+    rates_st, n_st = cell.scores(task_ids, lambda r: int(hit(r)))
+    full = cell.complete and all(n_st[i, j] >= e.expected for i, e in enumerate(cell.evals) for j in range(len(task_ids)))
+    s = Summary("ok" if full else "partial", len(rows), expected, rates, seeds=len(cell.evals))
+    if full:
+        s.mean, s.std = mean_std(rates[t] for t in task_ids)
+        _, s.lo, s.hi = stratified_bootstrap(rates_st, n_st, "mean")
+        s.iqm, s.iqm_lo, s.iqm_hi = stratified_bootstrap(rates_st, n_st, "iqm")
+        s.se = bootstrap_se(rates_st, n_st, "mean")
+    return s
+
+
+def power_note(summaries: list[Summary], tasks: int) -> str | None:
+    """The detectable-difference footnote of a table: for its design (tasks x seeds x episodes) at the
+    worst-case p = 0.5, and at the cells' measured bootstrap standard errors."""
+    ok = [s for s in summaries if s.ok]
+    if not ok:
+        return None
+    S = min(s.seeds for s in ok)
+    E = min(s.expected // max(1, tasks * s.seeds) for s in ok)
+    se_design = math.sqrt(cell_variance(tasks, S, E, p=0.5))
+    worst = detectable_difference(se_design, se_design)
+    se_obs = float(np.median([s.se for s in ok]))
+    measured = detectable_difference(se_obs, se_obs)
+    return (f"Power: {tasks} tasks × {S} seed(s) × {E} episodes per cell detect a difference of "
+            f"{100 * worst:.1f} points between two cells with 80 % power at the 5 % level (two-sided, "
+            f"unpaired, binomial worst case p = 0.5; {100 * measured:.1f} points at the cells' median bootstrap "
+            f"standard error). Smaller differences in this table are not resolved.")
+
+
 def per_task(cells: list[Cell], task_ids: tuple[str, ...], footnote: str | None = None) -> dict:
     """Rows = tasks + summary rows, columns = cells. Returns {"header", "rows", "notes"}."""
     header = ["task"] + [c.label + ("" if c.complete else " (partial)") for c in cells]
     rows = []
-    rates: dict[int, list[float]] = {i: [] for i in range(len(cells))}
     for task in task_ids:
         line = [task]
-        for i, c in enumerate(cells):
+        for c in cells:
             s, n = c.task_success(task)
             if n == 0:
                 line.append("missing")
                 continue
-            rates[i].append(s / n)
             line.append(f"{pct(s / n)}" + ("" if n == c.expected else f" ({n}/{c.expected} ep)"))
         rows.append(line)
-    ms = ["mean ± std (tasks)"]
-    boot = ["95% bootstrap (tasks)"]
-    wil = ["95% Wilson (episodes)"]
-    for i, c in enumerate(cells):
-        complete_tasks = len(rates[i]) == len(task_ids)
-        m, sd = mean_std(rates[i])
-        ms.append(f"{pct(m)} ± {pct(sd)}" + ("" if complete_tasks else " (missing tasks)"))
-        lo, hi = bootstrap_mean(rates[i])
-        boot.append(f"[{pct(lo)}, {pct(hi)}]")
-        s = sum(int(r["success"]) for r in c.rows)
-        lo, hi = wilson(s, len(c.rows))
-        wil.append(f"[{pct(lo)}, {pct(hi)}] n={len(c.rows)}")
-    rows += [ms, boot, wil]
+    sums = [summarise(c, task_ids) for c in cells]
+    rows.append(["mean ± std (tasks)"] + [f"{pct(s.mean)} ± {pct(s.std)}" if s.ok else s.status for s in sums])
+    rows.append(["95% CI of the mean"] + [f"[{pct(s.lo)}, {pct(s.hi)}]" if s.ok else "–" for s in sums])
+    rows.append(["IQM [95% CI]"] + [f"{pct(s.iqm)} [{pct(s.iqm_lo)}, {pct(s.iqm_hi)}]" if s.ok else "–" for s in sums])
+    rows.append(["seeds × episodes/task"] + [f"{len(c.evals)} × {c.evals[0].expected}" for c in cells])
     for outcome in OUTCOMES:
         counts = [sum(r["outcome"] == outcome for r in c.rows) for c in cells]
         if any(counts):
             rows.append([f"outcome: {outcome} %"] + [pct(k / max(1, len(c.rows))) for k, c in zip(counts, cells)])
     notes = [footnote] if footnote else []
+    notes.append("CI: 95 % stratified bootstrap over tasks × seeds (seeds resampled within each task, then each "
+                 "seed's episodes); IQM: interquartile mean of the (seed, task) scores (Agarwal et al. 2021).")
+    pn = power_note(sums, len(task_ids))
+    if pn:
+        notes.append(pn)
     return {"header": header, "rows": rows, "notes": notes}
 
 
@@ -135,27 +301,25 @@ def markdown(table: dict, title: str | None = None) -> str:
 
 
 def write(table: dict, name: str, root: Path, title: str | None = None) -> tuple[Path, Path]:
-    out = root / "tables"
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(root) / "tables"
     md, cs = out / f"{name}.md", out / f"{name}.csv"
-    md.write_text(markdown(table, title))
-    with cs.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(table["header"])
-        w.writerows(table["rows"])
+    store.write_text(md, markdown(table, title))
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(table["header"])
+    w.writerows(table["rows"])
+    store.write_text(cs, buf.getvalue())
     return md, cs
 
 
-def summary_table(cells: list[Cell], labels: list[str] | None = None) -> dict:
-    """One row per cell: success mean ± std across tasks, Wilson 95 % over episodes, episodes, status."""
-    header = ["cell", "success % (mean ± std over tasks)", "95% Wilson", "episodes", "status"]
+def summary_table(cells: list[Cell], labels: list[str] | None = None, task_ids: tuple[str, ...] | None = None) -> dict:
+    """One row per cell: success mean ± std over tasks, 95 % CI, IQM, seeds, episodes, status."""
+    header = ["cell", "success % (mean ± std over tasks)", "95% CI", "IQM", "seeds", "episodes", "status"]
     rows = []
     for i, c in enumerate(cells):
-        tasks = sorted({r["task"] for r in c.rows})
-        rates = [c.task_success(t)[0] / c.task_success(t)[1] for t in tasks]
-        m, sd = mean_std(rates)
-        s = sum(int(r["success"]) for r in c.rows)
-        lo, hi = wilson(s, len(c.rows))
-        rows.append([labels[i] if labels else c.label, f"{pct(m)} ± {pct(sd)}", f"[{pct(lo)}, {pct(hi)}]",
-                     str(len(c.rows)), "done" if c.complete else "partial"])
+        tasks = task_ids or tuple(sorted({r["task"] for r in c.rows}))
+        s = summarise(c, tasks)
+        rows.append([labels[i] if labels else c.label, f"{pct(s.mean)} ± {pct(s.std)}" if s.ok else s.status,
+                     f"[{pct(s.lo)}, {pct(s.hi)}]" if s.ok else "–", pct(s.iqm) if s.ok else "–",
+                     str(len(c.evals)), str(len(c.rows)), "done" if c.complete else "partial"])
     return {"header": header, "rows": rows, "notes": []}

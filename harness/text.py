@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from harness import store
+
 DIMS = {"minilm": 384, "clip-b32": 512}
 
 
@@ -77,16 +79,29 @@ def embed(texts: list[str], encoder: str = "minilm", path: str = "", cache_dir: 
         folder.mkdir(parents=True, exist_ok=True)
         for t in set(texts):
             files[t] = folder / f"{_short(t)}.npy"
-            if files[t].exists():
-                out[t] = np.load(files[t])
+            vec = store.load_artefact(files[t], lambda p: _read_vector(p, DIMS[encoder]), "text-embedding cache")
+            if vec is not None:
+                out[t] = vec
     missing = sorted(set(texts) - set(out))
     if missing:
         vecs = _encode_minilm(missing) if encoder == "minilm" else _encode_clip(missing, path)
         for t, v in zip(missing, vecs):
             out[t] = v
             if t in files:
-                np.save(files[t], v)
+                store.atomic_write(files[t], lambda tmp, v=v: _save_vector(tmp, v))
     return np.stack([out[t] for t in texts]).astype(np.float32)
+
+
+def _read_vector(path: Path, dim: int) -> np.ndarray:
+    v = np.load(path, allow_pickle=False)
+    if v.shape != (dim,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"expected a finite ({dim},) vector, got shape {v.shape}")
+    return v
+
+
+def _save_vector(tmp: Path, v: np.ndarray) -> None:
+    with open(tmp, "wb") as f:
+        np.save(f, v)
 
 
 def _quiet_transformers() -> None:

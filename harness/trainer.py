@@ -2,7 +2,11 @@
 clipping, fenced seeding, a progress bar, ``train.csv``, resumable checkpoints.
 
 A model only provides ``loss(batch) -> (loss, metrics)``. Checkpoints hold tensors and plain Python
-values only, so they load with ``torch.load(weights_only=True)``.
+values only, so they load with ``torch.load(weights_only=True)``; they are written atomically, and an
+unreadable one is moved aside and training restarts from step 0 (``store.load_artefact``).
+
+The intra-op thread count is set from ``cfg.threads`` (>= 1) for the whole run: float reductions,
+hence the trained weights, depend on it, so it is part of every training key.
 """
 from __future__ import annotations
 
@@ -16,6 +20,8 @@ from typing import Callable
 import torch
 from tqdm import tqdm
 
+from harness import store
+
 
 @dataclass(frozen=True)
 class LoopConfig:
@@ -26,7 +32,7 @@ class LoopConfig:
     warmup: int = 100
     grad_clip: float = 1.0
     seed: int = 0
-    threads: int = 0
+    threads: int = 1
     log_every: int = 50
     ckpt_every: int = 1000
 
@@ -57,15 +63,14 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
     run_dir = Path(run_dir)
     ckpt = run_dir / "ckpt" / "last.pt"
     log_path = run_dir / "train.csv"
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(max(1, cfg.threads))
     seed_everything(cfg.seed)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     order = torch.Generator().manual_seed(cfg.seed)
     step, rows = 0, []
-    if ckpt.exists():
-        state = torch.load(ckpt, weights_only=True)
+    state = store.load_artefact(ckpt, _read_ckpt, "training checkpoint")
+    if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optim"])
         order.set_state(state["order_rng"])
@@ -74,7 +79,7 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
     # train.csv keeps only rows up to the resumed step, so a resumed run has no duplicated rows
     if log_path.exists():
         with log_path.open() as f:
-            rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
+            rows = [r for r in csv.DictReader(f) if (r.get("step") or "").isdigit() and int(r["step"]) <= step]
     model.train()
     metrics: dict = {}
     t0 = time.perf_counter()
@@ -108,22 +113,27 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
             "train_s": time.perf_counter() - t0}
 
 
+def _read_ckpt(path: Path) -> dict:
+    state = store.load_torch(path)
+    missing = {"model", "optim", "order_rng", "torch_rng", "step"} - set(state)
+    if missing:
+        raise KeyError(f"missing keys {sorted(missing)}")
+    return state
+
+
 def _save_ckpt(path: Path, model, opt, order: torch.Generator, step: int) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save({"model": model.state_dict(), "optim": opt.state_dict(), "order_rng": order.get_state(),
-                "torch_rng": torch.get_rng_state(), "step": step}, tmp)
-    tmp.replace(path)
+    store.save_torch({"model": model.state_dict(), "optim": opt.state_dict(), "order_rng": order.get_state(),
+                      "torch_rng": torch.get_rng_state(), "step": step}, path)
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
     if not rows:
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
+    import io
+
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    w.writerows(rows)
+    store.write_text(path, buf.getvalue())

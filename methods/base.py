@@ -8,12 +8,27 @@ optimiser loop, checkpoints and evaluation.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import torch
 import torch.nn as nn
 
-from methods.common.flow import Guidance
+
+@dataclass(frozen=True)
+class Guidance:
+    """Inference-time settings of one evaluation, shared by every method (none of them retrains anything).
+
+    cfg_weight w: ``h~ = h_null + w (h_c - h_null)`` on the method's guided output (Eqs. 4 / 9); w = 1 is
+    the plain conditional model. critic_lambda: lambda_max of Eq. 12 (0 = off). critic_step: "eq11"
+    (Eq. 11 as written) or "unit" (the tangent gradient normalised per position). critic: a trained
+    critic with ``.guide(p, t, obs, text, lambda_max, step) -> p~``, or None.
+    """
+
+    cfg_weight: float = 1.0  # w
+    critic_lambda: float = 0.0  # lambda_max of Eq. 12
+    euler_steps: int = 10  # N
+    critic: Any = None
+    critic_step: str = "eq11"
 
 
 @dataclass(frozen=True)

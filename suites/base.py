@@ -10,8 +10,9 @@ Env contract (every suite's gymnasium env follows it, so the evaluator treats al
 - actions are float vectors of length ``suite.action_dim``;
 - ``info["success"]`` (bool) is the suite's success check at this step; ``info["achieved"]`` (tuple of
   task ids, may be empty) lists every task of the suite whose success check holds at this step, so a
-  ``wrong_task`` outcome can be told apart; ``info["engaged"]`` (bool, optional) says the right
-  target was touched (``failed`` rather than ``timeout``); ``info["ee_pos"]`` (3 floats, optional)
+  ``wrong_task`` outcome can be told apart; ``info["engaged"]`` (bool, optional) says the instructed
+  task's own target was engaged (moved toward its goal, grasped): such an episode is ``failed``, not
+  ``timeout``, and never ``wrong_task``; ``info["ee_pos"]`` (3 floats, optional)
   and ``info["qpos"]`` (optional) feed the smoothness metrics.
 """
 from __future__ import annotations
@@ -19,11 +20,15 @@ from __future__ import annotations
 import hashlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 OUTCOMES = ("success", "wrong_task", "missed_grasp", "failed", "timeout", "sim_error")
+
+
+class SelfCheckError(AssertionError):
+    """A harness self-check inside a suite failed (e.g. a reimplemented success check disagrees with the
+    simulator's own). This is a bug in the harness, never an episode outcome: the evaluator lets it raise."""
 
 
 @dataclass(frozen=True)
@@ -110,55 +115,21 @@ class Suite(ABC):
         """Roll out the scripted experts: ``n_per_task`` successful demos of every task."""
 
     def outcome(self, task_id: str, summary: EpisodeSummary) -> str:
-        """Classify one rollout into one of ``OUTCOMES``."""
+        """Classify one rollout into one of ``OUTCOMES``.
+
+        ``wrong_task`` needs both: another task's success check held at some step AND the instructed
+        task's target was never engaged (a policy that worked on its own target and then drifted into a
+        sibling's goal failed its task; it did not do the wrong one). Engaged but not achieved is
+        ``failed``; nothing engaged and nothing achieved is ``timeout``."""
         if summary.sim_error:
             return "sim_error"
         if summary.success:
             return "success"
-        if summary.achieved - {task_id}:
-            return "wrong_task"
         if summary.engaged:
             return "failed"
+        if summary.achieved - {task_id}:
+            return "wrong_task"
         return "timeout"
 
     def describe(self) -> str:
         return f"{len(self.tasks)} tasks, obs {self.obs_dim}-d, action {self.action_dim}-d, {self.max_steps} steps"
-
-
-# ---- demo cache ---------------------------------------------------------------------------------
-def demo_cache_path(cache_dir: Path, suite: Suite, n_per_task: int, seed: int) -> Path:
-    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}-n{n_per_task}.npz"
-
-
-def save_demos(path: Path, episodes: list[Episode]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    arrays: dict[str, np.ndarray] = {
-        "task_ids": np.array([e.task_id for e in episodes]),
-        "lengths": np.array([len(e.actions) for e in episodes], dtype=np.int64),
-        "obs": np.concatenate([e.obs for e in episodes]).astype(np.float32),
-        "actions": np.concatenate([e.actions for e in episodes]).astype(np.float32),
-    }
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    tmp.replace(path)
-
-
-def load_demos(path: Path) -> list[Episode]:
-    with np.load(path, allow_pickle=False) as z:
-        ends = np.cumsum(z["lengths"])
-        starts = ends - z["lengths"]
-        obs, actions = z["obs"], z["actions"]
-        return [
-            Episode(str(tid), obs[s:e], actions[s:e])
-            for tid, s, e in zip(z["task_ids"], starts, ends)
-        ]
-
-
-def get_demos(suite: Suite, n_per_task: int, seed: int, cache_dir: Path, progress: bool = True) -> list[Episode]:
-    """Demos from the on-disk cache keyed by (suite, version, seed, n); generated on a miss."""
-    path = demo_cache_path(cache_dir, suite, n_per_task, seed)
-    if path.exists():
-        return load_demos(path)
-    episodes = suite.generate_demos(n_per_task, seed, progress=progress)
-    save_demos(path, episodes)
-    return episodes

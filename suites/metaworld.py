@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Episode, Suite, Task, stable_seed
+from .base import Episode, SelfCheckError, Suite, Task, stable_seed
 
 try:  # gymnasium is a core dependency of the harness; metaworld is not
     import gymnasium as gym
@@ -79,6 +79,10 @@ class _Group:
     fixed: dict | None = None
     mask_goal: bool = False  # zero obs[36:39]
     faucet_feature: bool = False  # replace obs[4:7] (and its copy obs[22:25]) by the handle-end midpoint
+    # the object's start is shifted by U(-jitter, jitter) in x and y (m) from metaworld's fixed start,
+    # the same shift for every task of the group (plate: metaworld varies only the hidden goal, so
+    # without it every episode would start from one state and evaluation starts would equal demo starts)
+    jitter: float = 0.0
 
 
 GOAL_GROUPS: tuple[_Group, ...] = (
@@ -100,14 +104,15 @@ GOAL_GROUPS: tuple[_Group, ...] = (
     # Metaworld starts the plate at one fixed spot in both tasks and only varies the goal, in
     # disjoint regions (ahead vs. to the left). The goal is hidden, so it is held at the centre of
     # each task's range: a varying hidden goal would cap any policy's success (plate-slide's goal
-    # x spans 0.2 m against a 0.07 m success radius).
+    # x spans 0.2 m against a 0.07 m success radius). The plate's start is jittered by up to 3 cm
+    # instead (suite version 2), so that starts differ between episodes and from the demos' starts.
     _Group(
         "plate-slide",
         (("plate-slide", "slide the plate forward into the goal"),
          ("plate-slide-side", "slide the plate sideways to the left into the goal")),
         fixed={"plate-slide": (0.0, 0.6, 0.0, 0.0, 0.875, 0.0),
                "plate-slide-side": (0.0, 0.6, 0.0, -0.275, 0.6, 0.0)},
-        mask_goal=True,
+        mask_goal=True, jitter=0.03,
     ),
     # Same XML; faucet-open's base range lies inside faucet-close's, so it is the common range.
     # The goals (handle end turned right / left) differ, so they are hidden; the tasks report
@@ -123,26 +128,47 @@ GOAL_GROUPS: tuple[_Group, ...] = (
 
 
 # ---- success criteria, evaluated on the current simulator state --------------------------------------
+_BUTTONS = ("button-press-topdown", "button-press-topdown-wall")
+_RADIUS = {"reach": 0.05, "pick-place": 0.07, "plate-slide": 0.07, "plate-slide-side": 0.07,
+           "faucet-open": 0.07, "faucet-close": 0.07}
+
+
+def _goal_distance(task_id: str, mw, goals: dict[str, np.ndarray]) -> float:
+    """The distance metaworld's success check of ``task_id`` thresholds (``_RADIUS``), on ``mw``'s
+    current state: hand to goal (reach), object to goal (pick-place, plate), handle end to goal (faucet)."""
+    if task_id == "reach":
+        return float(np.linalg.norm(mw.tcp_center - goals["reach"]))
+    if task_id == "pick-place":
+        return float(np.linalg.norm(mw.get_body_com("obj") - goals["pick-place"]))
+    if task_id in ("plate-slide", "plate-slide-side"):
+        return float(np.linalg.norm(mw.data.geom("puck").xpos - goals[task_id]))
+    if task_id == "faucet-open":
+        handle = mw._get_site_pos("handleStartOpen") + np.array([-0.04, 0.0, 0.02])
+        return float(np.linalg.norm(handle - goals["faucet-open"]))
+    if task_id == "faucet-close":
+        handle = mw._get_site_pos("handleStartClose") + np.array([0.0, 0.0, -0.01])
+        return float(np.linalg.norm(handle - goals["faucet-close"]))
+    raise KeyError(f"no goal distance for {task_id!r}")
+
+
 def _criterion(task_id: str, mw, goals: dict[str, np.ndarray]) -> bool:
     """Whether ``task_id``'s metaworld success check holds on ``mw``'s current state (reimplemented
     from metaworld 3.1.1's evaluate_state so a sibling task's check can run in this env).
     ``goals`` maps each group task to its goal for this episode start."""
-    if task_id == "reach":
-        return bool(np.linalg.norm(mw.tcp_center - goals["reach"]) <= 0.05)
-    if task_id == "pick-place":
-        return bool(np.linalg.norm(mw.get_body_com("obj") - goals["pick-place"]) <= 0.07)
-    if task_id in ("button-press-topdown", "button-press-topdown-wall"):
+    if task_id in _BUTTONS:
         button_top = mw.get_body_com("button")[2] + 0.193
         return bool(abs(mw._get_site_pos("hole")[2] - button_top) <= 0.024)
-    if task_id in ("plate-slide", "plate-slide-side"):
-        return bool(np.linalg.norm(mw.data.geom("puck").xpos - goals[task_id]) <= 0.07)
-    if task_id == "faucet-open":
-        handle = mw._get_site_pos("handleStartOpen") + np.array([-0.04, 0.0, 0.02])
-        return bool(np.linalg.norm(handle - goals["faucet-open"]) <= 0.07)
-    if task_id == "faucet-close":
-        handle = mw._get_site_pos("handleStartClose") + np.array([0.0, 0.0, -0.01])
-        return bool(np.linalg.norm(handle - goals["faucet-close"]) <= 0.07)
-    raise KeyError(f"no success criterion for {task_id!r}")
+    if task_id not in _RADIUS:
+        raise KeyError(f"no success criterion for {task_id!r}")
+    return _goal_distance(task_id, mw, goals) <= _RADIUS[task_id]
+
+
+# How a metaworld-goal episode "engages" the instructed task's target (EpisodeSummary.engaged: failed,
+# never wrong_task). Where the tasks of a group move the same object (plate, faucet), moving it is not
+# enough (the sibling's motion moves it too): it must have covered at least half of the way from its
+# start to the INSTRUCTED task's success region.
+_ENGAGE_BY_PROGRESS = ("plate-slide", "plate-slide-side", "faucet-open", "faucet-close")
+PROGRESS_FRACTION = 0.5
 
 
 def _group_goals(group: _Group, vec: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -193,6 +219,7 @@ class MetaworldEnv(gym.Env):
         self._goals: dict[str, np.ndarray] = {}
         self._feature_prev: np.ndarray | None = None
         self._obj_start: np.ndarray | None = None
+        self._dist_start: float | None = None
         self._steps = 0
 
     # -- variations -------------------------------------------------------------------------------
@@ -261,12 +288,15 @@ class MetaworldEnv(gym.Env):
             achieved = tuple(t for t, _ in self._group.tasks if _criterion(t, mw, self._goals))
             success = self.task_id in achieved
             if mw_info is not None and success != bool(mw_info["success"] > 0):
-                raise RuntimeError(
+                raise SelfCheckError(
                     f"{self.env_name}: reimplemented success check ({success}) disagrees with "
                     f"metaworld's ({mw_info['success']}) at step {self._steps}"
                 )
         if self.task_id == "reach":  # no object to touch: engaged = the hand came near the goal
             engaged = bool(np.linalg.norm(mw.tcp_center - np.asarray(mw._target_pos)) <= 0.1)
+        elif self._group is not None and self.task_id in _ENGAGE_BY_PROGRESS:
+            r = _RADIUS[self.task_id]
+            engaged = _goal_distance(self.task_id, mw, self._goals) <= r + (1 - PROGRESS_FRACTION) * (self._dist_start - r)
         else:  # the task's object (obs[4:7], full state) moved more than 1 cm from its start
             engaged = bool(np.linalg.norm(full[4:7] - self._obj_start) > 0.01)
         return {
@@ -286,6 +316,12 @@ class MetaworldEnv(gym.Env):
         data = dict(rand_vec=vecs[self.task_id], env_cls=self._env_cls, partially_observable=False)
         self.mw.set_task(self._mw_task_cls(env_name=self.env_name, data=pickle.dumps(data)))
         self.mw.reset()
+        if self._group is not None and self._group.jitter > 0:
+            shift = np.random.default_rng([seed & 0xFFFFFFFF, init_index, 1]).uniform(
+                -self._group.jitter, self._group.jitter, size=2)
+            self.mw._set_obj_xyz(shift)  # the object's slide joints (plate tasks: qpos[9:11])
+            self._mujoco.mj_forward(self.mw.model, self.mw.data)
+            self.mw.obj_init_pos = np.array(self.mw._get_pos_objects(), dtype=np.float64)
         # Metaworld builds the reset observation without a final mj_forward in some envs (faucet-open
         # but not faucet-close), which leaves the hand one physics substep stale and makes identical
         # states read differently. Recompute it from fresh kinematics (mj_forward integrates nothing).
@@ -298,6 +334,8 @@ class MetaworldEnv(gym.Env):
         self._obj_start = self.full_obs[4:7].copy()
         if self._group is not None:
             self._goals = _group_goals(self._group, vecs)
+            if self.task_id in _ENGAGE_BY_PROGRESS:
+                self._dist_start = _goal_distance(self.task_id, self.mw, self._goals)
         obs = self._policy_obs(self.full_obs, reset=True)
         return obs, self._info(None)
 
@@ -328,7 +366,7 @@ class MetaworldEnv(gym.Env):
         if tid != self.task_id:
             if self._group is None or tid not in dict(self._group.tasks):
                 raise KeyError(f"{tid!r} is not in {self.task_id!r}'s group")
-            if tid in self._goals and tid not in ("button-press-topdown", "button-press-topdown-wall"):
+            if tid in self._goals and tid not in _BUTTONS:
                 obs[36:39] = self._goals[tid]
             if tid in ("faucet-open", "faucet-close"):
                 site = "handleStartOpen" if tid == "faucet-open" else "handleStartClose"
@@ -438,7 +476,7 @@ class MetaworldGoal(_MetaworldSuite):
     """Language-needed suite: within a group every task starts from the same policy observation."""
 
     name = "metaworld-goal"
-    version = "1"
+    version = "2"  # 2: plate starts jittered; wrong_task needs an unengaged instructed target
     max_steps = 200
     tasks = tuple(Task(tid, instr, g.name) for g in GOAL_GROUPS for tid, instr in g.tasks)
 

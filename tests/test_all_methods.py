@@ -10,7 +10,7 @@ from harness.evaluator import read_rows
 from harness.pipeline import ensure_policy, load_policy, method_class
 from harness.registry import METHODS
 from methods.base import GuidanceError
-from methods.common.flow import Guidance
+from methods.base import Guidance
 from tests.conftest import TINY, tiny_args
 
 ALL = METHODS.names()

@@ -19,7 +19,7 @@ from harness.config import ConfigError, resolve
 from harness.pipeline import build_data, ensure_policy, load_policy
 from harness.registry import METHODS
 from methods.base import GuidanceError
-from methods.common.flow import Guidance
+from methods.base import Guidance
 
 METHOD_NAMES = ["vqbet", "mtact"]
 TINY = [
@@ -179,7 +179,7 @@ def test_save_load_gives_identical_predictions(name, data, tmp_path):
 
 def test_vqbet_phase_counter_survives_resume(data, tmp_path):
     """Interrupted mid-stage-1 and resumed from ckpt/last.pt, training ends exactly where it would have."""
-    cfg = tiny_cfg("vqbet", "train.ckpt_every=10", steps=40, vq_steps=35)
+    cfg = tiny_cfg("vqbet", "train.ckpt_every=10", "train.keep_ckpt=true", steps=40, vq_steps=35)
     run = ensure_policy(cfg, tmp_path, progress=False)
     uninterrupted = _predict(run, data)
     ckpt = torch.load(run / "ckpt" / "last.pt", weights_only=True)

@@ -18,7 +18,8 @@ from harness.config import resolve
 from harness.pipeline import build_data, ensure_policy, ensure_tokenizer, load_policy
 from harness.registry import METHODS
 from methods.base import GuidanceError
-from methods.common.flow import Guidance, euler, randn_rows
+from methods.base import Guidance
+from methods.common.flow import euler, randn_rows
 
 METHOD_NAMES = ["discrete_policy", "cfm"]
 TINY = [
@@ -123,7 +124,8 @@ def test_predict_chunk_shape_and_batch_independence(trained, data, name, w):
 
 @pytest.mark.parametrize("name", METHOD_NAMES)
 def test_w1_is_plain_conditional_integration(trained, data, name):
-    """predict_chunk at w = 1 equals Euler on the conditional velocity alone (no null pass)."""
+    """predict_chunk at w = 1 equals Euler on the conditional output alone (no null pass): the velocity
+    itself for CFM, v = (x^_1 - x) / (1 - t) for Discrete Policy's endpoint parameterisation."""
     model = trained[name][0]
     obs, text = obs_text(data)
     B, N = obs.shape[0], 5
@@ -132,9 +134,11 @@ def test_w1_is_plain_conditional_integration(trained, data, name):
         ctx = model.conditioner(obs, text)
         if name == "cfm":
             x0 = randn_rows(gens(B), (data.spec.horizon, data.spec.action_dim))
+            x1 = euler(x0, lambda x, t: model.net(x, torch.full((B,), t), ctx), N)
         else:
+            assert model.target == "endpoint"  # the default
             x0 = randn_rows(gens(B), (model.tokenizer.seq_len, model.tokenizer.embed_dim))
-        x1 = euler(x0, lambda x, t: model.net(x, torch.full((B,), t), ctx), N)
+            x1 = euler(x0, lambda x, t: (model.net(x, torch.full((B,), t), ctx) - x) / (1 - t), N)
         want = x1 if name == "cfm" else model.tokenizer.decode(model.tokenizer.embed(model.tokenizer.nearest(x1)))
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
 
@@ -207,3 +211,40 @@ def test_cli_train_eval_beats_chance(tmp_path, name):
     # measured on this config: cfm 100 % at w = 1 and 3; discrete_policy 57.5 % at w = 1, 97.5 % at w = 3
     # (40 episodes each; the Wilson 95 % interval of 57.5 % is [42, 72] %)
     assert min(rates.values()) > 0.4, f"{name}: success {rates} on pointmass-goal (chance 25 %)"
+
+
+def test_discrete_policy_endpoint_loss_is_l2_to_the_codebook_embedding(data, tokenizer):
+    """Default target: || f(x_t, t, c) - z_q ||^2 summed over positions and features, batch mean, on the
+    OT path; the velocity option regresses x_1 - x_0 instead (protocol 1's Discrete Policy)."""
+    from methods.common.dit import Conditioner
+    from methods.common.flow import ot_path
+
+    model = build("discrete_policy", data, tokenizer)
+    batch = data.make_batch(torch.arange(16))
+    torch.manual_seed(7)
+    loss, _ = model.loss(batch)
+    with torch.no_grad():
+        torch.manual_seed(7)
+        x1, _ = model.tokenizer.codes(batch["actions"])
+        ctx = model.conditioner(batch["obs"], batch["text"], Conditioner.drop_mask(16, model.cond_drop))
+        x0, t = torch.randn_like(x1), torch.rand(16)
+        want = (model.net(ot_path(x0, x1, t), t, ctx) - x1).pow(2).sum((1, 2)).mean()
+    torch.testing.assert_close(loss, want)
+    cls = METHODS.load("discrete_policy")
+    torch.manual_seed(0)
+    vel = cls(data.spec, tiny_cfg("discrete_policy", 'methods.discrete_policy.target="velocity"'), tokenizer)
+    assert vel.target == "velocity"
+    torch.manual_seed(7)
+    vloss, _ = vel.loss(batch)
+    with torch.no_grad():
+        torch.manual_seed(7)
+        ctx = vel.conditioner(batch["obs"], batch["text"], Conditioner.drop_mask(16, vel.cond_drop))
+        x0, t = torch.randn_like(x1), torch.rand(16)
+        vwant = (vel.net(ot_path(x0, x1, t), t, ctx) - (x1 - x0)).pow(2).mean()
+    torch.testing.assert_close(vloss, vwant)
+    # the option is part of the training key: the two parameterisations never share a checkpoint
+    from harness import store
+
+    a = store.train_preimage(tiny_cfg("discrete_policy"), cls)
+    b = store.train_preimage(tiny_cfg("discrete_policy", 'methods.discrete_policy.target="velocity"'), cls)
+    assert store.key_of(a) != store.key_of(b)

@@ -41,6 +41,9 @@ def test_bad_preset_and_override_syntax():
 
 
 def test_method_options_rejected_when_method_has_none():
-    cfg = resolve("cpu", overrides=["methods.vqactflow.foo=1"])
     with pytest.raises(ConfigError, match="takes no options"):
-        cfg.method_options(None)
+        resolve("cpu", overrides=["methods.vqactflow.foo=1"])
+    with pytest.raises(ConfigError, match="methods.mtact.bogus: unknown key"):
+        resolve("cpu", overrides=["methods.mtact.bogus=1"])  # a table of another method is validated too
+    with pytest.raises(ConfigError, match="unknown method 'vqbett'"):
+        resolve("cpu", overrides=["methods.vqbett.gpt_layers=1"])

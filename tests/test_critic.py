@@ -80,34 +80,33 @@ SETS = ["tokenizer.steps=200", "tokenizer.batch_size=128", "tokenizer.channels=3
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     from harness.config import resolve
-    from harness.pipeline import load_policy
-    from methods.vqactflow.critic import load_critic, train_critic
+    from harness.pipeline import ensure_critic, load_critic, load_policy
 
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("critic-results")
     cfg = resolve("cpu", None, SETS, method="vqactflow", suite="pointmass-goal")
-    folder = train_critic(cfg, root, progress=False)
+    folder = ensure_critic(cfg, root, progress=False)
     policy = load_policy(folder.parent.parent)
     return cfg, root, folder, policy, load_critic(folder, policy)
 
 
 def test_critic_stage_outputs_and_cache(trained):
     from harness.config import resolve
-    from methods.vqactflow.critic import critic_dir, train_critic
+    from harness.pipeline import critic_dir, ensure_critic
 
     cfg, root, folder, _, _ = trained
     state = torch.load(folder / "critic.pt", weights_only=True)
     assert state["critic"]["steps"] == 500 and (folder / "config.json").exists()
     assert (folder / "critic_accuracy.md").exists() and (folder / "critic_accuracy.csv").exists()
     mtime = (folder / "critic.pt").stat().st_mtime_ns
-    assert train_critic(cfg, root, progress=False) == folder  # cache hit
+    assert ensure_critic(cfg, root, progress=False) == folder  # cache hit
     assert (folder / "critic.pt").stat().st_mtime_ns == mtime
     other = resolve("cpu", None, SETS + ["critic.lr=1e-3"], method="vqactflow", suite="pointmass-goal")
     assert critic_dir(other, folder.parent.parent) != folder  # other settings: a critic of their own
 
 
 def test_load_critic_without_a_critic_is_a_clear_error(trained, tmp_path):
-    from methods.vqactflow.critic import load_critic
+    from harness.pipeline import load_critic
 
     with pytest.raises(FileNotFoundError, match="harness train-critic"):
         load_critic(tmp_path / "critic", trained[3])
@@ -151,7 +150,7 @@ def test_negatives_differ_from_their_positives(trained):
 
 
 def test_lambda_zero_gives_exactly_the_unguided_trajectory(trained):
-    from methods.common.flow import Guidance
+    from methods.base import Guidance
 
     _, _, _, policy, critic = trained
     B = 3
@@ -189,3 +188,24 @@ def test_guidance_step_follows_eqs_11_12(trained):
     lam = 0.3 * (1 - H / math.log(K))
     want = project_simplex(p + lam * (g - g.mean(-1, keepdim=True)))
     torch.testing.assert_close(critic.guide(p, 0.7, obs, text, 0.3), want, atol=1e-6, rtol=0)
+
+
+def test_unit_step_normalises_the_tangent_gradient_per_position(trained):
+    """The scale-free variant: p~ = Proj[p + lambda(p) d / ||d||], d = Pi_T(dC/dp), per position."""
+    _, _, _, policy, critic = trained
+    K, L = critic.K, critic.L
+    obs, text = torch.randn(2, policy.method.spec.obs_dim), policy.text[:2]
+    p = (torch.randn(2, L, K) * 3).softmax(-1)
+    x = p.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(critic(obs, text, x, torch.full((2,), 0.7)).sum(), x)
+    d = g - g.mean(-1, keepdim=True)
+    d = d / d.norm(dim=-1, keepdim=True)
+    lam = 0.3 * (1 - (-(p * p.log()).sum(-1, keepdim=True)) / math.log(K))
+    want = project_simplex(p + lam * d)
+    got = critic.guide(p, 0.7, obs, text, 0.3, "unit")
+    torch.testing.assert_close(got, want, atol=1e-6, rtol=0)
+    # the step is at most lambda_max in L2 per position, whatever the critic's scale (before projection,
+    # and the projection onto a convex set never lengthens it)
+    assert ((got - p).norm(dim=-1) <= 0.3 + 1e-5).all()
+    scaled = critic.guide(p, 0.7, obs, text, 0.3, "eq11")
+    assert not torch.allclose(scaled, got)

@@ -97,7 +97,7 @@ def test_cli_errors_are_one_line(results_root, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "did you mean pointmass-goal" in err
     assert main(["eval", "--results", str(results_root), "--method", "vqbet", "--suite", "pointmass-goal",
-                 "--cfg-weight", "2", "--set", "train.steps=1"]) == 2
+                 "--cfg-weight", "2", "--set", "train.steps=3"]) == 2
     assert "no classifier-free guidance" in capsys.readouterr().err
 
 

@@ -214,9 +214,92 @@ def test_expert_success_and_wrong_task():
 
 
 def test_outcome_classes():
-    assert GOAL.outcome("pick-place", EpisodeSummary(achieved={"reach"}, engaged=True)) == "wrong_task"
+    assert GOAL.outcome("pick-place", EpisodeSummary(achieved={"reach"})) == "wrong_task"
+    # regression: the instructed target was engaged (puck moved), then the sibling's check held:
+    # a failed pick-place, not a wrong task
+    assert GOAL.outcome("pick-place", EpisodeSummary(achieved={"reach"}, engaged=True)) == "failed"
     assert GOAL.outcome("faucet-open", EpisodeSummary(engaged=True)) == "failed"
     assert GOAL.outcome("faucet-open", EpisodeSummary()) == "timeout"
+    assert GOAL.outcome("faucet-open", EpisodeSummary(success=True, achieved={"faucet-open"})) == "success"
+
+
+def _drive_hand(env, target, steps=60):
+    """Move the gripper to ``target`` with a proportional controller (gripper open); returns the infos."""
+    infos = []
+    for _ in range(steps):
+        a = np.zeros(4, dtype=np.float32)
+        a[:3] = np.clip(10 * (np.asarray(target) - env.mw.tcp_center), -1, 1)
+        a[3] = -1.0
+        infos.append(env.step(a)[4])
+    return infos
+
+
+def _summary(infos) -> EpisodeSummary:
+    s = EpisodeSummary()
+    for info in infos:
+        s.achieved.update(info["achieved"])
+        s.engaged |= bool(info["engaged"])
+        s.success |= bool(info["success"])
+    return s
+
+
+def test_dropped_puck_then_hand_at_the_goal_is_failed_not_wrong_task():
+    """Constructed states in pick-place: the hand reaching the shared goal is the reach task's success.
+    With the puck never touched that is a wrong task; after the puck was moved (grasped and dropped
+    here: set 5 cm away) it is a failed pick-place."""
+    env = GOAL.make_env("pick-place")
+    try:
+        for moved, want in ((False, "wrong_task"), (True, "failed")):
+            _reset(env, GOAL, "pick-place", 0)
+            goal = env._goals["reach"]
+            infos = []
+            if moved:
+                env.mw._set_obj_xyz(env.mw.get_body_com("obj") + np.array([0.05, 0.0, 0.0]))
+                infos.append(env.step(np.zeros(4, dtype=np.float32))[4])
+            infos += _drive_hand(env, goal)
+            s = _summary(infos)
+            assert "reach" in s.achieved and not s.success
+            assert GOAL.outcome("pick-place", s) == want, (moved, s)
+    finally:
+        env.close()
+
+
+def test_plate_pushed_to_the_siblings_goal_is_wrong_task():
+    """Constructed states in plate-slide: the plate set into plate-slide-side's goal region (moved, but
+    away from the instructed goal) is a wrong task; set into its own goal region it is a success."""
+    env = GOAL.make_env("plate-slide")
+    try:
+        for where, want in (("plate-slide-side", "wrong_task"), ("plate-slide", "success")):
+            _reset(env, GOAL, "plate-slide", 0)
+            start = env.mw.data.geom("puck").xpos.copy()
+            offset = env._goals[where][:2] - start[:2] + env.mw.data.qpos[9:11]
+            env.mw._set_obj_xyz(offset)
+            s = _summary([env.step(np.zeros(4, dtype=np.float32))[4]])
+            assert where in s.achieved
+            assert GOAL.outcome("plate-slide", s) == want, (where, s)
+    finally:
+        env.close()
+
+
+def test_demo_and_evaluation_starts_are_disjoint_as_states():
+    """Regression: the plate tasks used one fixed start for every episode, so evaluation starts equalled
+    demo starts. Every task's first evaluation starts now differ, as simulator states (the policy's
+    observation and metaworld's qpos), from every demo start of the cpu preset's demo set."""
+    n_demo, n_eval = 6, 3
+    for task in GOAL.tasks:
+        env = GOAL.make_env(task.id)
+        try:
+            def start(seed, k):
+                obs, _ = env.reset(seed=seed, options={"init_index": k})
+                return np.concatenate([obs, env.mw.data.qpos.copy()])
+
+            demos = [start(*GOAL.demo_init(task.id, i, 0)) for i in range(n_demo)]
+            evals = [start(*GOAL.eval_init(task.id, i)) for i in range(n_eval)]
+        finally:
+            env.close()
+        for e in evals:
+            assert min(np.abs(e - d).max() for d in demos) > 1e-6, task.id
+        assert min(np.abs(a - b).max() for i, a in enumerate(evals) for b in evals[i + 1:]) > 1e-6, task.id
 
 
 def test_mt10_expert_rollout_achieves_only_itself():

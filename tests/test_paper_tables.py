@@ -51,16 +51,21 @@ def test_every_table_renders_complete_from_the_grid(grid, name):
     assert len(rows) == len(spec["rows"]) and {r["status"] for r in rows} == {"ok"}
 
 
-def test_success_numbers_are_mean_over_tasks_with_std_and_wilson(tmp_path):
+def test_success_numbers_are_mean_over_tasks_with_std_iqm_and_bootstrap(tmp_path):
+    from harness.stats import stratified_bootstrap
+
     tasks = make_suite("pointmass-goal").task_ids
     rates = dict(zip(tasks, (1.0, 0.5, 0.5, 0.0)))
     write_eval(tmp_path, "pointmass-goal", "vqactflow", tasks, K=128, episodes=4, success=rates)
     md, _, csv_path = pt.render("libero90", tmp_path, suite="pointmass-goal")
     row = _row(md, "VQActFlow", "VQ-based", "1.0", "0.0")
     assert row[4] == f"50.0 ± {100 * math.sqrt(0.125):.1f}"
-    lo, hi = wilson(8, 16)
-    assert row[5] == f"[{100 * lo:.1f}, {100 * hi:.1f}]" and row[6] == "16/16" and row[7] == "72.3"
+    _, lo, hi = stratified_bootstrap([[1.0, 0.5, 0.5, 0.0]], [[4, 4, 4, 4]], "mean")
+    assert row[5] == f"[{100 * lo:.1f}, {100 * hi:.1f}]" and lo < 0.5 < hi
+    assert row[6].startswith("50.0 [")  # IQM of (1, .5, .5, 0): the middle two
+    assert row[7] == "1 × 4" and row[8] == "72.3"
     assert _row(md, "MT-ACT")[4] == "missing"
+    assert "Power: 4 tasks × 1 seed(s) × 4 episodes per cell detect a difference of" in md
 
 
 def test_missing_cells_show_missing_with_the_command(tmp_path):
@@ -69,7 +74,7 @@ def test_missing_cells_show_missing_with_the_command(tmp_path):
     assert _row(md, "CFM")[4] == "missing" and _row(md, "Discrete Policy", "VQ-based", "2.0")[4] == "missing"
     assert "`harness eval --suite metaworld-goal --method cfm`" in md
     assert "--method discrete_policy --cfg-weight 2" in md
-    assert "harness train-critic --suite metaworld-goal --method vqactflow" in md and "--critic-lambda 1" in md
+    assert "harness eval --suite metaworld-goal --method vqactflow --cfg-weight 2 --critic-lambda 1 --train-critic" in md
     md, _, _ = pt.render("codebook", tmp_path)
     assert "--set tokenizer.codebook_size=512" in md
 

@@ -4,7 +4,8 @@ import torch
 from harness.config import resolve
 from harness.tokenizer import VQVAE
 from methods.base import PolicySpec
-from methods.common.flow import Guidance, cfg_combine, euler, guided_forward, ot_path, time_grid
+from methods.base import Guidance
+from methods.common.flow import cfg_combine, euler, guided_forward, ot_path, time_grid
 from methods.vqactflow.policy import VQActFlow
 
 SPEC = PolicySpec(obs_dim=4, action_dim=2, horizon=16, text_dim=384, task_ids=("a", "b"))

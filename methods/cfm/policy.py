@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import torch
 
-from methods.base import Method, PolicySpec
+from methods.base import Guidance, Method, PolicySpec
 from methods.common.dit import DiT, Conditioner
-from methods.common.flow import Guidance, randn_rows
+from methods.common.flow import randn_rows
 from methods.common.velocity import sample_velocity, velocity_loss
 
 

@@ -9,20 +9,9 @@ CFG (Eqs. 4 and 9): ``h~ = h_null + w (h_c - h_null)``; w = 1 is plain condition
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import torch
-
-
-@dataclass(frozen=True)
-class Guidance:
-    """Inference-time settings of one evaluation (none of them retrains anything)."""
-
-    cfg_weight: float = 1.0  # w
-    critic_lambda: float = 0.0  # lambda_max of Eq. 12
-    euler_steps: int = 10  # N
-    critic: Any = None  # a trained critic with .guide(p, t, obs, text, lambda_max) -> p~, or None
 
 
 def ot_path(x0: torch.Tensor, x1: torch.Tensor, t: torch.Tensor) -> torch.Tensor:

@@ -4,56 +4,64 @@ The SAME frozen VQ-VAE and the SAME DiT as VQActFlow; only the objective and the
 differ. Discrete Policy generates in the continuous codebook-embedding space and returns to the
 discrete codes only at the very end:
 
-Training (Eqs. 2-3): the frozen tokenizer gives x_1 = z_q (B, L, d_e); x_0 ~ N(0, I), t ~ U(0, 1),
-x_t = (1 - t) x_0 + t x_1; the DiT (out_dim = d_e) regresses the velocity x_1 - x_0 in L2, with the
-language condition dropped to the null embedding with probability ``train.cond_drop``.
+Training: the frozen tokenizer gives x_1 = z_q (B, L, d_e); x_0 ~ N(0, I), t ~ U(0, 1),
+x_t = (1 - t) x_0 + t x_1 (Eq. 3); the language condition is dropped to the null embedding with
+probability ``train.cond_drop``. The DiT (out_dim = d_e) regresses, in L2,
+  - ``target = "endpoint"`` (default): the codebook embedding itself, ||x^_1 - z_q||^2 (the paper's
+    "L2 regression toward codebook embeddings", Sec. IV-B), so that Discrete Policy and VQActFlow
+    differ only by L2 versus cross-entropy;
+  - ``target = "velocity"``: the OT velocity x_1 - x_0 (Eq. 2; protocol 1's default).
 
-Inference (Eq. 4): Euler integration of v~ = v_null + w (v_c - v_null) (CFG on the velocity, one
-batched forward per step) from x_0 ~ N(0, I); the end point is quantised position-wise to the
-nearest code (Eq. 1) and decoded by the tokenizer. (The original uses latent *diffusion*; the paper's
-re-implementation, followed here, uses flow matching on the shared backbone.)
+Inference: Euler integration from x_0 ~ N(0, I) of v = (x~_1 - x) / (1 - t) (endpoint; VQActFlow's
+velocity of Eq. 8 with the regressed end point in place of the posterior mean), resp. of v~ (velocity),
+with CFG on the network output, one batched forward per step (Eq. 4); the end point is quantised
+position-wise to the nearest code (Eq. 1) and decoded by the tokenizer. (The original uses latent
+*diffusion*; the paper's re-implementation, followed here, uses flow matching on the shared backbone.)
 """
 from __future__ import annotations
 
 import torch
 
-from methods.base import Method, PolicySpec
+from methods.base import Guidance, Method, PolicySpec
 from methods.common.dit import DiT, Conditioner
-from methods.common.flow import Guidance, randn_rows
-from methods.common.velocity import sample_velocity, velocity_loss
+from methods.common.flow import randn_rows
+from methods.common.velocity import fm_loss, fm_sample
+from methods.discrete_policy.options import DiscretePolicyOptions
 
 
 class DiscretePolicy(Method):
     name = "discrete_policy"
     guidance = "velocity"
     uses_tokenizer = True
+    Options = DiscretePolicyOptions
 
     def __init__(self, spec: PolicySpec, cfg, tokenizer):
         super().__init__(spec, cfg)
+        self.target = cfg.method_options(DiscretePolicyOptions).target
         self.tokenizer = tokenizer.freeze()
         self.cond_drop = cfg.train.cond_drop
         L, d_e = tokenizer.seq_len, tokenizer.embed_dim
         self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model)
-        self.net = DiT(in_dim=d_e, out_dim=d_e, seq_len=L, cfg=cfg.model)  # a velocity in embedding space
+        self.net = DiT(in_dim=d_e, out_dim=d_e, seq_len=L, cfg=cfg.model)  # x^_1 (or a velocity) in embedding space
 
     def context(self, obs: torch.Tensor, text: torch.Tensor, drop=None) -> torch.Tensor:
         return self.conditioner(obs, text, drop)  # (B, C, d)
 
-    # ---- training: Eqs. 2-3 in codebook-embedding space -----------------------------------------
+    # ---- training: L2 toward z_q (or Eq. 2) in codebook-embedding space ---------------------------
     def loss(self, batch):
         with torch.no_grad():
             x1, _ = self.tokenizer.codes(batch["actions"])  # z_q (B, L, d_e)
         B = x1.shape[0]
         ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop))
-        return velocity_loss(self.net, x1, ctx)
+        return fm_loss(self.target, self.net, x1, ctx)
 
-    # ---- inference: Eq. 4, then nearest code (Eq. 1) and decode ---------------------------------
+    # ---- inference: Euler with CFG (Eq. 4), then nearest code (Eq. 1) and decode ---------------
     @torch.no_grad()
     def predict_chunk(self, obs, text, guidance: Guidance, generators):
         tok = self.tokenizer
         ctx = self.context(obs, text)
         ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
         x0 = randn_rows(generators, (tok.seq_len, tok.embed_dim))  # (B, L, d_e)
-        x1 = sample_velocity(self.net, ctx, ctx_null, x0, guidance)  # (B, L, d_e), continuous
+        x1 = fm_sample(self.target, self.net, ctx, ctx_null, x0, guidance)  # (B, L, d_e), continuous
         codes = tok.nearest(x1)  # (B, L): the only discrete step
         return tok.decode(tok.embed(codes))  # (B, H, A)

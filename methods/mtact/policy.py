@@ -36,33 +36,11 @@ chunk 20 (roboagent) / 100 (LeRobot); a config file sets them in its [methods.mt
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 import torch.nn as nn
 
-from methods.base import Method, PolicySpec
-from methods.common.flow import Guidance
-
-
-def _o(default, help: str):
-    return field(default=default, metadata={"help": help})
-
-
-@dataclass(frozen=True)
-class MTACTOptions:
-    """[methods.mtact] in the TOML config (``--set methods.mtact.<key>=<value>``)."""
-
-    latent_dim: int = _o(32, "CVAE latent size (reference 32)")
-    kl_weight: float = _o(10.0, "weight of the KL term (reference 10)")
-    d_model: int = _o(128, "transformer width (reference 512)")
-    heads: int = _o(4, "attention heads (reference 8)")
-    dim_ff: int = _o(512, "feed-forward width (reference 3200)")
-    vae_layers: int = _o(2, "CVAE encoder layers (reference 4)")
-    enc_layers: int = _o(2, "decoder-side transformer encoder layers (reference 4)")
-    dec_layers: int = _o(2, "transformer decoder layers (roboagent 7, LeRobot 1)")
-    obs_tokens: int = _o(2, "observation-feature tokens emitted by the FiLM'd observation MLP")
-    dropout: float = _o(0.1, "dropout in the transformers (reference 0.1)")
+from methods.base import Guidance, Method, PolicySpec
+from methods.mtact.options import MTACTOptions
 
 
 def transformer_layer(o: MTACTOptions, decoder: bool = False) -> nn.Module:

@@ -15,20 +15,21 @@ the same codes, a "wrong" language of the same task) is not a violation and is m
 
 Guidance (Eqs. 11-12), in ``Critic.guide``:
   g = dC/dp,  lambda = lambda_max (1 - H(p^(l)) / log K) per position l,
-  p~ = Proj_simplex[p + lambda (g - mean_k g)].
+  p~ = Proj_simplex[p + lambda (g - mean_k g)]              (step "eq11", the paper's)
+  p~ = Proj_simplex[p + lambda (g - mean_k g) / ||g - mean_k g||]   (step "unit", a scale-free variant)
+
+This file holds the model and its maths only; the stage that trains and stores a critic is
+``harness.pipeline.ensure_critic``.
 """
 from __future__ import annotations
 
 import copy
-import csv
-import math
-from pathlib import Path
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from harness.config import ConfigError, CriticConfig, from_dict, to_dict
+from harness.config import CriticConfig
 from methods.common.dit import TimestepEmbedder
 from methods.common.simplex import entropy_weight, project_simplex, tangent
 
@@ -56,15 +57,20 @@ class Critic(nn.Module):
         self.head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 1))
 
     @classmethod
-    def for_policy(cls, policy, cfg: CriticConfig) -> "Critic":
-        """A fresh critic around a LoadedPolicy's frozen observation encoder and tokenizer sizes."""
-        m = policy.method
-        if not (hasattr(m, "conditioner") and hasattr(m, "tokenizer")):
-            raise ConfigError(f"the codebook critic needs a tokenizer method (vqactflow), not {m.name!r}")
-        enc = copy.deepcopy(m.conditioner.obs)
+    def for_method(cls, method, text_dim: int, cfg: CriticConfig) -> "Critic":
+        """A fresh critic around a trained VQActFlow's frozen observation encoder (a copy, never
+        updated) and its tokenizer's sizes (L, K)."""
+        enc = copy.deepcopy(method.conditioner.obs)
         obs_feat = enc[-1].out_features
-        tok = m.tokenizer
-        return cls(enc, obs_feat, policy.text.shape[1], tok.seq_len, tok.codebook_size, cfg)
+        tok = method.tokenizer
+        return cls(enc, obs_feat, text_dim, tok.seq_len, tok.codebook_size, cfg)
+
+    def check_encoder(self, method) -> None:
+        """Raise ValueError unless the frozen observation encoder equals ``method``'s."""
+        mine = self.obs_encoder.state_dict()
+        for name, w in method.conditioner.obs.state_dict().items():
+            if not torch.equal(w, mine[name]):
+                raise ValueError(f"the critic's frozen observation encoder differs from the policy's ({name})")
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -106,9 +112,12 @@ class Critic(nn.Module):
         return loss, metrics
 
     # ---- guidance: Eqs. 11-12 -----------------------------------------------------------------------
-    def guide(self, p: torch.Tensor, t: float, obs: torch.Tensor, text: torch.Tensor, lambda_max: float) -> torch.Tensor:
-        """(B, L, K) probabilities at flow time t → p~ = Proj_simplex[p + lambda(p) Pi_T(dC/dp)].
+    def guide(self, p: torch.Tensor, t: float, obs: torch.Tensor, text: torch.Tensor, lambda_max: float,
+              step: str = "eq11") -> torch.Tensor:
+        """(B, L, K) probabilities at flow time t → p~ = Proj_simplex[p + lambda(p) d].
 
+        step "eq11": d = Pi_T(dC/dp), Eq. 11 as written; "unit": d = Pi_T(dC/dp) / ||Pi_T(dC/dp)||_2 per
+        position, so lambda_max is the largest L2 step on the simplex whatever the critic's scale.
         lambda(p) = lambda_max (1 - H(p^(l)) / log K) is taken per position l. lambda_max = 0 returns
         ``p`` itself. Rows never interact, so a row's result does not depend on the rest of the batch.
         """
@@ -119,7 +128,12 @@ class Critic(nn.Module):
             score = self(obs, text, x, torch.full((p.shape[0],), float(t)))
             (g,) = torch.autograd.grad(score.sum(), x)  # rows are independent: sum gives per-row grads
         lam = entropy_weight(x.detach(), lambda_max)  # (B, L, 1)
-        return project_simplex(x.detach() + lam * tangent(g)).to(p.dtype)
+        d = tangent(g)  # (B, L, K)
+        if step == "unit":
+            d = d / d.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+        elif step != "eq11":
+            raise ValueError(f"unknown critic step {step!r}: eq11 or unit")
+        return project_simplex(x.detach() + lam * d).to(p.dtype)
 
 
 # ---- negatives -------------------------------------------------------------------------------------
@@ -251,95 +265,6 @@ def accuracy(critic: Critic, data: ContrastiveData, seed: int = 0, repeats: int 
                     count[name] += int(valid[:, k + 1].sum())
     return [{"negative": k, "acc_noised": float(wins[k][0]) / max(1, count[k]),
              "acc_clean": float(wins[k][1]) / max(1, count[k]), "n": count[k]} for k in wins]
-
-
-def write_accuracy(rows: list[dict], folder: Path, note: str) -> str:
-    with (folder / "critic_accuracy.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows({**r, "acc_noised": f"{r['acc_noised']:.4f}", "acc_clean": f"{r['acc_clean']:.4f}"} for r in rows)
-    lines = [f"Critic accuracy ({note}): the positive scored above the negative; `all` = above all seven "
-             f"(InfoNCE top-1, chance 1/8).", "",
-             "| negative | t ~ U(t_min, t_max) | t = 1 | pairs |", "|---|---:|---:|---:|"]
-    lines += [f"| {r['negative']} | {100 * r['acc_noised']:.1f} % | {100 * r['acc_clean']:.1f} % | {r['n']} |" for r in rows]
-    text = "\n".join(lines) + "\n"
-    (folder / "critic_accuracy.md").write_text(text)
-    return text
-
-
-# ---- the stage: train after the policy, cache under <run>/critics/<key>/---------------------------------
-def critic_preimage(cfg, train_key: str) -> dict:
-    return {"stage": "critic", "version": CRITIC_VERSION, "train_key": train_key, "critic": to_dict(cfg.critic)}
-
-
-def critic_dir(cfg, run: Path) -> Path:
-    """``<run_dir>/critics/<critic_key>``: content-addressed by the [critic] settings and the policy."""
-    from harness import store
-
-    return Path(run) / "critics" / store.key_of(critic_preimage(cfg, Path(run).name))
-
-
-def train_critic(cfg, root: Path, progress: bool = True, force: bool = False) -> Path:
-    """Train (or find) the critic of the policy of ``cfg``; returns ``critic_dir(cfg, run)``.
-
-    Critics of one policy with different [critic] settings live side by side; ``force`` retrains
-    this one from scratch.
-    """
-    import shutil
-
-    from harness import store
-    from harness.pipeline import build_data, ensure_policy, load_policy, log
-    from harness.trainer import LoopConfig, train
-
-    root = Path(root)
-    run = ensure_policy(cfg, root, progress)
-    folder = critic_dir(cfg, run)
-    want = critic_preimage(cfg, run.name)
-    if (folder / "critic.pt").exists() and not force:
-        return folder
-    if folder.exists() and force:
-        shutil.rmtree(folder)  # a forced critic starts over, never resumes
-    policy = load_policy(run)
-    data = build_data(cfg, root, progress)
-    tok = policy.method.tokenizer
-    train_data = ContrastiveData(data.train, data.text, tok)
-    c = cfg.critic
-    torch.manual_seed(c.seed)
-    critic = Critic.for_policy(policy, c)
-    store.write_json(folder / "config.json", want)
-    store.write_json(folder / "manifest.json", store.manifest())
-    loop = LoopConfig(steps=c.steps, batch_size=c.batch_size, lr=c.lr, warmup=min(200, c.steps // 10), seed=c.seed,
-                      threads=cfg.train.threads, ckpt_every=max(1000, c.steps // 4))
-    n_params = sum(p.numel() for p in critic.parameters() if p.requires_grad)
-    log(f"[critic] {n_params / 1e6:.2f} M trainable parameters, {len(train_data)} positives "
-        f"× (1 + {len(NEGATIVES)} negatives), {c.steps} steps")
-    summary = train(critic, len(train_data), train_data.batch, loop, folder, desc="critic", progress=progress)
-    torch.save({"model": critic.state_dict(), "critic": to_dict(c), "train_key": run.name, "step": summary["step"],
-                "dims": {"obs_dim": data.spec.obs_dim, "text_dim": data.text.shape[1], "seq_len": tok.seq_len,
-                         "codebook_size": tok.codebook_size}}, folder / "critic.pt")
-    held_out = data.val is not None
-    eval_data = ContrastiveData(data.val, data.text, tok) if held_out else train_data
-    rows = accuracy(critic, eval_data, seed=c.seed)
-    text = write_accuracy(rows, folder, "held-out demos" if held_out else "TRAINING demos (data.val_every = 0)")
-    store.write_json(folder / "summary.json", summary | {"accuracy": rows})
-    log(f"[critic] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}\n{text}")
-    return folder
-
-
-def load_critic(critic_dir: Path, policy) -> Critic:
-    """The trained critic of ``policy`` (a LoadedPolicy), frozen and in eval mode, for ``Guidance.critic``."""
-    path = Path(critic_dir) / "critic.pt"
-    if not path.exists():
-        raise FileNotFoundError(f"no critic at {path}: run `harness train-critic` with the policy's options first")
-    state = torch.load(path, weights_only=True)
-    if state["train_key"] != policy.run_dir.name:
-        raise ConfigError(f"{path} was trained for policy {state['train_key']}, not {policy.run_dir.name}")
-    critic = Critic.for_policy(policy, from_dict(CriticConfig, state["critic"], "critic"))
-    critic.load_state_dict(state["model"])
-    for name, w in policy.method.conditioner.obs.state_dict().items():
-        if not torch.equal(w, critic.obs_encoder.state_dict()[name]):
-            raise ConfigError(f"{path}: its frozen observation encoder differs from the policy's ({name})")
-    return critic.requires_grad_(False).eval()
 
 
 def guidance_scale(critic: Critic, data: ContrastiveData, t: float = 0.9, n: int = 256) -> float:

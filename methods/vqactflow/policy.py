@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from methods.base import Method, PolicySpec
+from methods.base import Guidance, Method, PolicySpec
 from methods.common.dit import DiT, Conditioner
-from methods.common.flow import Guidance, guided_forward, ot_path, randn_rows, time_grid
+from methods.common.flow import guided_forward, ot_path, randn_rows, time_grid
 
 
 @dataclass
@@ -76,7 +76,7 @@ class VQActFlow(Method):
             p = h.softmax(-1)  # Eq. 10
             if guidance.critic_lambda > 0:
                 with torch.enable_grad():
-                    p = guidance.critic.guide(p, t, obs, text, guidance.critic_lambda)  # Eqs. 11-12
+                    p = guidance.critic.guide(p, t, obs, text, guidance.critic_lambda, guidance.critic_step)  # Eqs. 11-12
             trace.append(p)
             mu = p @ E  # posterior mean, Eq. 7: (B, L, d_e)
             v = (mu - x) / (1 - t)  # Eq. 8

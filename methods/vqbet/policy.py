@@ -50,46 +50,15 @@ Deviations from the references, and why:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from vector_quantize_pytorch import ResidualVQ
 
-from harness.config import ConfigError
-from methods.base import Method, PolicySpec
-from methods.common.flow import Guidance
+from methods.base import Guidance, Method, PolicySpec
+from methods.vqbet.options import VQBeTOptions
 
 G = 2  # residual VQ layers: the reference fixes two (primary and secondary code)
-
-
-def _o(default, help: str):
-    return field(default=default, metadata={"help": help})
-
-
-@dataclass(frozen=True)
-class VQBeTOptions:
-    """[methods.vqbet] in the TOML config (``--set methods.vqbet.<key>=<value>``)."""
-
-    codebook_size: int = _o(16, "codes per residual-VQ layer C (reference vqvae_n_embed = 16)")
-    latent_dim: int = _o(64, "residual-VQ latent width (official 512, LeRobot 256)")
-    enc_hidden: int = _o(128, "hidden width of the MLP chunk encoder / decoder (reference 128)")
-    vq_steps: int = _o(0, "first steps that fit the RVQ before it is frozen (0 = train.steps // 3; LeRobot 20000)")
-    commitment: float = _o(5.0, "weight of the RVQ commitment loss in stage 1 (official 5)")
-    ema_decay: float = _o(0.8, "EMA decay of the RVQ codebooks (vector_quantize_pytorch / LeRobot 0.8)")
-    kmeans_init: bool = _o(True, "initialise the RVQ codebooks by k-means on the first batch (LeRobot: off)")
-    dead_code_ratio: float = _o(0.1, "replace codes with EMA cluster size < this fraction of the mean (LeRobot: off)")
-    gpt_layers: int = _o(2, "GPT blocks (official 6, LeRobot 8)")
-    gpt_width: int = _o(128, "GPT width n_embd (official 120, LeRobot 512)")
-    gpt_heads: int = _o(4, "GPT attention heads (official 6, LeRobot 8)")
-    dropout: float = _o(0.1, "dropout in the GPT (LeRobot 0.1)")
-    head_hidden: int = _o(256, "hidden width of the code and offset MLP heads (reference 1024)")
-    focal_gamma: float = _o(2.0, "focal-loss gamma of the code heads (reference 2)")
-    primary_weight: float = _o(5.0, "weight of the primary (layer-1) code loss (reference 5)")
-    secondary_weight: float = _o(0.5, "weight of the secondary (layer-2) code loss (reference 0.5)")
-    offset_weight: float = _o(100.0, "weight of the L1 offset loss on [-1, 1] actions (official kitchen 100)")
-    temperature: float = _o(0.1, "softmax temperature of the code sampling at inference (LeRobot 0.1)")
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:
@@ -115,12 +84,8 @@ class VQBeT(Method):
     def __init__(self, spec: PolicySpec, cfg, tokenizer=None):
         super().__init__(spec, cfg)
         o = self.opts = cfg.method_options(VQBeTOptions)
+        o.check(cfg)
         self.vq_steps = o.vq_steps or max(1, cfg.train.steps // 3)
-        if not 0 < self.vq_steps < cfg.train.steps:
-            raise ConfigError(
-                f"methods.vqbet.vq_steps={o.vq_steps} must be in 1..train.steps-1={cfg.train.steps - 1} "
-                f"(the RVQ trains first, the GPT in the remaining steps)"
-            )
         H, A, C, d = spec.horizon, spec.action_dim, o.codebook_size, o.gpt_width
         # ---- stage 1: residual VQ-VAE over the flattened chunk ----
         self.encoder = mlp([H * A, o.enc_hidden, o.enc_hidden, o.latent_dim])

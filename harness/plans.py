@@ -1,0 +1,241 @@
+"""Reproduction plans (``harness reproduce``) and cost estimates (``harness plan``, the plans' ETA).
+
+A plan is a TOML file in ``harness/specs/reproduce/`` (or any path)::
+
+    name = "cpu"
+    description = "..."                # printed at start
+    suite = "metaworld-goal"
+    preset = "cpu"
+    overrides = ["eval.episodes=3"]    # applied to every cell (matched protocol)
+    seeds = [0]                        # training seeds (train.seed, tokenizer.seed, critic.seed together)
+    jobs = 2                           # processes for independent trainings and evaluations
+    cuts = ["..."]                     # what the plan leaves out relative to the paper, printed at start
+    headline = "vqactflow"             # the method whose per-task table closes the run
+    tables = ["libero-goal", ...]      # paper tables rendered at the end (harness/specs/tables)
+    figures = ["cfg-sweep", ...]       # paper figures drawn at the end (harness/specs/figures)
+    latency_repeats = 10               # 0: no latency benchmark
+    [[sweeps]]                         # each a sweep spec with optional value lists
+    name = "cfg"
+    methods = ["vqactflow"]
+    weights = [1.0, 2.0]               # also: lambdas, sizes, grid = {key = [values]}, set = ["k=v"]
+
+Every cell of every sweep is trained first (each distinct artefact once, ``jobs`` at a time), then
+evaluated; everything is content-addressed, so an interrupted plan resumes where it stopped and a
+finished one is a cache hit. Before it starts, a plan prints what it will compute and an estimate
+of the time from throughput measured on this machine (``throughput``).
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from harness.config import ConfigError
+
+_PLAN_KEYS = {"name", "description", "suite", "preset", "overrides", "seeds", "jobs", "cuts", "headline", "tables",
+              "figures", "latency_repeats", "sweeps", "estimate"}
+_SWEEP_KEYS = {"name", "methods", "weights", "lambdas", "sizes", "grid", "set"}
+
+# Throughput measured on this project's 2-core machine (docs/results.md: `harness plan` prints the
+# source of every figure it uses); a results root with finished runs replaces them with its own.
+DEFAULT_S_PER_STEP = {"vqactflow": 0.16, "discrete_policy": 0.17, "cfm": 0.55, "mtact": 0.19, "vqbet": 0.035}
+DEFAULT_TOKENIZER_S_PER_STEP = 0.06
+DEFAULT_CRITIC_S_PER_STEP = 0.12
+DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-mt10": 1.6}
+
+
+def plan_names() -> list[str]:
+    folder = resources.files("harness.specs") / "reproduce"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_plan(name_or_path: str) -> dict:
+    path = Path(name_or_path)
+    if path.suffix == ".toml":
+        if not path.is_file():
+            raise ConfigError(f"--plan {name_or_path}: no such file")
+        text = path.read_text()
+    else:
+        res = resources.files("harness.specs") / "reproduce" / f"{name_or_path}.toml"
+        if not res.is_file():
+            raise ConfigError(f"unknown reproduce plan {name_or_path!r}; plans: {', '.join(plan_names())} "
+                              f"(or pass --plan path/to/plan.toml)")
+        text = res.read_text()
+    try:
+        plan = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"reproduce plan {name_or_path}: not valid TOML ({exc})") from exc
+    bad = set(plan) - _PLAN_KEYS
+    if bad:
+        raise ConfigError(f"reproduce plan {name_or_path}: unknown keys {sorted(bad)}; valid: {sorted(_PLAN_KEYS)}")
+    for i, sw in enumerate(plan.get("sweeps", [])):
+        bad = set(sw) - _SWEEP_KEYS
+        if bad:
+            raise ConfigError(f"reproduce plan {name_or_path}, sweep {i}: unknown keys {sorted(bad)}; valid: {sorted(_SWEEP_KEYS)}")
+    return plan
+
+
+@dataclass
+class PlannedCell:
+    sweep: str
+    cell: object  # sweeps.Cell
+    cfg: object  # RunConfig
+
+
+def plan_cells(plan: dict, suite: str, extra_overrides=(), config_file=None) -> list[PlannedCell]:
+    """Every (sweep, cell, resolved config) of ``plan`` on ``suite`` (validated before any work)."""
+    from harness.sweeps import cell_config, expand, load_spec
+
+    out, seen = [], set()
+    for sw in plan.get("sweeps", []):
+        spec = load_spec(sw["name"])
+        values = {}
+        for key, field in (("weights", "eval.cfg_weight"), ("lambdas", "eval.critic_lambda"),
+                           ("sizes", "tokenizer.codebook_size")):
+            if key in sw:
+                values[field] = list(sw[key])
+        values.update({k: list(v) for k, v in sw.get("grid", {}).items()})
+        cells = expand(spec, sw.get("methods"), values or None, seeds=plan.get("seeds"))
+        overrides = list(plan.get("overrides", [])) + list(sw.get("set", [])) + list(extra_overrides)
+        for c in cells:
+            cfg = cell_config(c, plan["preset"], config_file, overrides, suite)
+            key = json.dumps([c.method, c.settings, overrides], default=str)
+            if key not in seen:
+                seen.add(key)
+                out.append(PlannedCell(sw["name"], c, cfg))
+    return out
+
+
+# ---- throughput and cost ----------------------------------------------------------------------------
+def throughput(root: Path, suite: str) -> dict:
+    """Seconds per training step per method, per tokenizer / critic step, and per evaluation episode
+    (one worker) on ``suite``: medians over what ``root`` holds (finished runs), else the defaults
+    above. Returns {"s_per_step": {method: s}, "tokenizer": s, "critic": s, "episode": s, "source": {...}}."""
+    root = Path(root)
+    per_method: dict[str, list[float]] = {}
+    tok, crit, ep = [], [], []
+    for summ in root.glob("runs/*/*/*/summary.json"):
+        try:
+            s = json.loads(summ.read_text())
+            cfg = json.loads((summ.parent / "config.json").read_text())["resolved"]
+            if cfg["train"].get("threads", 1) == 1 and s.get("step"):
+                per_method.setdefault(cfg["method"], []).append(s["train_s"] / s["step"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    for rep in root.glob("tokenizers/*/*/report.json"):
+        try:
+            cfg = json.loads((rep.parent / "config.json").read_text())
+            tok.append(json.loads(rep.read_text())["train_s"] / cfg["tokenizer"]["steps"])
+        except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError):
+            continue
+    for summ in root.glob("runs/*/*/*/critics/*/summary.json"):
+        try:
+            s = json.loads(summ.read_text())
+            crit.append(s["train_s"] / s["step"])
+        except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError):
+            continue
+    import csv
+
+    for rows in list(root.glob(f"runs/{suite}/*/*/eval/*/episodes.csv"))[:40]:
+        try:
+            with rows.open(newline="") as f:
+                ep += [float(r["wall_s"]) for r in csv.DictReader(f) if r.get("wall_s")]
+        except (OSError, ValueError, KeyError):
+            continue
+    med = statistics.median
+    out = {"s_per_step": dict(DEFAULT_S_PER_STEP), "tokenizer": DEFAULT_TOKENIZER_S_PER_STEP,
+           "critic": DEFAULT_CRITIC_S_PER_STEP, "episode": DEFAULT_EPISODE_S.get(suite, 1.5), "source": {}}
+    for m, v in per_method.items():
+        out["s_per_step"][m] = med(v)
+        out["source"][m] = f"median of {len(v)} run(s) under {root}"
+    if tok:
+        out["tokenizer"], out["source"]["tokenizer"] = med(tok), f"median of {len(tok)} tokenizer(s)"
+    if crit:
+        out["critic"], out["source"]["critic"] = med(crit), f"median of {len(crit)} critic(s)"
+    if ep:
+        out["episode"], out["source"]["episode"] = med(ep), f"median of {len(ep)} episode(s) of {suite}"
+    return out
+
+
+def eval_dir_of(cfg, root: Path) -> Path:
+    """Where ``evaluator.evaluate`` puts the evaluation of ``cfg`` (its policy trained for train.steps)."""
+    import dataclasses
+
+    from harness import store
+    from harness.pipeline import critic_preimage, method_class
+    from harness.registry import make_suite
+
+    if cfg.eval.critic_lambda == 0 and cfg.eval.critic_step != "eq11":
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, critic_step="eq11"))
+    run = store.run_dir(root, cfg, method_class(cfg))
+    pre = store.eval_preimage(cfg, run.name, make_suite(cfg.data.suite).version, cfg.train.steps)
+    if cfg.eval.critic_lambda > 0:
+        pre["critic"] = store.key_of(critic_preimage(cfg, run.name))
+    return store.eval_dir(run, pre)
+
+
+def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
+    """What ``planned`` still has to compute under ``root`` and the estimated wall time (seconds):
+    tokenizers (one at a time), then policies and critics (``jobs`` at a time), then episodes (``jobs``
+    processes). A partly finished evaluation is counted whole (an upper bound)."""
+    from harness import store
+    from harness.pipeline import critic_dir, method_class, policy_done
+    from harness.registry import make_suite
+
+    if not planned:
+        return {"trainings": 0, "critics": 0, "tokenizers": 0, "episodes": 0, "seconds": 0.0, "throughput": {}}
+    suite = planned[0].cfg.data.suite
+    n_tasks = len(make_suite(suite).task_ids)
+    tp = throughput(root, suite)
+    tokenizers, runs, critics, episodes = {}, {}, {}, 0
+    for pc in planned:
+        cfg, cls = pc.cfg, method_class(pc.cfg)
+        run = store.run_dir(root, cfg, cls)
+        if cls.uses_tokenizer:
+            tdir = store.tokenizer_dir(root, cfg)
+            if not (tdir / "report.json").exists():
+                tokenizers[tdir] = cfg.tokenizer.steps * tp["tokenizer"]
+        if not policy_done(run):
+            runs[run] = cfg.train.steps * tp["s_per_step"].get(cfg.method, max(tp["s_per_step"].values()))
+        if cfg.eval.critic_lambda > 0:
+            cdir = critic_dir(cfg, run)
+            if not (cdir / "summary.json").exists():
+                critics[cdir] = cfg.critic.steps * tp["critic"]
+        if not (eval_dir_of(cfg, root) / "DONE").exists():
+            episodes += cfg.eval.episodes * n_tasks
+    par = max(1, jobs)
+    seconds = (sum(tokenizers.values()) + (sum(runs.values()) + sum(critics.values())) / min(par, max(1, len(runs)))
+               + episodes * tp["episode"] / par)
+    return {"trainings": len(runs), "critics": len(critics), "tokenizers": len(tokenizers), "episodes": episodes,
+            "seconds": seconds, "throughput": tp}
+
+
+def fmt_duration(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min {s:02d} s"
+
+
+def describe(plan: dict, planned: list[PlannedCell], est: dict, suite: str) -> str:
+    """The lines printed before a plan starts: what it runs, what it cut, how long it should take."""
+    by_sweep: dict[str, int] = {}
+    for pc in planned:
+        by_sweep[pc.sweep] = by_sweep.get(pc.sweep, 0) + 1
+    seeds = plan.get("seeds") or [0]
+    lines = [f"reproduce {plan.get('name', '')} on {suite}: {plan.get('description', '').strip()}",
+             f"  cells: {len(planned)} ({', '.join(f'{k} {v}' for k, v in by_sweep.items())}); training seeds "
+             f"{', '.join(map(str, seeds))}; overrides: {', '.join(plan.get('overrides', [])) or 'none'}",
+             f"  to compute: {est['tokenizers']} tokenizer(s), {est['trainings']} policy training(s), "
+             f"{est['critics']} critic(s), {est['episodes']} episode(s); estimated {fmt_duration(est['seconds'])} "
+             f"with {plan.get('jobs', 1)} job(s) (throughput: {', '.join(sorted(est.get('throughput', {}).get('source', {}).values())) or 'the defaults in harness/plans.py'})"]
+    for cut in plan.get("cuts", []):
+        lines.append(f"  cut: {cut}")
+    return "\n".join(lines)
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
