@@ -227,8 +227,9 @@ def describe(plan: dict, planned: list[PlannedCell], est: dict, suite: str) -> s
         by_sweep[pc.sweep] = by_sweep.get(pc.sweep, 0) + 1
     seeds = plan.get("seeds") or [0]
     lines = [f"reproduce {plan.get('name', '')} on {suite}: {plan.get('description', '').strip()}",
-             f"  cells: {len(planned)} ({', '.join(f'{k} {v}' for k, v in by_sweep.items())}); training seeds "
-             f"{', '.join(map(str, seeds))}; overrides: {', '.join(plan.get('overrides', [])) or 'none'}",
+             f"  evaluations: {len(planned)} = {len(planned) // len(seeds)} cells x {len(seeds)} training seed(s) "
+             f"({', '.join(f'{k} {v}' for k, v in by_sweep.items())}); seeds {', '.join(map(str, seeds))}; "
+             f"overrides: {', '.join(plan.get('overrides', [])) or 'none'}",
              f"  to compute: {est['tokenizers']} tokenizer(s), {est['trainings']} policy training(s), "
              f"{est['critics']} critic(s), {est['episodes']} episode(s); estimated {fmt_duration(est['seconds'])} "
              f"with {plan.get('jobs', 1)} job(s) (throughput: {', '.join(sorted(est.get('throughput', {}).get('source', {}).values())) or 'the defaults in harness/plans.py'})"]
