@@ -47,7 +47,7 @@ def main() -> None:
         "unguided": Guidance(euler_steps=N),
         f"CFG w={w:g}": Guidance(cfg_weight=w, euler_steps=N),
         f"critic lambda={lam:g}": Guidance(critic_lambda=lam, euler_steps=N, critic=critic),
-        f"CFG + critic": Guidance(cfg_weight=w, critic_lambda=lam, euler_steps=N, critic=critic),
+        "CFG + critic": Guidance(cfg_weight=w, critic_lambda=lam, euler_steps=N, critic=critic),
     }
     obs = torch.zeros(1, policy.method.spec.obs_dim)
     text = policy.text[:1]

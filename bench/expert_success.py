@@ -32,8 +32,8 @@ def main() -> None:
         print(f"## {suite.name} v{suite.version}: {suite.describe()}, {args.episodes} eval episodes per task")
         t0 = time.perf_counter()
         res = expert_success(suite, args.episodes, details=True)
-        print(f"| task | expert success | first success mean / max | steps/s |")
-        print(f"|---|---|---|---|")
+        print("| task | expert success | first success mean / max | steps/s |")
+        print("|---|---|---|---|")
         for tid, r in res.items():
             fs = "-" if r["first_success_mean"] is None else f"{r['first_success_mean']:.0f} / {r['first_success_max']}"
             print(f"| {tid} | {r['success']:.2f} | {fs} | {r['steps_per_s']:.0f} |")

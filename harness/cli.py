@@ -1,11 +1,11 @@
-"""``harness`` command line: suites, methods, demos, train, eval, table, quickstart, config."""
+"""``harness`` command line: suites, methods, config, demos, train, train-critic, eval, table, figure,
+sweep, compare, plan, bench, reproduce, quickstart."""
 from __future__ import annotations
 
 import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
 from harness.cliargs import _cfg, _common, _eval_args, _eval_cfg, _root, seed_overrides
 
@@ -293,9 +293,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", help="latency table: only this preset's benchmark")
     p.add_argument("--results", help="results root")
     p.set_defaults(fn=cmd_table, writes=True)
-    from harness import figures
+    from harness import analysis, figures
 
     figures.add_parser(sub)
+    analysis.add_parsers(sub)
     p = sub.add_parser("sweep", help="run a sweep spec (cfg, critic, codebook, table1, or --spec FILE)")
     p.add_argument("name", nargs="?", default="cfg", help="shipped sweep: cfg, critic, codebook, table1")
     _common(p, method=False)

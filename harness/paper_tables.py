@@ -430,8 +430,8 @@ def _render_latency(spec, root: Path, preset: str | None):
     out = [f"### {spec['paper_ref']}: {spec['title']}; ours from {', '.join(f'bench/latency-{p}.csv' for p in shown)}", "",
            "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in lines]
-    out += ["", f"The paper's ms are on an RTX 5090 (bimanual policy, mean of 50 trials); ours are medians on "
-                f"this machine at the named preset, so compare the × unguided ratios, not the ms."]
+    out += ["", "The paper's ms are on an RTX 5090 (bimanual policy, mean of 50 trials); ours are medians on "
+                "this machine at the named preset, so compare the × unguided ratios, not the ms."]
     lacking = [p for p in shown if p not in data or any(r["config"] not in data[p] for r in spec["rows"])]
     for p in lacking:
         out.append(f"Missing cells come from: `harness bench latency --preset {p}` "

@@ -185,15 +185,22 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
     log(f"[train] {cfg.method} on {cfg.data.suite}: {n_params / 1e6:.2f} M trainable parameters, "
         f"{len(data.train)} samples, {tr.steps} steps, seed {tr.seed}")
     summary = train(model, len(data.train), data.make_batch, loop, run, desc=f"train {cfg.method}", progress=progress)
+    save_policy(model, cfg, data, summary, run)
+    _keep_or_drop_ckpt(run, tr.keep_ckpt)
+    log(f"[train] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}")
+    return run
+
+
+def save_policy(model, cfg: RunConfig, data: Data, summary: dict, run: Path) -> Path:
+    """Write ``model.pt`` (weights, config, normalisation, text table, spec, digests), then the
+    completion marker ``summary.json``."""
     store.save_torch({
         "model": model.state_dict(), "config": to_dict(cfg), "norm": data.norm.state_dict(),
         "text": data.text, "spec": dataclasses.asdict(data.spec) | {"task_ids": list(data.spec.task_ids)},
         "step": summary["step"], "digests": data.digests,
     }, run / "model.pt")
-    store.write_json(run / "summary.json", summary)  # the completion marker, written last
-    _keep_or_drop_ckpt(run, tr.keep_ckpt)
-    log(f"[train] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}")
-    return run
+    store.write_json(run / "summary.json", summary)
+    return run / "model.pt"
 
 
 @dataclass

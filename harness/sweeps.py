@@ -154,6 +154,15 @@ def _train(args) -> str:
     return str(ensure_policy(cfg, root, progress=progress))
 
 
+def _tokenize(args) -> str:
+    cfg, root, progress = args
+    from harness import store
+    from harness.pipeline import ensure_tokenizer
+
+    ensure_tokenizer(cfg, root, progress=progress)
+    return str(store.tokenizer_dir(root, cfg))
+
+
 def _train_critic(args) -> str:
     cfg, root, progress = args
     from harness.pipeline import ensure_critic
@@ -186,17 +195,25 @@ def _one_worker(cfg: RunConfig) -> RunConfig:
 
 
 def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool = True) -> list[tuple[Path, Path | None]]:
-    """Stages 1-3 of every cell, each distinct artefact once (cache hits when done): shared tokenizers
-    first, then the policies (``jobs`` at a time), then the critics. Returns (run dir, critic dir or None)."""
+    """Stages 1-3 of every cell, each distinct artefact once (cache hits when done): the demos, then the
+    shared tokenizers, the policies and the critics, each stage ``jobs`` at a time. Returns (run dir,
+    critic dir or None) per config."""
     from harness import store
-    from harness.pipeline import critic_dir, ensure_tokenizer, method_class, policy_done
+    from harness.pipeline import critic_dir, method_class, policy_done
 
     tokenizers = {}
     for cfg in configs:
         if method_class(cfg).uses_tokenizer:
             tokenizers.setdefault(store.tokenizer_dir(root, cfg), cfg)
-    for cfg in tokenizers.values():
-        ensure_tokenizer(cfg, root, progress=progress)
+    todo = [cfg for d, cfg in tokenizers.items() if not (d / "report.json").exists()]
+    if todo:  # demos once, in this process, before any parallel stage reads them
+        from harness.pipeline import ensure_demos
+
+        for cfg in {(c.data.suite, c.data.n_demos, c.data.demo_seed): c for c in todo}.values():
+            ensure_demos(cfg, root, progress)
+    par = jobs > 1 and len(todo) > 1
+    _pool_map(_tokenize, [(cfg, root, progress and not par) for cfg in todo], jobs, f"training {len(todo)} tokenizers",
+              progress)
     runs = {store.run_dir(root, cfg, method_class(cfg)): cfg for cfg in configs}
     todo = [cfg for run, cfg in runs.items() if not policy_done(run)]
     par = jobs > 1 and len(todo) > 1

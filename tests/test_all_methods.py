@@ -1,5 +1,4 @@
 """Every registered method behind the same interface (matched protocol), parametrised over the registry."""
-import json
 
 import pytest
 import torch
@@ -11,7 +10,7 @@ from harness.pipeline import ensure_policy, load_policy, method_class
 from harness.registry import METHODS
 from methods.base import GuidanceError
 from methods.base import Guidance
-from tests.conftest import TINY, tiny_args
+from tests.conftest import TINY
 
 ALL = METHODS.names()
 
@@ -35,7 +34,7 @@ def test_five_methods_are_registered():
 
 
 @pytest.mark.parametrize("name", ALL)
-def test_shapes_and_save_load_identical(name, short_runs):
+def test_shapes_and_reload_is_deterministic(name, short_runs):
     cfg, run = short_runs[name]
     a, b = load_policy(run), load_policy(run)
     obs, text = torch.randn(3, 4), a.text[[0, 1, 2]]
@@ -44,6 +43,33 @@ def test_shapes_and_save_load_identical(name, short_runs):
     pb = b.method.predict_chunk(obs, text, g, gens(3))
     assert pa.shape == (3, cfg.data.horizon, 2)
     assert torch.equal(pa, pb)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_predictions_before_saving_equal_predictions_after_loading(name, results_root, tmp_path):
+    """Regression: save/load used to be tested as load vs load of one file. Here the in-memory trained
+    model, before it is saved, and the model loaded back from ``model.pt`` predict the same chunks from
+    the same generators (at w = 1 and, where the method has CFG, at w = 2)."""
+    from harness.pipeline import build_data, build_method, ensure_tokenizer, save_policy
+    from harness.trainer import LoopConfig, train
+
+    cfg = resolve("cpu", suite="pointmass-goal", method=name, overrides=TINY + ["train.steps=25", "tokenizer.steps=5"])
+    data = build_data(cfg, results_root, progress=False)
+    tok = ensure_tokenizer(cfg, results_root, data, progress=False)[0] if method_class(cfg).uses_tokenizer else None
+    torch.manual_seed(0)
+    model = build_method(cfg, data.spec, tok)
+    summary = train(model, len(data.train), data.make_batch, LoopConfig(steps=25, batch_size=32, lr=1e-3, warmup=2),
+                    tmp_path, progress=False)
+    b = data.make_batch(torch.arange(0, 200, 40))
+    weights = [1.0, 2.0] if model.guidance else [1.0]
+    before = [model.predict_chunk(b["obs"], b["text"], Guidance(cfg_weight=w, euler_steps=4), gens(5, 9)) for w in weights]
+    save_policy(model, cfg, data, summary, tmp_path)
+    loaded = load_policy(tmp_path)
+    after = [loaded.method.predict_chunk(b["obs"], b["text"], Guidance(cfg_weight=w, euler_steps=4), gens(5, 9))
+             for w in weights]
+    for x, y in zip(before, after):
+        assert torch.equal(x, y)
+    assert loaded.digests == data.digests and loaded.step == 25
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -70,12 +96,30 @@ def test_guidance_capabilities(name, short_runs):
     assert not torch.equal(before, guided)
 
 
-@pytest.mark.slow
+# Small enough that all five train and evaluate in about 100 s on 2 cores; each still learns the task.
+LEARN = ["data.n_demos=20", "model.d_model=64", "model.layers=2", "model.heads=2", "tokenizer.codebook_size=32",
+         "tokenizer.channels=32", "tokenizer.steps=300", "train.batch_size=64", "train.lr=1e-3", "train.warmup=50",
+         "eval.episodes=10", "eval.workers=1", "methods.vqbet.gpt_width=64", "methods.mtact.d_model=64",
+         "methods.mtact.dim_ff=128", "methods.mtact.vae_layers=1", "methods.mtact.enc_layers=1",
+         "methods.mtact.dec_layers=1"]
+LEARN_STEPS = {"vqactflow": 500, "discrete_policy": 500, "cfm": 1000, "vqbet": 500, "mtact": 400}
+
+
+@pytest.fixture(scope="module")
+def learn_root(tmp_path_factory):
+    return tmp_path_factory.mktemp("learn")  # shared: VQActFlow and Discrete Policy share one tokenizer
+
+
 @pytest.mark.parametrize("name", ALL)
-def test_cli_train_eval_above_chance(name, tmp_path):
-    """Tiny training of every method on pointmass-goal through the CLI; success clearly above 25 %."""
-    assert main(["eval", "--results", str(tmp_path), "--method", name, *tiny_args("eval.workers=1")]) == 0
-    (ev,) = (tmp_path / "runs" / "pointmass-goal" / name).glob("*/eval/*/episodes.csv")
+def test_each_method_learns_pointmass_well_above_chance(name, learn_root):
+    """Every method, trained through the CLI, picks the instructed corner of pointmass-goal in at least
+    half of 40 episodes (4 tasks x 10). Chance is 25 %: a policy at chance reaches 20/40 with
+    probability 6e-4, so this cannot pass by luck; the measured rates are 95-100 %."""
+    args = ["eval", "--results", str(learn_root), "--method", name, "--suite", "pointmass-goal", "--quiet"]
+    for item in LEARN + [f"train.steps={LEARN_STEPS[name]}"]:
+        args += ["--set", item]
+    assert main(args) == 0
+    (ev,) = (learn_root / "runs" / "pointmass-goal" / name).glob("*/eval/*/episodes.csv")
     rows = read_rows(ev)
     rate = sum(int(r["success"]) for r in rows) / len(rows)
-    assert rate >= 0.5, f"{name}: success {rate:.2f}"
+    assert len(rows) == 40 and rate >= 0.5, f"{name}: success {rate:.2f}"

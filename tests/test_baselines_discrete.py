@@ -1,15 +1,10 @@
 """VQ-BeT and MT-ACT: the two Table I baselines without a shared tokenizer or CFG (methods/vqbet, methods/mtact).
 
-Fast tests use tiny models on pointmass-goal; the @slow test trains and evaluates each method through
-the CLI and asks for success clearly above the 25 % chance of that suite.
+Fast tests use tiny models on pointmass-goal; learning well above chance through the CLI is checked
+for every method in tests/test_all_methods.py.
 """
 from __future__ import annotations
 
-import csv
-import os
-import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -190,25 +185,4 @@ def test_vqbet_phase_counter_survives_resume(data, tmp_path):
     torch.testing.assert_close(_predict(run, data), uninterrupted, rtol=0, atol=0)
 
 
-# ---- end to end through the CLI ------------------------------------------------------------------
-SLOW_STEPS = {"vqbet": 1500, "mtact": 800}
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", METHOD_NAMES)
-def test_cli_train_eval_beats_chance(name, tmp_path):
-    env = dict(os.environ, HARNESS_RESULTS=str(tmp_path))
-    cmd = [sys.executable, "-m", "harness.cli", "eval", "--suite", "pointmass-goal", "--method", name,
-           "--set", f"train.steps={SLOW_STEPS[name]}", "--set", "train.threads=1", "--set", "eval.episodes=10",
-           "--workers", "1", "--quiet"]
-    out = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=True).stdout
-    path = re.search(r"episodes: (\S+episodes\.csv)", out).group(1)
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    assert len(rows) == 40
-    success = sum(int(r["success"]) for r in rows) / len(rows)
-    assert success >= 0.6, f"{name}: success {success:.2f} on pointmass-goal (chance 0.25)\n{out}"
-    with pytest.raises(subprocess.CalledProcessError) as err:
-        subprocess.run(cmd + ["--cfg-weight", "2"], cwd=ROOT, env=env, capture_output=True,
-                       text=True, check=True)
-    assert "classifier-free guidance" in err.value.stderr
+# Learning above chance through the CLI is tests/test_all_methods.py's default-run check, for every method.

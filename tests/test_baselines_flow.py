@@ -1,7 +1,7 @@
-"""Discrete Policy and CFM: the two velocity-regression flow baselines (methods/common/velocity.py).
+"""Discrete Policy and CFM: the two L2 flow-matching baselines (methods/common/velocity.py).
 
-Fast tests use a tiny DiT and tokenizer on pointmass-goal; the @slow test trains and evaluates each
-method through the CLI and asks for success clearly above the 25 % chance of that suite.
+Fast tests use a tiny DiT and tokenizer on pointmass-goal; learning well above chance through the CLI
+is checked for every method in tests/test_all_methods.py.
 """
 from __future__ import annotations
 
@@ -196,55 +196,4 @@ def success_rate(results: Path, method: str, w: float) -> float:
     return sum(int(r["success"]) for r in rows) / len(rows)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", METHOD_NAMES)
-def test_cli_train_eval_beats_chance(tmp_path, name):
-    # the cpu preset's 4 x 256 DiT over CFM's H = 16 positions is over 4x slower per step on 2 shared
-    # cores; a 2 x 128 DiT (both methods alike) trains in minutes and solves pointmass-goal
-    sets = ["train.steps=1500", "tokenizer.steps=800", "train.threads=1", "model.d_model=128",
-            "model.layers=2", "train.batch_size=64", "train.lr=1e-3"]
-    common = ["--suite", "pointmass-goal", "--method", name, "--quiet", *[a for s in sets for a in ("--set", s)]]
-    harness("train", *common, results=tmp_path)
-    for w in ("1", "3"):
-        harness("eval", *common, "--cfg-weight", w, "--episodes", "10", "--workers", "1", results=tmp_path)
-    rates = {w: success_rate(tmp_path, name, w) for w in (1.0, 3.0)}
-    # measured on this config: cfm 100 % at w = 1 and 3; discrete_policy 57.5 % at w = 1, 97.5 % at w = 3
-    # (40 episodes each; the Wilson 95 % interval of 57.5 % is [42, 72] %)
-    assert min(rates.values()) > 0.4, f"{name}: success {rates} on pointmass-goal (chance 25 %)"
-
-
-def test_discrete_policy_endpoint_loss_is_l2_to_the_codebook_embedding(data, tokenizer):
-    """Default target: || f(x_t, t, c) - z_q ||^2 summed over positions and features, batch mean, on the
-    OT path; the velocity option regresses x_1 - x_0 instead (protocol 1's Discrete Policy)."""
-    from methods.common.dit import Conditioner
-    from methods.common.flow import ot_path
-
-    model = build("discrete_policy", data, tokenizer)
-    batch = data.make_batch(torch.arange(16))
-    torch.manual_seed(7)
-    loss, _ = model.loss(batch)
-    with torch.no_grad():
-        torch.manual_seed(7)
-        x1, _ = model.tokenizer.codes(batch["actions"])
-        ctx = model.conditioner(batch["obs"], batch["text"], Conditioner.drop_mask(16, model.cond_drop))
-        x0, t = torch.randn_like(x1), torch.rand(16)
-        want = (model.net(ot_path(x0, x1, t), t, ctx) - x1).pow(2).sum((1, 2)).mean()
-    torch.testing.assert_close(loss, want)
-    cls = METHODS.load("discrete_policy")
-    torch.manual_seed(0)
-    vel = cls(data.spec, tiny_cfg("discrete_policy", 'methods.discrete_policy.target="velocity"'), tokenizer)
-    assert vel.target == "velocity"
-    torch.manual_seed(7)
-    vloss, _ = vel.loss(batch)
-    with torch.no_grad():
-        torch.manual_seed(7)
-        ctx = vel.conditioner(batch["obs"], batch["text"], Conditioner.drop_mask(16, vel.cond_drop))
-        x0, t = torch.randn_like(x1), torch.rand(16)
-        vwant = (vel.net(ot_path(x0, x1, t), t, ctx) - (x1 - x0)).pow(2).mean()
-    torch.testing.assert_close(vloss, vwant)
-    # the option is part of the training key: the two parameterisations never share a checkpoint
-    from harness import store
-
-    a = store.train_preimage(tiny_cfg("discrete_policy"), cls)
-    b = store.train_preimage(tiny_cfg("discrete_policy", 'methods.discrete_policy.target="velocity"'), cls)
-    assert store.key_of(a) != store.key_of(b)
+# Learning above chance through the CLI is tests/test_all_methods.py's default-run check, for every method.

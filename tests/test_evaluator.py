@@ -1,5 +1,4 @@
 """The chunk executor, determinism of evaluation, resume, and the CLI end to end on pointmass."""
-import csv
 import dataclasses
 
 import numpy as np
@@ -103,7 +102,6 @@ def test_cli_errors_are_one_line(results_root, capsys):
 
 def test_simulator_errors_are_outcomes_but_policy_errors_raise(tiny_run, monkeypatch):
     """Regression: every exception in an episode used to become a `sim_error` row, hiding policy bugs."""
-    import harness.evaluator as ev
     from suites.pointmass import PointmassEnv
 
     cfg = _cfg(workers=1, episodes=1, cfg_weight=4.0)
@@ -124,3 +122,47 @@ def test_simulator_errors_are_outcomes_but_policy_errors_raise(tiny_run, monkeyp
     monkeypatch.setattr(pipeline.LoadedPolicy, "act", broken_act)
     with pytest.raises(ValueError, match="policy bug"):
         evaluate(tiny_run, _cfg(workers=1, episodes=1, cfg_weight=5.0), progress=False)
+
+
+def test_non_finite_actions_stop_the_run_and_name_the_method(tiny_run, monkeypatch, capsys):
+    """Regression: a NaN action used to become a `sim_error` row. It is a policy failure: the evaluation
+    stops with one line naming the method, and the episodes finished before it are kept."""
+    import harness.pipeline as pipeline
+    from harness.evaluator import PolicyError
+
+    real = pipeline.LoadedPolicy.act
+    calls = {"n": 0}
+
+    def nan_late(self, obs, task_ids, guidance, generators):
+        calls["n"] += 1
+        out = real(self, obs, task_ids, guidance, generators)
+        return out * np.nan if task_ids[0] == "bottom-right" else out  # the last task of each round
+
+    monkeypatch.setattr(pipeline.LoadedPolicy, "act", nan_late)
+    cfg = _cfg(workers=1, episodes=2, cfg_weight=6.0)
+    with pytest.raises(PolicyError, match="method 'vqactflow' produced a non-finite action chunk on pointmass-goal "
+                                          "task 'bottom-right', episode 0"):
+        evaluate(tiny_run, cfg, progress=False)
+    kept = [r for p in (tiny_run / "eval").glob("*/episodes.csv") for r in read_rows(p)
+            if r["cfg_weight"] == "6.0"]
+    assert len(kept) == 3 and "sim_error" not in {r["outcome"] for r in kept}  # the first three tasks' episode 0
+    monkeypatch.undo()
+    # through the CLI: exit code 2 and one line, no traceback
+    monkeypatch.setattr(pipeline.LoadedPolicy, "act", nan_late)
+    assert main(["eval", "--results", str(tiny_run.parents[3]), *tiny_args("eval.workers=1", "eval.episodes=2"),
+                 "--cfg-weight", "6"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("harness: error: method 'vqactflow' produced a non-finite") and "Traceback" not in "\n".join(err)
+
+
+def test_a_failed_harness_self_check_raises_instead_of_becoming_a_row(tiny_run, monkeypatch):
+    """Regression: a success-check disagreement (a harness bug) used to be recorded as `sim_error`."""
+    from suites.base import SelfCheckError
+    from suites.pointmass import PointmassEnv
+
+    def disagree(self, action):
+        raise SelfCheckError("reimplemented success check disagrees")
+
+    monkeypatch.setattr(PointmassEnv, "step", disagree)
+    with pytest.raises(SelfCheckError):
+        evaluate(tiny_run, _cfg(workers=1, episodes=1, cfg_weight=7.0), progress=False)

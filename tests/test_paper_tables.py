@@ -12,7 +12,6 @@ import pytest
 
 from harness import paper_tables as pt
 from harness.registry import make_suite
-from harness.stats import wilson
 from harness.tables import TableError
 from tests.fixtures.rows import write_eval, write_paper_grid
 

@@ -100,3 +100,83 @@ def test_trainer_resume_is_exact(tmp_path):
     rows_a = (tmp_path / "a" / "train.csv").read_text().splitlines()
     rows_b = (tmp_path / "b" / "train.csv").read_text().splitlines()
     assert [r.split(",")[:2] for r in rows_a] == [r.split(",")[:2] for r in rows_b]  # no duplicated rows
+
+
+# ---- IQM, stratified bootstrap, probability of improvement, paired differences, power ---------------
+from harness import stats  # noqa: E402
+
+
+def test_iqm_hand_computed_and_like_scipy_trim_mean():
+    assert stats.iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert stats.iqm([0.0, 1.0, 1.0, 1.0, 100.0]) == pytest.approx(1.0)  # int(1.25) = 1 trimmed each end
+    x = np.random.default_rng(0).random((3, 8))
+    assert stats.iqm(x) == pytest.approx(np.sort(x.ravel())[6:18].mean())
+    scipy = pytest.importorskip("scipy.stats")  # a cross-check where scipy is installed
+    assert stats.iqm(x) == pytest.approx(scipy.trim_mean(x, 0.25, axis=None))
+
+
+def test_stratified_bootstrap_is_stratified_by_task_and_two_level():
+    rates = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])  # 3 seeds agree on every task
+    n = np.full_like(rates, 10, dtype=int)
+    # tasks are strata, never resampled: with identical seeds, rliable's run-level bootstrap has zero width
+    point, lo, hi = stats.stratified_bootstrap(rates, n, "mean", episodes=False)
+    assert point == lo == hi == 0.5
+    # rates of exactly 0 and 1 re-draw as themselves: the episode level adds no width either
+    assert stats.stratified_bootstrap(rates, n, "mean")[1:] == (0.5, 0.5)
+    # one seed of 50 % per task: the episode level gives a real interval, and it narrows with n
+    one = np.array([[0.5, 0.5]])
+    w10 = np.diff(stats.stratified_bootstrap(one, 10, "mean")[1:])[0]
+    w100 = np.diff(stats.stratified_bootstrap(one, 100, "mean")[1:])[0]
+    assert 0 < w100 < w10
+    # the episode-level width matches the binomial standard error of the pooled mean (20 episodes)
+    assert stats.bootstrap_se(one, 10, "mean", reps=20000) == pytest.approx(np.sqrt(0.25 / 20), rel=0.05)
+    # deterministic for a seed
+    assert stats.stratified_bootstrap(one, 10, "iqm", seed=3) == stats.stratified_bootstrap(one, 10, "iqm", seed=3)
+
+
+def test_stratified_bootstrap_against_rliable_where_installed():
+    rly = pytest.importorskip("rliable.library")
+    from rliable import metrics as rmetrics
+
+    x = np.random.default_rng(1).random((5, 6))
+    ours = stats.stratified_bootstrap(x, 1, "iqm", reps=4000, episodes=False)
+    points, intervals = rly.get_interval_estimates({"a": x}, lambda s: np.array([rmetrics.aggregate_iqm(s)]), reps=4000)
+    lo, hi = intervals["a"][:, 0]
+    assert ours[0] == pytest.approx(rmetrics.aggregate_iqm(x)) == pytest.approx(points["a"][0])
+    assert (ours[1], ours[2]) == pytest.approx((lo, hi), abs=0.03)
+
+
+def test_probability_of_improvement_hand_computed():
+    a = np.array([[0.2, 0.5], [0.4, 0.5]])  # 2 seeds x 2 tasks
+    b = np.array([[0.3, 0.5]])
+    # task 0: b = 0.3 beats 0.2, loses to 0.4 -> 1/2; task 1: ties -> 1/2
+    assert stats.probability_of_improvement(a, b) == pytest.approx(0.5)
+    assert stats.probability_of_improvement(a, a + 1) == 1.0 and stats.probability_of_improvement(a + 1, a) == 0.0
+
+
+def test_paired_difference_by_bootstrap_hand_computed():
+    a = np.zeros((2, 3, 10))
+    b = a.copy()
+    b[:, 0, :5] = 1  # b succeeds on half of task 0's paired episodes, elsewhere both fail
+    res = stats.paired(a, b)
+    assert res["diff"] == pytest.approx(5 / 30) and res["only_b"] == pytest.approx(5 / 30) and res["only_a"] == 0
+    assert res["lo"] < res["diff"] < res["hi"] and res["lo"] > 0  # both seeds agree: clearly positive
+    assert res["p_improve"] == pytest.approx((1 + 0.5 + 0.5) / 3)
+    same = stats.paired(b, b)
+    assert same["diff"] == same["lo"] == same["hi"] == 0.0
+    with pytest.raises(ValueError, match="same"):
+        stats.paired(a, b[:1])
+
+
+def test_detectable_difference_and_plan_power():
+    k = stats.z(0.975) + stats.z(0.8)
+    assert k == pytest.approx(2.8016, abs=1e-3)
+    assert stats.detectable_difference(0.03, 0.04) == pytest.approx(k * 0.05)
+    # 8 tasks x 3 seeds x 20 episodes, worst case: 2.8 * sqrt(2 * 0.25 / 480) = 9.0 points
+    se = math.sqrt(stats.cell_variance(8, 3, 20))
+    assert stats.detectable_difference(se, se) == pytest.approx(k * math.sqrt(0.5 / 480))
+    plan = stats.plan_power(0.10, tasks=8, seed_sd=0.0)
+    S1 = dict((s, e) for s, e, _ in plan)
+    assert S1[3] == 17 and all(m <= 0.10 for _, _, m in plan)  # 2.8 sqrt(0.5 / (24 E)) <= 0.1 first at E = 17
+    # between-seed spread: some seed counts can never reach the target
+    assert len(stats.plan_power(0.05, tasks=2, seed_sd=0.2, max_seeds=3)) == 0

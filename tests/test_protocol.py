@@ -1,0 +1,187 @@
+"""The matched protocol: fingerprint fields computed from the real data, thread counts in the keys,
+CFG acting on a trained model's code probabilities, training seeds pooled into cells."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from harness import store
+from harness.config import resolve
+from harness.evaluator import init_states_digest
+from harness.pipeline import build_data, data_digests, method_class
+from harness.registry import make_suite
+from harness.tables import TableError, check_fingerprints, collect
+from tests.conftest import TINY
+from tests.fixtures.rows import default_fields, write_eval
+
+SUITE = make_suite("pointmass-goal")
+
+
+def _cfg(*extra):
+    return resolve("cpu", suite="pointmass-goal", overrides=TINY + list(extra))
+
+
+def _fields(root, *extra, version: str = "1"):
+    cfg = _cfg(*extra)
+    data = build_data(cfg, root, progress=False)
+    return store.fingerprint_fields(cfg, version, data.digests, init_states_digest(SUITE, cfg.eval.episodes))
+
+
+def test_fixture_fields_have_the_real_keys(results_root):
+    assert set(default_fields("pointmass-goal", 4)) == set(_fields(results_root))
+
+
+# each matched-protocol field of DESIGN.md §5, changed alone: (override, fingerprint keys that must change)
+CHANGES = [
+    ("data.n_demos=21", {"data", "split", "normalisation"}),
+    ("data.demo_seed=1", {"data", "normalisation"}),
+    ("data.val_every=5", {"split", "normalisation"}),
+    ("train.steps=1300", {"train_steps"}),
+    ("train.batch_size=32", {"batch_size"}),
+    ("eval.seed=1", {"eval_seed"}),
+    ("data.horizon=8", {"horizon"}),
+    ("eval.n_exec=4", {"n_exec"}),
+    ("eval.episodes=11", {"eval_episodes", "init_states"}),
+]
+
+
+@pytest.mark.parametrize("override, keys", CHANGES, ids=[c[0] for c in CHANGES])
+def test_every_protocol_field_changes_the_fingerprint_and_a_table_refuses(results_root, tmp_path, override, keys):
+    base = _fields(results_root)
+    other = _fields(results_root, override)
+    changed = {k for k in base if base[k] != other[k]}
+    assert keys <= changed, (override, changed)
+    assert store.key_of(base) != store.key_of(other)
+    write_eval(tmp_path, "pointmass-goal", "vqactflow", SUITE.task_ids, K=32, fields=base)
+    write_eval(tmp_path, "pointmass-goal", "discrete_policy", SUITE.task_ids, K=32, fields=other)
+    with pytest.raises(TableError) as err:
+        check_fingerprints(collect(tmp_path, "pointmass-goal"), allow_mismatch=False)
+    assert all(k in str(err.value) for k in keys) and "\n" not in str(err.value)
+
+
+def test_temporal_ensembling_text_encoder_and_init_states_are_fingerprinted(results_root):
+    base = _fields(results_root, "eval.n_exec=1")
+    assert _fields(results_root, "eval.n_exec=1", "eval.temporal_ensemble=0.01")["temporal_ensemble"] == 0.01
+    # a suite whose initial states change (its version is part of every start) changes init_states
+    assert _fields(results_root, "eval.n_exec=1", version="2")["suite_version"] != base["suite_version"]
+
+    class Moved(type(SUITE)):
+        version = "9"
+    assert init_states_digest(Moved(), 10) != init_states_digest(SUITE, 10)
+    # the text field hashes the embeddings actually used, not only the encoder's name
+    cfg = _cfg()
+    data = build_data(cfg, results_root, progress=False)
+    from harness.data import split_episodes
+    from harness.pipeline import ensure_demos
+
+    _, episodes, _ = ensure_demos(cfg, results_root, progress=False)
+    train_eps, _ = split_episodes(episodes, cfg.data.val_every)
+    same = data_digests(episodes, train_eps, data.norm, data.text)
+    assert same == data.digests
+    assert data_digests(episodes, train_eps, data.norm, data.text + 1e-3)["text"] != data.digests["text"]
+
+
+def test_normalisation_entry_is_a_hash_of_the_real_statistics(results_root):
+    """Regression: the normalisation field was the fixed string 'obs-zscore/act-minmax'."""
+    cfg = _cfg()
+    data = build_data(cfg, results_root, progress=False)
+    n = data.norm
+    assert data.digests["normalisation"] == store.digest(n.obs_mean, n.obs_std, n.act_min, n.act_max)
+    shifted = dataclasses.replace(n, obs_mean=n.obs_mean + np.float32(1e-3))
+    assert store.digest(shifted.obs_mean, n.obs_std, n.act_min, n.act_max) != data.digests["normalisation"]
+
+
+def test_training_seed_sets_must_agree(tmp_path):
+    """Cells pool their seeds; two cells with different seed sets are not compared."""
+    for s in (0, 1, 2):
+        write_eval(tmp_path, "pointmass-goal", "vqactflow", SUITE.task_ids, K=32, seed=s)
+    for s in (0, 1):
+        write_eval(tmp_path, "pointmass-goal", "discrete_policy", SUITE.task_ids, K=32, seed=s)
+    cells = collect(tmp_path, "pointmass-goal")
+    assert sorted(len(c.evals) for c in cells) == [2, 3]
+    assert {c.fingerprint for c in cells} == {cells[0].fingerprint}  # same protocol, different seeds
+    with pytest.raises(TableError, match="train_seeds"):
+        check_fingerprints(cells, allow_mismatch=False)
+    assert "train_seeds" in check_fingerprints(cells, allow_mismatch=True)
+
+
+def test_seeds_of_a_cell_pool_into_one_score_matrix(tmp_path):
+    for s in (0, 1):
+        write_eval(tmp_path, "pointmass-goal", "vqactflow", SUITE.task_ids, K=32, seed=s, episodes=4,
+                   success=lambda t, e, seed: e < (1 if seed == 0 else 3))
+    (cell,) = collect(tmp_path, "pointmass-goal")
+    rates, n = cell.scores(SUITE.task_ids)
+    assert cell.seeds == (0, 1) and rates.shape == (2, 4) and (n == 4).all()
+    assert np.allclose(rates[0], 0.25) and np.allclose(rates[1], 0.75)
+    assert cell.task_success(SUITE.task_ids[0]) == (4, 8)
+
+
+# ---- thread counts ----------------------------------------------------------------------------------
+def test_thread_counts_are_in_the_keys():
+    """Regression: a policy trained with 1 and with 2 torch threads differs in its last bits, but the
+    thread count was in no key, so a cell's number depended on which checkpoint the root held."""
+    one, two = _cfg("train.threads=1"), _cfg("train.threads=2")
+    cls = method_class(one)
+    assert store.run_dir(store.results_root("r"), one, cls) != store.run_dir(store.results_root("r"), two, cls)
+    assert store.tokenizer_dir(store.results_root("r"), one) != store.tokenizer_dir(store.results_root("r"), two)
+    e1, e2 = _cfg("eval.threads=1"), _cfg("eval.threads=2")
+    assert store.eval_preimage(e1, "k", "1", 1) != store.eval_preimage(e2, "k", "1", 1)
+    assert store.eval_preimage(_cfg("eval.workers=2"), "k", "1", 1) == store.eval_preimage(e1, "k", "1", 1)
+    with pytest.raises(Exception, match="train.threads=0"):
+        _cfg("train.threads=0")  # no machine-dependent "all cores"
+
+
+def test_parallel_sweeps_keep_the_configured_thread_count(tmp_path):
+    """Regression: sweeps with --jobs > 1 trained with 1 thread into a directory keyed by another count."""
+    from harness.sweeps import prepare
+
+    cfgs = [_cfg("train.steps=4", "tokenizer.steps=4", "train.threads=2", f"train.seed={s}") for s in (0, 1)]
+    runs = prepare(cfgs, tmp_path, jobs=2, progress=False)
+    for cfg, (run, _) in zip(cfgs, runs):
+        assert run == store.run_dir(tmp_path, cfg, method_class(cfg))
+        assert json.loads((run / "config.json").read_text())["resolved"]["train"]["threads"] == 2
+
+
+def test_training_is_bit_reproducible_at_a_fixed_thread_count(tmp_path):
+    """The same config trained twice from scratch (1 thread) gives the same bytes of weights."""
+    from harness.pipeline import ensure_policy
+
+    cfg = _cfg("train.steps=30", "tokenizer.steps=20")
+    a = torch.load(ensure_policy(cfg, tmp_path / "a", progress=False) / "model.pt", weights_only=True)["model"]
+    b = torch.load(ensure_policy(cfg, tmp_path / "b", progress=False) / "model.pt", weights_only=True)["model"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+# ---- CFG acts on a trained model ---------------------------------------------------------------------
+def test_cfg_changes_the_code_probabilities_of_a_trained_model(tiny_run):
+    """On pointmass-goal the four tasks start from the same observations, so the null context (no
+    instruction) differs from the conditional one, and w != 1 must move the trained model's per-step
+    code probabilities at evaluation starts (the metaworld-mt10 finding in docs/results.md: there the
+    observation already names the task, and w = 2 changed no chosen code)."""
+    from harness.pipeline import load_policy
+    from methods.base import Guidance
+
+    policy = load_policy(tiny_run)
+    m = policy.method
+    obs, tasks = [], []
+    for t in SUITE.task_ids:
+        env = SUITE.make_env(t)
+        seed, k = SUITE.eval_init(t, 0)
+        obs.append(env.reset(seed=seed, options={"init_index": k})[0])
+        tasks.append(t)
+    o = torch.as_tensor(policy.norm.obs(np.stack(obs)), dtype=torch.float32)
+    text = policy.text[[policy.task_ids.index(t) for t in tasks]]
+    with torch.no_grad():
+        assert not torch.allclose(m.conditioner(o, text), m.conditioner.null_context(o, text))
+
+    def probs(w):
+        gens = [torch.Generator().manual_seed(i) for i in range(len(tasks))]
+        return m.sample(o, text, Guidance(cfg_weight=w, euler_steps=10), gens).probs  # (B, N, L, K)
+
+    p1, p3 = probs(1.0), probs(3.0)
+    tv = 0.5 * (p3 - p1).abs().sum(-1)  # (B, N, L) total variation per step and position
+    assert tv.mean() > 0.05, float(tv.mean())
