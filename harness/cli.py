@@ -105,7 +105,7 @@ def cmd_table(args) -> None:
     if paper_tables.is_table(args.name) and not args.methods:
         return paper_tables.cmd_table(args)
     from harness.registry import SUITES, UnknownName, make_suite
-    from harness.tables import check_fingerprints, collect, markdown, per_task, write
+    from harness.tables import TableError, check_fingerprints, collect, markdown, per_task, write
 
     root = _root(args)
     suite_name = args.suite or args.name
@@ -115,7 +115,8 @@ def cmd_table(args) -> None:
     suite = make_suite(suite_name)
     cells = collect(root, suite_name, args.methods.split(",") if args.methods else None)
     if not cells:
-        raise FileNotFoundError(f"no evaluations of suite {suite_name!r} under {root}: run `harness eval --suite {suite_name}` first")
+        raise TableError(f"nothing to tabulate: no evaluations of suite {suite_name!r} under {root}; "
+                         f"run `harness eval --suite {suite_name}` first")
     cells.sort(key=lambda c: (c.method, c.cfg_weight, c.critic_lambda))
     note = check_fingerprints(cells, args.allow_mismatch)
     table = per_task(cells, suite.task_ids, note)
@@ -130,7 +131,7 @@ def cmd_sweep(args) -> None:
     from harness.sweeps import cells_of, expand, load_spec, parse_grid, parse_values, run_sweep
     from harness.tables import markdown, summary_table
 
-    spec = load_spec(args.spec or args.name)
+    spec = load_spec(args.spec, is_file=True) if args.spec else load_spec(args.name)
     values = {}
     for flag, key, cast in (("weights", "eval.cfg_weight", float), ("lambdas", "eval.critic_lambda", float),
                             ("sizes", "tokenizer.codebook_size", int)):
@@ -336,10 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from harness.base_errors import USER_ERRORS
-    from harness.cliargs import apply_no_rebuild
+    from harness.cliargs import apply_no_rebuild, restore_no_rebuild
 
+    before = apply_no_rebuild(args)
     try:
-        apply_no_rebuild(args)
         if getattr(args, "writes", False):
             from harness.store import check_writable
 
@@ -351,6 +352,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("harness: interrupted; finished work is kept and a rerun resumes", file=sys.stderr)
         return 130
+    finally:
+        restore_no_rebuild(before)
     return 0
 
 

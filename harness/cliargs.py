@@ -80,7 +80,17 @@ def parse_seeds(text: str | None) -> list[int] | None:
     return seeds
 
 
-def apply_no_rebuild(args) -> None:
-    """``--no-rebuild`` reaches every stage and worker process through the environment."""
+def apply_no_rebuild(args) -> str | None:
+    """``--no-rebuild`` reaches every stage and worker process through the environment; returns the
+    previous value, which ``restore_no_rebuild`` puts back when the command ends."""
+    before = os.environ.get("HARNESS_NO_REBUILD")
     if getattr(args, "no_rebuild", False):
         os.environ["HARNESS_NO_REBUILD"] = "1"
+    return before
+
+
+def restore_no_rebuild(before: str | None) -> None:
+    if before is None:
+        os.environ.pop("HARNESS_NO_REBUILD", None)
+    else:
+        os.environ["HARNESS_NO_REBUILD"] = before

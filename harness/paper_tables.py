@@ -239,6 +239,9 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
         return _render_latency(spec, root, preset)
     suite = suite or spec["default_suite"]
     cells = [c for c in collect(root, suite) if fingerprints is None or c.fingerprint in fingerprints]
+    if not cells:
+        raise TableError(f"nothing to tabulate: no evaluations of suite {suite!r} under {root}; run "
+                         f"`{Selector.of(spec['rows'][0]['select']).command(suite)}` (or a sweep) first")
     suite_K = main_K(cells)
     task_ids = suite_task_ids(suite, cells)
     own = suite == spec["paper_suite"]
@@ -403,6 +406,9 @@ def _render_latency(spec, root: Path, preset: str | None):
     else:
         files = {p.name[len("latency-"):-len(".csv")]: p for p in sorted(bench.glob("latency-*.csv"))}
     data = {p: read_latency(f) for p, f in files.items() if f.exists()}
+    if not data:
+        raise TableError(f"nothing to tabulate: no latency benchmark under {bench}; run "
+                         f"`harness bench latency --preset {preset or 'cpu'}` first")
     paper_head = f"paper ({spec['paper_suite_label']})"
     unguided = next((r["paper"] for r in spec["rows"] if r["config"] == "unguided"), None)
     header = spec["label_columns"] + [f"{paper_head} ms", "paper × unguided"]

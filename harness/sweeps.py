@@ -51,9 +51,12 @@ def spec_names() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
-def load_spec(name_or_path: str) -> dict:
+def load_spec(name_or_path: str, is_file: bool = False) -> dict:
+    """A shipped sweep spec by name, or a TOML file (``is_file``: from ``--spec``, so never a name)."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" and path.is_file():
+    if is_file or path.suffix == ".toml":
+        if not path.is_file():
+            raise ConfigError(f"--spec {name_or_path}: no such file")
         text = path.read_text()
     else:
         res = resources.files("harness.specs") / "sweeps" / f"{name_or_path}.toml"

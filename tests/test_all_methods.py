@@ -91,9 +91,10 @@ def test_guidance_capabilities(name, short_runs):
     with torch.no_grad():
         policy.method.conditioner.null.normal_(std=5.0)
     after = policy.method.predict_chunk(obs, text, Guidance(cfg_weight=1.0, euler_steps=4), gens(8))
-    guided = policy.method.predict_chunk(obs, text, Guidance(cfg_weight=3.0, euler_steps=4), gens(8))
     assert torch.equal(before, after)
-    assert not torch.equal(before, guided)
+    # w != 1 acts (tokenizer methods only show it where a code changes: w = 0 and 3 over 8 rows)
+    guided = [policy.method.predict_chunk(obs, text, Guidance(cfg_weight=w, euler_steps=4), gens(8)) for w in (0.0, 3.0)]
+    assert any(not torch.equal(before, g) for g in guided)
 
 
 # Small enough that all five train and evaluate in about 100 s on 2 cores; each still learns the task.

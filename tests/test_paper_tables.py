@@ -154,10 +154,9 @@ def test_unknown_table_name_is_one_line_listing_the_tables(tmp_path):
     assert {n for n, _ in pt.list_tables()} == {"libero-goal", "libero90", "codebook", "g1", "bimanual", "latency"}
 
 
-def test_latency_reads_the_bench_csv_or_shows_the_command(tmp_path):
-    md, md_path, _ = pt.render("latency", tmp_path)
-    assert _row(md, "Unguided")[1:4] == ["155.2", "1.00", "missing"]
-    assert "`harness bench latency --preset cpu`" in md and md_path.name == "latency.md"
+def test_latency_reads_the_bench_csv_or_names_the_command(tmp_path):
+    with pytest.raises(TableError, match="nothing to tabulate.*`harness bench latency --preset cpu`"):
+        pt.render("latency", tmp_path)
     bench = tmp_path / "bench"
     bench.mkdir()
     (bench / "latency-cpu.csv").write_text(
@@ -166,8 +165,8 @@ def test_latency_reads_the_bench_csv_or_shows_the_command(tmp_path):
     md, _, csv_path = pt.render("latency", tmp_path)
     assert _row(md, "CFG + critic")[1:] == ["350.2", "2.26", "22.0 [21.0, 24.0]", "2.20"]
     assert "missing" not in md
-    md, md_path, _ = pt.render("latency", tmp_path, preset="paper")
-    assert md_path.name == "latency-paper.md" and "--preset paper" in md
+    with pytest.raises(TableError, match="--preset paper"):
+        pt.render("latency", tmp_path, preset="paper")
 
 
 def test_cmd_table(grid, capsys):
