@@ -2,10 +2,11 @@
 from harness.config import ConfigError
 from harness.evaluator import PolicyError, RowsError
 from harness.registry import UnknownName
+from harness.repro import ReproMismatch
 from harness.store import ArtefactError
 from harness.tables import TableError
 from harness.text import TextEncoderError
 from methods.base import GuidanceError
 
 USER_ERRORS = (ConfigError, TableError, TextEncoderError, GuidanceError, FileNotFoundError, ImportError, UnknownName,
-               ArtefactError, PolicyError, RowsError)
+               ArtefactError, PolicyError, RowsError, ReproMismatch)

@@ -17,7 +17,8 @@ A plan is a TOML file in ``harness/specs/reproduce/`` (or any path)::
     [[sweeps]]                         # each a sweep spec with optional value lists
     name = "cfg"
     methods = ["vqactflow"]
-    weights = [1.0, 2.0]               # also: lambdas, sizes, grid = {key = [values]}, set = ["k=v"]
+    weights = [1.0, 2.0]               # also: lambdas, sizes, grid = {key = [values]}, set = ["k=v"],
+                                       # suite = "..." (this sweep on another suite than the plan's)
 
 Every cell of every sweep is trained first (each distinct artefact once, ``jobs`` at a time), then
 evaluated; everything is content-addressed, so an interrupted plan resumes where it stopped and a
@@ -38,7 +39,7 @@ from harness.config import ConfigError
 
 _PLAN_KEYS = {"name", "description", "suite", "preset", "overrides", "seeds", "jobs", "cuts", "headline", "tables",
               "figures", "latency_repeats", "sweeps", "estimate"}
-_SWEEP_KEYS = {"name", "methods", "weights", "lambdas", "sizes", "grid", "set"}
+_SWEEP_KEYS = {"name", "methods", "weights", "lambdas", "sizes", "grid", "set", "suite"}
 
 # Throughput measured on this project's 2-core machine (docs/results.md: `harness plan` prints the
 # source of every figure it uses); a results root with finished runs replaces them with its own.
@@ -101,9 +102,10 @@ def plan_cells(plan: dict, suite: str, extra_overrides=(), config_file=None) -> 
         values.update({k: list(v) for k, v in sw.get("grid", {}).items()})
         cells = expand(spec, sw.get("methods"), values or None, seeds=plan.get("seeds"))
         overrides = list(plan.get("overrides", [])) + list(sw.get("set", [])) + list(extra_overrides)
+        sweep_suite = sw.get("suite") or suite
         for c in cells:
-            cfg = cell_config(c, plan["preset"], config_file, overrides, suite)
-            key = json.dumps([c.method, c.settings, overrides], default=str)
+            cfg = cell_config(c, plan["preset"], config_file, overrides, sweep_suite)
+            key = json.dumps([sweep_suite, c.method, c.settings, overrides], default=str)
             if key not in seen:
                 seen.add(key)
                 out.append(PlannedCell(sw["name"], c, cfg))
@@ -188,12 +190,13 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
 
     if not planned:
         return {"trainings": 0, "critics": 0, "tokenizers": 0, "episodes": 0, "seconds": 0.0, "throughput": {}}
-    suite = planned[0].cfg.data.suite
-    n_tasks = len(make_suite(suite).task_ids)
-    tp = throughput(root, suite)
-    tokenizers, runs, critics, episodes = {}, {}, {}, 0
+    suites = {pc.cfg.data.suite for pc in planned}
+    tps = {s: throughput(root, s) for s in suites}
+    n_tasks = {s: len(make_suite(s).task_ids) for s in suites}
+    tokenizers, runs, critics, eval_s, episodes = {}, {}, {}, 0.0, 0
     for pc in planned:
         cfg, cls = pc.cfg, method_class(pc.cfg)
+        tp = tps[cfg.data.suite]
         run = store.run_dir(root, cfg, cls)
         if cls.uses_tokenizer:
             tdir = store.tokenizer_dir(root, cfg)
@@ -206,12 +209,14 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
             if not (cdir / "summary.json").exists():
                 critics[cdir] = cfg.critic.steps * tp["critic"]
         if not (eval_dir_of(cfg, root) / "DONE").exists():
-            episodes += cfg.eval.episodes * n_tasks
+            episodes += cfg.eval.episodes * n_tasks[cfg.data.suite]
+            eval_s += cfg.eval.episodes * n_tasks[cfg.data.suite] * tp["episode"]
     par = max(1, jobs)
-    seconds = (sum(tokenizers.values()) + (sum(runs.values()) + sum(critics.values())) / min(par, max(1, len(runs)))
-               + episodes * tp["episode"] / par)
+    seconds = (sum(tokenizers.values()) / min(par, max(1, len(tokenizers)))
+               + (sum(runs.values()) + sum(critics.values())) / min(par, max(1, len(runs))) + eval_s / par)
+    merged = {"source": {k: v for t in tps.values() for k, v in t.get("source", {}).items()}}
     return {"trainings": len(runs), "critics": len(critics), "tokenizers": len(tokenizers), "episodes": episodes,
-            "seconds": seconds, "throughput": tp}
+            "seconds": seconds, "throughput": merged}
 
 
 def fmt_duration(seconds: float) -> str:

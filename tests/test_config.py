@@ -47,3 +47,15 @@ def test_method_options_rejected_when_method_has_none():
         resolve("cpu", overrides=["methods.mtact.bogus=1"])  # a table of another method is validated too
     with pytest.raises(ConfigError, match="unknown method 'vqbett'"):
         resolve("cpu", overrides=["methods.vqbett.gpt_layers=1"])
+
+
+def test_paper_preset_gives_the_baselines_their_reference_sizes():
+    """Regression: at the paper preset VQ-BeT and MT-ACT stayed at CPU sizes beside a 12 x 1024 DiT."""
+    from harness.registry import METHODS
+
+    vq = resolve("paper", method="vqbet").method_options(METHODS.options("vqbet"))
+    assert (vq.gpt_layers, vq.gpt_heads, vq.gpt_width, vq.latent_dim, vq.head_hidden, vq.vq_steps) == (8, 8, 512, 256, 1024, 20000)
+    act = resolve("paper", method="mtact").method_options(METHODS.options("mtact"))
+    assert (act.d_model, act.heads, act.dim_ff, act.vae_layers, act.enc_layers, act.dec_layers) == (512, 8, 3200, 4, 4, 7)
+    cpu = resolve("cpu", method="mtact").method_options(METHODS.options("mtact"))
+    assert cpu.d_model < act.d_model

@@ -1,0 +1,159 @@
+"""``harness repro``: the reproducibility check (``.ci/repro``).
+
+It runs the fixed plan ``harness/specs/reproduce/repro-ci.toml`` in a results root of its own and
+compares every episode row it produced, the timing columns aside, with the reference rows committed
+under ``reference/repro/<suite>.csv``. Any difference fails with a readable diff: which evaluation,
+task and episode, which column, the reference value and the value now. ``--update`` rewrites the
+reference files instead (commit them with the reason in the message).
+
+Bit-identity only holds within one software and kernel stack, so every reference row also records
+the torch, numpy, mujoco and metaworld versions and the CPU kernel path (``cpu_kernels``); when they
+differ from this machine's the diff says so first. ``.ci/repro`` pins the kernel path to AVX2
+(ATEN_CPU_CAPABILITY, MKL_CBWR, ONEDNN_MAX_CPU_ISA) so that the reference does not depend on whether
+the CI machine has AVX-512.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import os
+from pathlib import Path
+
+from harness.evaluator import COLUMNS, TIMING_COLUMNS, read_rows
+
+VERSION_COLUMNS = ("torch", "numpy", "mujoco", "metaworld", "cpu_kernels")
+ROW_COLUMNS = [c for c in COLUMNS if c not in TIMING_COLUMNS and c != "instruction"] + list(VERSION_COLUMNS)
+KEY = ("suite", "method", "cfg_weight", "critic_lambda", "K", "train_seed", "task", "episode")
+PLAN = "repro-ci"
+
+
+class ReproMismatch(AssertionError):
+    """The rows differ from the reference: the message is the diff."""
+
+
+def stack() -> dict:
+    """The versions and kernel path that bit-identity depends on."""
+    import torch
+
+    from harness.store import _version
+
+    kernels = torch.backends.cpu.get_cpu_capability()
+    pins = ",".join(f"{k}={os.environ[k]}" for k in ("MKL_CBWR", "ONEDNN_MAX_CPU_ISA") if os.environ.get(k))
+    return {"torch": torch.__version__, "numpy": _version("numpy"), "mujoco": _version("mujoco") or "",
+            "metaworld": _version("metaworld") or "", "cpu_kernels": kernels + (f" ({pins})" if pins else "")}
+
+
+def run(root: Path, jobs: int | None = None, progress: bool = False) -> dict[str, list[dict]]:
+    """Run the repro plan under ``root``; returns {suite: rows} (reference columns, sorted)."""
+    from harness.plans import load_plan, plan_cells
+    from harness.sweeps import run_configs
+
+    plan = load_plan(PLAN)
+    planned = plan_cells(plan, plan["suite"])
+    results = run_configs([pc.cell for pc in planned], [pc.cfg for pc in planned], root,
+                          jobs=jobs or plan.get("jobs", 1), progress=progress)
+    extra = stack()
+    out: dict[str, list[dict]] = {}
+    for _, ev in results:
+        for r in read_rows(ev / "episodes.csv"):
+            out.setdefault(r["suite"], []).append({c: r.get(c, "") for c in ROW_COLUMNS} | extra)
+    for rows in out.values():
+        rows.sort(key=lambda r: tuple(r[k] for k in KEY))
+    return out
+
+
+def _text(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=ROW_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def write_reference(rows: dict[str, list[dict]], folder: Path) -> list[Path]:
+    from harness import store
+
+    folder = Path(folder)
+    paths = []
+    for suite, rs in sorted(rows.items()):
+        paths.append(store.write_text(folder / f"{suite}.csv", _text(rs)))
+    return paths
+
+
+def diff(rows: dict[str, list[dict]], folder: Path, limit: int = 40) -> tuple[list[str], int]:
+    """Readable differences between ``rows`` and the reference files in ``folder``: (the first ``limit``
+    lines, the total number of differences); ([], 0) when equal."""
+    folder = Path(folder)
+    out: list[str] = []
+    refs = {p.stem: p for p in sorted(folder.glob("*.csv"))}
+    for suite in sorted(set(rows) | set(refs)):
+        if suite not in refs:
+            out.append(f"{suite}: no reference file {folder / (suite + '.csv')} (run `harness repro --update`)")
+            continue
+        if suite not in rows:
+            out.append(f"{suite}: the plan produced no rows, but {refs[suite]} has some")
+            continue
+        with refs[suite].open(newline="") as f:
+            ref = list(csv.DictReader(f))
+        now = rows[suite]
+        if ref:
+            mine = now[0] if now else {}
+            changed = [c for c in VERSION_COLUMNS if ref[0].get(c) != mine.get(c)]
+            if changed:
+                out.append(f"{suite}: the reference was made with " + ", ".join(
+                    f"{c} {ref[0].get(c)!r} (here {mine.get(c)!r})" for c in changed)
+                    + "; bit-identity only holds within one stack")
+        key = lambda r: tuple(r.get(k, "") for k in KEY)  # noqa: E731
+        ref_by, now_by = {key(r): r for r in ref}, {key(r): r for r in now}
+        for k in sorted(set(ref_by) - set(now_by)):
+            out.append(f"{suite}: row {dict(zip(KEY, k))} is in the reference but was not produced")
+        for k in sorted(set(now_by) - set(ref_by)):
+            out.append(f"{suite}: row {dict(zip(KEY, k))} was produced but is not in the reference")
+        for k in sorted(set(ref_by) & set(now_by)):
+            a, b = ref_by[k], now_by[k]
+            cols = [c for c in ROW_COLUMNS if c not in VERSION_COLUMNS and a.get(c) != b.get(c)]
+            if cols:
+                where = " ".join(f"{n}={v}" for n, v in zip(KEY, k) if v != "")
+                out.append(f"{suite}: {where}: " + "; ".join(f"{c} {a.get(c)!r} -> {b.get(c)!r}" for c in cols))
+    total = len(out)
+    if total > limit:
+        out = out[:limit] + [f"... and {total - limit} more differences"]
+    return out, total
+
+
+def cmd_repro(args) -> None:
+    import tempfile
+
+    from harness.pipeline import log
+
+    reference = Path(args.reference)
+    if args.results:
+        root = Path(args.results)
+        rows = run(root, args.jobs, progress=not args.quiet)
+    else:
+        with tempfile.TemporaryDirectory(prefix="harness-repro-") as tmp:
+            rows = run(Path(tmp), args.jobs, progress=not args.quiet)
+    n = sum(len(r) for r in rows.values())
+    if args.update:
+        paths = write_reference(rows, reference)
+        print(f"wrote {n} reference rows: {', '.join(map(str, paths))} (commit them with the reason for the change)")
+        return
+    problems, total = diff(rows, reference)
+    if problems:
+        log("harness repro: the episode rows differ from the reference (timing columns aside):")
+        for p in problems:
+            log(f"  {p}")
+        raise ReproMismatch(f"{total} difference(s) from {reference}; if the change is intended, run "
+                            f"`harness repro --update` and commit the new reference with the reason")
+    print(f"harness repro: all {n} episode rows equal the reference in {reference}")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("repro", help="the reproducibility check: run a fixed small plan, diff every episode row "
+                                     "against reference/repro/ (--update rewrites the reference)")
+    p.add_argument("--reference", default="reference/repro", help="folder of the reference CSVs (default reference/repro)")
+    p.add_argument("--update", action="store_true", help="write the reference files from this run instead of comparing")
+    p.add_argument("--results", help="results root to run in (default: a temporary folder, deleted afterwards)")
+    p.add_argument("--jobs", type=int, help="processes (default: the plan's; rows do not depend on it)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(fn=cmd_repro)
