@@ -31,6 +31,9 @@ def _eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", help="training seeds, e.g. 0,1,2: one policy (and tokenizer, critic) per seed, "
                                    "evaluated on the same episodes; tables pool them")
     p.add_argument("--train-critic", action="store_true", help="with --critic-lambda: train the critic if missing")
+    p.add_argument("--until-ci", type=float, metavar="W",
+                   help="sequential: add one episode per task at a time until the anytime-valid 95 %% interval is "
+                        "within W points either side (or --episodes, the cap, is reached)")
     p.add_argument("--force", action="store_true", help="recompute even if the evaluation is cached")
 
 
@@ -49,7 +52,8 @@ def _cfg(args, extra=(), **extra_sets):
 
 def _eval_cfg(args, extra=()):
     return _cfg(args, extra, **{"eval.cfg_weight": args.cfg_weight, "eval.critic_lambda": args.critic_lambda,
-                                "eval.episodes": args.episodes, "eval.workers": args.workers})
+                                "eval.episodes": args.episodes, "eval.workers": args.workers,
+                                "eval.until_ci": args.until_ci})
 
 
 def _root(args) -> Path:

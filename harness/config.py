@@ -131,7 +131,11 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    episodes: int = _f(10, "evaluation episodes per task (and per training seed)", ge=1)
+    episodes: int = _f(10, "evaluation episodes per task (and per training seed); with until_ci, the cap", ge=1)
+    until_ci: float = _f(0.0, "sequential evaluation: add one episode per task at a time (fixed initial-state order) "
+                              "until the anytime-valid 95 % interval of the success rate is at most this many "
+                              "points either side, or eval.episodes is reached (0 = off: exactly eval.episodes)",
+                         ge=0.0, lt=100.0)
     n_exec: int = _f(8, "actions executed from each predicted chunk before replanning", ge=1)
     cfg_weight: float = _f(1.0, "classifier-free guidance weight w (1 = plain conditional, 0 = unconditional)", ge=0.0)
     critic_lambda: float = _f(0.0, "critic guidance lambda_max (0 = off)", ge=0.0)

@@ -262,54 +262,91 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
     store.write_json(out / "manifest.json", store.manifest())
     rows = read_rows(path, strict=True)
     have = {(r["task"], int(r["episode"])) for r in rows}
-    jobs = [(t, e) for e in range(ev.episodes) for t in suite.task_ids if (t, e) not in have]
+    if ev.until_ci > 0:  # sequential: rounds of one episode per task, in episode order (DESIGN.md §4)
+        rounds = [[(t, e) for t in suite.task_ids if (t, e) not in have] for e in range(ev.episodes)]
+    else:
+        rounds = [[(t, e) for e in range(ev.episodes) for t in suite.task_ids if (t, e) not in have]]
+    n_todo = sum(map(len, rounds))
     base = dict(suite=suite.name, suite_version=suite.version, method=policy.cfg.method,
                 cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda,
                 K=policy.cfg.tokenizer.codebook_size if policy.method.uses_tokenizer else "",
                 train_seed=policy.cfg.train.seed, train_key=train_key, eval_key=out.name, fingerprint=fp)
-    if jobs:
-        log(f"[eval] {policy.cfg.method} on {suite.name}: {len(jobs)} episodes "
+    if n_todo:
+        log(f"[eval] {policy.cfg.method} on {suite.name}: {'up to ' if ev.until_ci > 0 else ''}{n_todo} episodes "
             f"({len(have)} already done), w={ev.cfg_weight}, lambda={ev.critic_lambda}, {ev.workers} workers")
     init = (str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None)
-    args = [(job, ev.n_exec, ev.temporal_ensemble, ev.seed, base) for job in jobs]
     if rows or path.exists():  # rewrite what was read (a torn last row is gone) before appending
         _write_rows(path, rows)
     try:
         f = path.open("a", newline="")
     except OSError as exc:
         raise store.ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    stop: dict = {}
+    pool = None
     with f:
         writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         if f.tell() == 0:
             writer.writeheader()
             f.flush()
-        bar = tqdm(total=len(jobs), desc=f"eval {policy.cfg.method} w={ev.cfg_weight}", disable=not progress,
-                   leave=False)
-        if ev.workers <= 1 or len(jobs) <= 1:
-            _init_worker(*init)
-            results = map(_run_job, args)
-            pool = None
-        else:
-            pool = mp.get_context("spawn").Pool(min(ev.workers, len(jobs)), _init_worker, init)
-            results = pool.imap_unordered(_run_job, args)
+        bar = tqdm(total=n_todo, desc=f"eval {policy.cfg.method} w={ev.cfg_weight}", disable=not progress, leave=False)
         try:
-            for row in results:
-                try:
-                    writer.writerow(row)
-                    f.flush()
-                    os.fsync(f.fileno())
-                except OSError as exc:
-                    raise store.ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
-                rows.append(row)
-                bar.update(1)
+            for k, jobs in enumerate(rounds):
+                if ev.until_ci > 0:
+                    stop = _sequential_check(rows, suite.task_ids, k, ev.until_ci)
+                    if stop.get("stopped"):
+                        break
+                if not jobs:
+                    continue
+                args = [(job, ev.n_exec, ev.temporal_ensemble, ev.seed, base) for job in jobs]
+                if ev.workers <= 1 or n_todo <= 1:
+                    if not _W:
+                        _init_worker(*init)
+                    results = map(_run_job, args)
+                else:
+                    if pool is None:
+                        pool = mp.get_context("spawn").Pool(min(ev.workers, n_todo), _init_worker, init)
+                    results = pool.imap_unordered(_run_job, args)
+                for row in results:
+                    try:
+                        writer.writerow(row)
+                        f.flush()
+                        os.fsync(f.fileno())
+                    except OSError as exc:
+                        raise store.ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
+                    rows.append(row)
+                    bar.update(1)
+            if ev.until_ci > 0 and not stop.get("stopped"):
+                stop = _sequential_check(rows, suite.task_ids, ev.episodes, ev.until_ci) | {"stopped": "cap"}
         finally:
             bar.close()
+            _W.clear()
             if pool is not None:
                 pool.terminate()
                 pool.join()
     rows.sort(key=lambda r: (suite.task_ids.index(r["task"]), int(r["episode"])))
     _write_rows(path, rows)
-    store.write_json(done, {"episodes": len(rows), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    marker = {"episodes": len(rows), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    if ev.until_ci > 0:
+        marker |= {"episodes_per_task": stop["episodes_per_task"], "sequential": stop}
+    store.write_json(done, marker)
+    return out
+
+
+def _sequential_check(rows: list[dict], task_ids, k: int, half_width_pts: float) -> dict:
+    """The stopping rule of ``eval.until_ci`` after ``k`` complete rounds (k episodes per task): stop when
+    the anytime-valid interval (``stats.anytime_interval``, look k) is at most ``half_width_pts`` points
+    either side of the pooled success rate. Deterministic in the rows, so a resumed evaluation stops
+    where an uninterrupted one would."""
+    from harness.stats import anytime_interval
+
+    if k == 0:
+        return {"stopped": None, "episodes_per_task": 0}
+    done = [r for r in rows if int(r["episode"]) < k and r["task"] in task_ids]
+    s = sum(int(r["success"]) for r in done)
+    m, lo, hi = anytime_interval(s, len(done), k)
+    out = {"episodes_per_task": k, "success": m, "anytime_lo": lo, "anytime_hi": hi, "look": k,
+           "half_width_target": half_width_pts / 100}
+    out["stopped"] = "interval" if max(m - lo, hi - m) <= half_width_pts / 100 else None
     return out
 
 

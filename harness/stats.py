@@ -176,6 +176,23 @@ def paired(a: np.ndarray, b: np.ndarray, reps: int = N_BOOT, seed: int = 0, alph
     }
 
 
+# ---- sequential evaluation ---------------------------------------------------------------------------
+def anytime_interval(successes: int, n: int, look: int, alpha: float = 0.05) -> tuple[float, float, float]:
+    """(mean, lo, hi) at the ``look``-th check (look = 1, 2, ...) of a sequence of checks, valid
+    simultaneously over ALL checks, so that stopping when it is narrow enough keeps its coverage.
+
+    Each check spends alpha_k = alpha / (k (k + 1)) (they sum to alpha: a union bound over the looks)
+    on a two-sided Hoeffding interval for the mean of n independent outcomes in [0, 1], which needs
+    neither identical distributions (episodes of different tasks and initial states) nor a normal
+    approximation: half-width sqrt(ln(2 / alpha_k) / (2 n)). Conservative by construction."""
+    if n == 0:
+        return float("nan"), 0.0, 1.0
+    a_k = alpha / (look * (look + 1))
+    half = math.sqrt(math.log(2 / a_k) / (2 * n))
+    m = successes / n
+    return m, max(0.0, m - half), min(1.0, m + half)
+
+
 # ---- power -------------------------------------------------------------------------------------------
 def detectable_difference(se_a: float, se_b: float, alpha: float = 0.05, power: float = 0.8) -> float:
     """The smallest true difference between two cells that a two-sided z-test at level ``alpha``

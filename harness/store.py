@@ -236,6 +236,7 @@ def fingerprint_fields(cfg: RunConfig, suite_version: str, digests: dict, init_s
         "train_steps": cfg.train.steps, "batch_size": cfg.train.batch_size,
         "horizon": cfg.data.horizon, "n_exec": cfg.eval.n_exec, "temporal_ensemble": cfg.eval.temporal_ensemble,
         "eval_episodes": cfg.eval.episodes, "eval_seed": cfg.eval.seed, "init_states": init_states,
+        "until_ci": cfg.eval.until_ci,
     }
 
 

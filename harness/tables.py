@@ -43,6 +43,7 @@ class Evaluation:
     expected: int  # episodes per task the evaluation asked for
     eval_dir: Path
     cell_key: str
+    sequential: dict | None = None  # eval.until_ci > 0: the stopping record of the DONE marker
 
 
 @dataclass
@@ -131,11 +132,15 @@ def _evaluation(meta_path: Path) -> Evaluation:
     rows = read_rows(folder / "episodes.csv")
     e = meta["eval"]
     seed = int(rows[0]["train_seed"]) if rows and rows[0].get("train_seed", "") != "" else 0
+    expected, sequential = int(e["episodes"]), None
+    if e.get("until_ci", 0) and (folder / "DONE").exists():  # sequential: as many as the rule ran
+        marker = store.read_json(folder / "DONE")
+        expected, sequential = int(marker["episodes_per_task"]), marker["sequential"]
     return Evaluation(
         method=folder.parents[2].name, cfg_weight=float(e["cfg_weight"]), critic_lambda=float(e["critic_lambda"]),
         critic_step=e.get("critic_step", "eq11"), K=rows[0]["K"] if rows else "", seed=seed, rows=rows,
         fingerprint=meta["fingerprint"], fields=meta["fingerprint_fields"], complete=(folder / "DONE").exists(),
-        expected=int(e["episodes"]), eval_dir=folder, cell_key=meta.get("cell_key") or folder.name,
+        expected=expected, eval_dir=folder, cell_key=meta.get("cell_key") or folder.name, sequential=sequential,
     )
 
 
@@ -286,7 +291,23 @@ def per_task(cells: list[Cell], task_ids: tuple[str, ...], footnote: str | None 
     pn = power_note(sums, len(task_ids))
     if pn:
         notes.append(pn)
+    notes += sequential_notes(cells)
     return {"header": header, "rows": rows, "notes": notes}
+
+
+def sequential_notes(cells: list[Cell]) -> list[str]:
+    """One note per sequentially evaluated (``eval.until_ci``) evaluation: where it stopped and why, and
+    its anytime-valid interval (the one whose coverage survives the data-dependent stop)."""
+    out = []
+    for c in cells:
+        for e in c.evals:
+            q = e.sequential
+            if q:
+                why = "the interval reached the target" if q["stopped"] == "interval" else "the episode cap"
+                out.append(f"{c.label} seed {e.seed}: sequential (± {100 * q['half_width_target']:g} points), stopped "
+                           f"after {q['episodes_per_task']} episodes per task at {why}; anytime-valid 95 % interval "
+                           f"[{pct(q['anytime_lo'])}, {pct(q['anytime_hi'])}] (Hoeffding, union bound over the looks).")
+    return out
 
 
 def markdown(table: dict, title: str | None = None) -> str:

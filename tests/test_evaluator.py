@@ -1,5 +1,6 @@
 """The chunk executor, determinism of evaluation, resume, and the CLI end to end on pointmass."""
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -166,3 +167,37 @@ def test_a_failed_harness_self_check_raises_instead_of_becoming_a_row(tiny_run, 
     monkeypatch.setattr(PointmassEnv, "step", disagree)
     with pytest.raises(SelfCheckError):
         evaluate(tiny_run, _cfg(workers=1, episodes=1, cfg_weight=7.0), progress=False)
+
+
+def test_sequential_evaluation_stops_by_its_anytime_valid_rule_and_resumes_identically(tiny_run, capsys):
+    """--until-ci W adds rounds of one episode per task (fixed init-state order) until the anytime-valid
+    interval is within W points or the cap; the stop is a function of the rows, so an interrupted run
+    resumes to the same rows and stopping round."""
+    from harness.stats import anytime_interval
+    from harness.tables import collect, per_task
+
+    cfg = _cfg(workers=1, episodes=12, until_ci=45.0, cfg_weight=2.5)
+    out = evaluate(tiny_run, cfg, progress=False)
+    done = json.loads((out / "DONE").read_text())
+    k = done["episodes_per_task"]
+    rows = read_rows(out / "episodes.csv")
+    assert len(rows) == 4 * k and k < 12 and done["sequential"]["stopped"] == "interval"
+    s = sum(int(r["success"]) for r in rows)
+    m, lo, hi = anytime_interval(s, len(rows), k)
+    assert max(m - lo, hi - m) <= 0.45  # stopped because the interval was narrow enough...
+    prev = [r for r in rows if int(r["episode"]) < k - 1]
+    pm, plo, phi = anytime_interval(sum(int(r["success"]) for r in prev), len(prev), k - 1)
+    assert max(pm - plo, phi - pm) > 0.45  # ...and not one round earlier
+    # interrupted after round 2: the rerun stops at the same round with the same rows
+    full = _rows(out)
+    (out / "DONE").unlink()
+    lines = (out / "episodes.csv").read_text().splitlines(keepends=True)
+    kept = [lines[0]] + [ln for ln in lines[1:] if int(ln.split(",")[4]) < 2]
+    (out / "episodes.csv").write_text("".join(kept))
+    evaluate(tiny_run, cfg, progress=False)
+    assert _rows(out) == full and json.loads((out / "DONE").read_text())["episodes_per_task"] == k
+    # the table counts the episodes the rule ran and prints its anytime-valid interval
+    (cell,) = [c for c in collect(tiny_run.parents[3], "pointmass-goal") if c.eval_dir == out]
+    table = per_task([cell], ("top-left", "top-right", "bottom-left", "bottom-right"))
+    assert any(f"stopped after {k} episodes per task" in n for n in table["notes"])
+    assert "(partial)" not in table["header"][1]
