@@ -1,5 +1,6 @@
 """Per-chunk latency of VQActFlow sampling: unguided, CFG, critic guidance, CFG + critic, side by side
-in one process (the paper's Table "inference time per action chunk"; numbers in docs/critic.md).
+in one process (the paper's Table "inference time per action chunk"), then the critic's guidance
+scale and what guidance does to the sampled codes, for both step rules (numbers in docs/critic.md).
 
     HARNESS_RESULTS=/tmp/me-results .venv/bin/python bench/critic_latency.py --suite pointmass-goal \\
         --set train.steps=300 --trials 50
@@ -7,7 +8,10 @@ in one process (the paper's Table "inference time per action chunk"; numbers in 
 Trains (or finds) the policy and its critic with the same --preset/--config/--set options as
 `harness train-critic`, then times ``predict_chunk`` on one observation (B = 1). Configurations are
 interleaved trial by trial, so machine load affects them alike; prints the median ms, the inter-quartile
-range and the ratio to unguided.
+range and the ratio to unguided. Then: the median per-position norm of Pi_T(dC/dp) on held-out demo
+codes at t = 0.3, 0.6, 0.9 (the size of Eq. 11's step at lambda = 1), and, for a grid of lambda_max with
+``--step eq11`` and ``unit``, the share of held-out chunks whose codes change and the critic's score of
+the chosen codes.
 """
 from __future__ import annotations
 
@@ -19,10 +23,9 @@ import torch
 
 
 def main() -> None:
-    from harness.cli import _cfg, _common, _root
-    from harness.pipeline import load_policy
+    from harness.cliargs import _cfg, _common, _root
+    from harness.pipeline import ensure_critic, load_critic, load_policy
     from methods.base import Guidance
-    from methods.vqactflow.critic import load_critic, train_critic
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     _common(ap)
@@ -38,7 +41,7 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     cfg = _cfg(args)
-    folder = train_critic(cfg, _root(args), progress=not args.quiet)
+    folder = ensure_critic(cfg, _root(args), progress=not args.quiet)
     policy = load_policy(folder.parent.parent)
     critic = load_critic(folder, policy)
     N = args.euler_steps or cfg.eval.euler_steps
@@ -69,32 +72,41 @@ def main() -> None:
     for name, ts in times.items():
         q = statistics.quantiles(ts, n=4)
         print(f"| {name} | {statistics.median(ts):.1f} | {q[0]:.1f}–{q[2]:.1f} | {statistics.median(ts) / base:.2f} |")
-    effect(cfg, _root(args), policy, critic, N, lam, args.effect_samples)
+    effect(cfg, _root(args), policy, critic, N, args.effect_samples)
 
 
-@torch.no_grad()
-def effect(cfg, root, policy, critic, N: int, lam: float, n: int) -> None:
-    """What guidance does on held-out observations: how many chunks change codes, and the critic
-    score (at t = 1) of the chosen codes, unguided vs guided."""
+def effect(cfg, root, policy, critic, N: int, n: int) -> None:
+    """The guidance scale, and what guidance does on held-out observations for both step rules: how
+    many chunks change codes, and the critic score (at t = 1) of the chosen codes."""
     from harness.pipeline import build_data
+    from harness.registry import METHODS
     from methods.base import Guidance
 
     if n <= 0:
         return
+    crit = METHODS.critic_module(policy.cfg.method)
     data = build_data(cfg, root, progress=False)
     ds = data.val or data.train
+    cd = crit.ContrastiveData(ds, data.text, policy.method.tokenizer)
+    scale = {t: crit.guidance_scale(critic, cd, t=t) for t in (0.3, 0.6, 0.9)}
+    print("\nmedian per-position norm of Pi_T(dC/dp) on held-out demo codes: "
+          + ", ".join(f"{v:.1f} at t = {t}" for t, v in scale.items()))
     idx = torch.linspace(0, len(ds) - 1, min(n, len(ds))).long()
     obs, text = ds.obs[idx], data.text[ds.task[idx]]
+    grids = {"eq11": (0.0, 0.001, 0.003, 0.01, 0.03, 0.1, 1.0), "unit": (0.03, 0.1, 0.3, 1.0)}
     print(f"\nguidance effect on {len(idx)} held-out observations (N={N}, w=1):")
-    print("| lambda_max | chunks with other codes | critic score of chosen codes (t=1), mean |")
-    print("|---:|---:|---:|")
+    print("| step | lambda_max | chunks with other codes | critic score of chosen codes (t=1), mean |")
+    print("|---|---:|---:|---:|")
     base = None
-    for l in (0.0, lam / 1000, lam / 300, lam / 100, lam / 10, lam):
-        gens = [torch.Generator().manual_seed(int(i)) for i in idx]
-        codes = policy.method.sample(obs, text, Guidance(critic_lambda=l, euler_steps=N, critic=critic), gens).codes
-        base = codes if base is None else base
-        score = critic(obs, text, critic.noised(codes, torch.ones(len(idx))), torch.ones(len(idx)))
-        print(f"| {l:g} | {100 * (codes != base).any(1).float().mean():.0f} % | {score.mean():.2f} |")
+    with torch.no_grad():
+        for step, grid in grids.items():
+            for lam in grid:
+                gens = [torch.Generator().manual_seed(int(i)) for i in idx]
+                g = Guidance(critic_lambda=lam, euler_steps=N, critic=critic, critic_step=step)
+                codes = policy.method.sample(obs, text, g, gens).codes
+                base = codes if base is None else base
+                score = critic(obs, text, critic.noised(codes, torch.ones(len(idx))), torch.ones(len(idx)))
+                print(f"| {step} | {lam:g} | {100 * (codes != base).any(1).float().mean():.0f} % | {score.mean():.2f} |")
 
 
 if __name__ == "__main__":

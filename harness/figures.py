@@ -67,6 +67,7 @@ class _Context:
         self.spec, self.suite, self.root, self.cells = spec, suite, root, cells
         self.task_ids, self.suite_K, self.allow_mismatch = task_ids, suite_K, allow_mismatch
         self.notes: list[str] = []
+        self.summary: list[str] = []  # the numbers a figure shows, as text (printed, and saved beside it)
 
     @property
     def own(self) -> bool:
@@ -112,11 +113,15 @@ class _Context:
             strip = min(0.4, (len(lines) * 6 * 1.35 / 72 + 0.05) / h_in)
             fig.get_layout_engine().set(rect=(0, strip, 1, 1 - strip))
             fig.text(0.01, 0.005, "\n".join(lines), fontsize=6, va="bottom", ha="left")
+        from harness import store
+
         out = self.root / "figures"
         out.mkdir(parents=True, exist_ok=True)
         paths = [out / f"{name}-{self.suite}.png", out / f"{name}-{self.suite}.pdf"]
         for p in paths:
-            fig.savefig(p, dpi=150)
+            store.atomic_write(p, lambda tmp, p=p: fig.savefig(tmp, dpi=150, format=p.suffix[1:]))
+        if self.summary:
+            paths.append(store.write_text(out / f"{name}-{self.suite}.md", "\n".join(self.summary) + "\n"))
         return paths
 
 
@@ -274,6 +279,8 @@ def _jerk(ctx: _Context):
             continue
         _, ok, tag = _rates(c, ctx.task_ids)
         data.append(v), names.append(f"{LABELS.get(m, m)}{tag}\n(n={len(v)})"), drawn.append(c)
+        ctx.summary.append(f"{LABELS.get(m, m)}: peak jerk per episode median {np.median(v):.3g}, p90 "
+                           f"{np.percentile(v, 90):.3g}, max {v.max():.3g} (n = {len(v)} episodes)")
     if not data:
         raise ctx.missing("no unguided (w = 1, lambda = 0) evaluations with peak-jerk values")
     ctx.check(drawn)
@@ -316,4 +323,7 @@ def cmd_figure(args) -> None:
             print(f"{n:12s} {t}")
         return
     paths = render(args.name, results_root(args.results), args.suite, getattr(args, "allow_mismatch", False))
+    for p in paths:
+        if p.suffix == ".md":
+            print(p.read_text(), end="")
     print("written: " + ", ".join(map(str, paths)))
