@@ -25,7 +25,9 @@ def grid(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("name", ["cfg-sweep", "radar", "outcomes", "jerk"])
 def test_every_figure_renders_png_and_pdf(grid, name):
     paths = figures.render(name, grid)
-    assert [p.name for p in paths] == [f"{name}-{SUITE}.png", f"{name}-{SUITE}.pdf"]
+    assert [p.name for p in paths][:2] == [f"{name}-{SUITE}.png", f"{name}-{SUITE}.pdf"]
+    if name == "jerk":  # the numbers it draws, as text beside it
+        assert paths[2].name == f"jerk-{SUITE}.md" and "peak jerk per episode median" in paths[2].read_text()
     assert all(p.parent == grid / "figures" for p in paths)
     assert paths[0].stat().st_size > 5000 and paths[1].stat().st_size > 1000
     assert paths[0].read_bytes()[:4] == b"\x89PNG" and paths[1].read_bytes()[:4] == b"%PDF"
