@@ -30,9 +30,7 @@ from __future__ import annotations
 import json
 import statistics
 import sys
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 from harness.config import ConfigError
@@ -50,26 +48,15 @@ DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-m
 
 
 def plan_names() -> list[str]:
-    folder = resources.files("harness.specs") / "reproduce"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    from harness import specs
+
+    return specs.names("reproduce")
 
 
 def load_plan(name_or_path: str) -> dict:
-    path = Path(name_or_path)
-    if path.suffix == ".toml":
-        if not path.is_file():
-            raise ConfigError(f"--plan {name_or_path}: no such file")
-        text = path.read_text()
-    else:
-        res = resources.files("harness.specs") / "reproduce" / f"{name_or_path}.toml"
-        if not res.is_file():
-            raise ConfigError(f"unknown reproduce plan {name_or_path!r}; plans: {', '.join(plan_names())} "
-                              f"(or pass --plan path/to/plan.toml)")
-        text = res.read_text()
-    try:
-        plan = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"reproduce plan {name_or_path}: not valid TOML ({exc})") from exc
+    from harness import specs
+
+    plan = specs.read("reproduce", name_or_path, "reproduce plan", "--plan")
     bad = set(plan) - _PLAN_KEYS
     if bad:
         raise ConfigError(f"reproduce plan {name_or_path}: unknown keys {sorted(bad)}; valid: {sorted(_PLAN_KEYS)}")

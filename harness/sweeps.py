@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import tomllib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from importlib import resources
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -47,27 +45,16 @@ class Cell:
 
 
 def spec_names() -> list[str]:
-    folder = resources.files("harness.specs") / "sweeps"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    from harness import specs
+
+    return specs.names("sweeps")
 
 
 def load_spec(name_or_path: str, is_file: bool = False) -> dict:
     """A shipped sweep spec by name, or a TOML file (``is_file``: from ``--spec``, so never a name)."""
-    path = Path(name_or_path)
-    if is_file or path.suffix == ".toml":
-        if not path.is_file():
-            raise ConfigError(f"--spec {name_or_path}: no such file")
-        text = path.read_text()
-    else:
-        res = resources.files("harness.specs") / "sweeps" / f"{name_or_path}.toml"
-        if not res.is_file():
-            raise ConfigError(f"unknown sweep {name_or_path!r}; shipped sweeps: {', '.join(spec_names())} "
-                              f"(or pass --spec path/to/spec.toml)")
-        text = res.read_text()
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"sweep spec {name_or_path}: not valid TOML ({exc})") from exc
+    from harness import specs
+
+    return specs.read("sweeps", name_or_path, "sweep", "--spec", is_file)
 
 
 def _method_caps(method: str) -> tuple[bool, bool]:
