@@ -223,24 +223,28 @@ def init_states_digest(suite, episodes: int) -> str:
 def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, critic_dir: Path | None = None) -> Path:
     """Evaluate the policy in ``run_dir`` with the eval settings of ``cfg``; returns the eval dir."""
     from harness.pipeline import load_policy, log
-    from harness.registry import make_suite
+    from harness.registry import METHODS, make_suite
 
-    policy = load_policy(run_dir)
-    suite = make_suite(policy.cfg.data.suite)
+    # Everything up to the cache check reads small JSON files only: a finished evaluation is found
+    # without loading the model, spawning workers or importing a simulator.
+    run_dir = Path(run_dir)
+    trained = store.read_json(run_dir / "config.json")["resolved"]
+    suite = make_suite(trained["data"]["suite"])
     ev = cfg.eval
     if ev.critic_lambda == 0 and ev.critic_step != "eq11":  # no critic: its step rule is moot, one key
         ev = dataclasses.replace(ev, critic_step="eq11")
         cfg = dataclasses.replace(cfg, eval=ev)
     guidance_args = dict(cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda, euler_steps=ev.euler_steps,
                          critic_step=ev.critic_step)
-    policy.method.check_guidance(Guidance(**guidance_args))
+    METHODS.load(trained["method"]).check_guidance(Guidance(**guidance_args))
     if ev.critic_lambda > 0 and (critic_dir is None or not (Path(critic_dir) / "critic.pt").exists()):
         raise FileNotFoundError(
             f"--critic-lambda {ev.critic_lambda} needs a trained critic for this policy: "
             f"run `harness train-critic` with the same --preset/--set options first"
         )
     train_key = run_dir.name
-    pre = store.eval_preimage(cfg, train_key, suite.version, policy.step)
+    step = int(store.read_json(run_dir / "summary.json")["step"])
+    pre = store.eval_preimage(cfg, train_key, suite.version, step)
     critic_pre = None
     if critic_dir is not None and ev.critic_lambda > 0:
         critic_pre = store.read_json(Path(critic_dir) / "config.json")
@@ -252,6 +256,10 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
             f.unlink(missing_ok=True)
     if done.exists():
         return out
+    policy = load_policy(run_dir)
+    if policy.step != step:
+        raise store.ArtefactError(f"{run_dir / 'model.pt'} holds step {policy.step} but its summary.json says {step}; "
+                                  f"delete the run directory to retrain it")
     fields = store.fingerprint_fields(dataclasses.replace(policy.cfg, eval=ev), suite.version, policy.digests,
                                       init_states_digest(suite, ev.episodes))
     fp = store.key_of(fields)

@@ -97,10 +97,28 @@ def build_data(cfg: RunConfig, root: Path, progress: bool = True) -> Data:
     return Data(suite, train_ds, val_ds, norm, text, spec, data_digests(episodes, train_eps, norm, text))
 
 
-def _done(artefact: Path, marker: Path, load, what: str):
-    """The loaded artefact when its stage is complete (artefact loads and marker exists), else None."""
+def _done(artefact: Path, marker: Path, load, what: str, need: bool = True):
+    """Whether the stage of ``artefact`` is complete: its marker exists and the artefact is intact.
+
+    The marker (written last) records the artefact's size and sha256; an artefact that no longer
+    matches them (truncated, overwritten) is reported, moved aside and rebuilt like one that does not
+    load (``store.load_artefact``). need: return the loaded artefact (else True), for stages whose
+    caller needs it; a cache hit that only needs to know the stage is done never deserialises it."""
     if not marker.exists():
         return None
+    try:
+        intact = store.matches_record(artefact, store.read_json(marker).get("artefact"))
+    except (OSError, ValueError):
+        intact = False  # an unreadable marker: the stage is redone
+    if intact is False and artefact.exists():
+        def refuse(_):
+            raise ValueError(f"its bytes differ from those recorded in {marker.name} (size and sha256)")
+        store.load_artefact(artefact, refuse, what)  # reports it, moves it aside (or raises under --no-rebuild)
+        return None
+    if intact is False:
+        return None
+    if intact and not need:
+        return True
     return store.load_artefact(artefact, load, what)
 
 
@@ -140,6 +158,7 @@ def ensure_tokenizer(cfg: RunConfig, root: Path, data: Data | None = None, progr
     if data.val is not None:
         report["val"] = tok.report(data.val.actions)
     store.save_torch({"model": tok.state_dict(), "action_dim": data.spec.action_dim, "horizon": cfg.data.horizon}, path)
+    report["artefact"] = store.file_record(path)
     store.write_json(marker, report)  # the completion marker, written last
     _keep_or_drop_ckpt(folder, cfg.train.keep_ckpt)
     return tok, report
@@ -157,8 +176,15 @@ def build_method(cfg: RunConfig, spec: PolicySpec, tokenizer):
 
 
 def policy_done(run: Path) -> bool:
-    """Whether the policy stage of ``run`` is complete (``model.pt`` and its marker ``summary.json``)."""
-    return (run / "model.pt").exists() and (run / "summary.json").exists()
+    """Whether the policy stage of ``run`` is complete: ``model.pt`` matches what its marker
+    ``summary.json`` recorded (size and hash; without a record, that the marker exists)."""
+    marker = run / "summary.json"
+    if not (marker.exists() and (run / "model.pt").exists()):
+        return False
+    try:
+        return store.matches_record(run / "model.pt", store.read_json(marker).get("artefact")) is not False
+    except (OSError, ValueError):
+        return False
 
 
 def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
@@ -166,7 +192,7 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
     cls = method_class(cfg)
     cfg.method_options(cls.Options)
     run = store.run_dir(root, cfg, cls)
-    if _done(run / "model.pt", run / "summary.json", load_policy_state, "policy checkpoint") is not None:
+    if _done(run / "model.pt", run / "summary.json", load_policy_state, "policy checkpoint", need=False) is not None:
         return run
     (run / "summary.json").unlink(missing_ok=True)
     data = build_data(cfg, root, progress)
@@ -194,13 +220,13 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
 def save_policy(model, cfg: RunConfig, data: Data, summary: dict, run: Path) -> Path:
     """Write ``model.pt`` (weights, config, normalisation, text table, spec, digests), then the
     completion marker ``summary.json``."""
-    store.save_torch({
+    path = store.save_torch({
         "model": model.state_dict(), "config": to_dict(cfg), "norm": data.norm.state_dict(),
         "text": data.text, "spec": dataclasses.asdict(data.spec) | {"task_ids": list(data.spec.task_ids)},
         "step": summary["step"], "digests": data.digests,
     }, run / "model.pt")
-    store.write_json(run / "summary.json", summary)
-    return run / "model.pt"
+    store.write_json(run / "summary.json", summary | {"artefact": store.file_record(path)})
+    return path
 
 
 @dataclass
@@ -294,7 +320,7 @@ def ensure_critic(cfg: RunConfig, root: Path, progress: bool = True, force: bool
     folder = critic_dir(cfg, run)
     if force and folder.exists():
         shutil.rmtree(folder)  # a forced critic starts over, never resumes
-    if _done(folder / "critic.pt", folder / "summary.json", _load_critic_state, "critic") is not None:
+    if _done(folder / "critic.pt", folder / "summary.json", _load_critic_state, "critic", need=False) is not None:
         return folder
     (folder / "summary.json").unlink(missing_ok=True)
     policy = load_policy(run)
@@ -312,16 +338,17 @@ def ensure_critic(cfg: RunConfig, root: Path, progress: bool = True, force: bool
     log(f"[critic] {n_params / 1e6:.2f} M trainable parameters, {len(train_data)} positives "
         f"× (1 + {len(crit.NEGATIVES)} negatives), {c.steps} steps")
     summary = train(critic, len(train_data), train_data.batch, loop, folder, desc="critic", progress=progress)
-    store.save_torch({"model": critic.state_dict(), "critic": to_dict(c), "train_key": run.name, "step": summary["step"],
-                      "dims": {"obs_dim": data.spec.obs_dim, "text_dim": data.text.shape[1], "seq_len": tok.seq_len,
-                               "codebook_size": tok.codebook_size}}, folder / "critic.pt")
+    cpath = store.save_torch({"model": critic.state_dict(), "critic": to_dict(c), "train_key": run.name,
+                              "step": summary["step"], "dims": {"obs_dim": data.spec.obs_dim, "text_dim": data.text.shape[1],
+                                                                "seq_len": tok.seq_len, "codebook_size": tok.codebook_size}},
+                             folder / "critic.pt")
     held_out = data.val is not None
     eval_data = crit.ContrastiveData(data.val, data.text, tok) if held_out else train_data
     rows = crit.accuracy(critic, eval_data, seed=c.seed)
     md, table = _accuracy_text(rows, "held-out demos" if held_out else "TRAINING demos (data.val_every = 0)")
     store.write_text(folder / "critic_accuracy.md", md)
     store.write_text(folder / "critic_accuracy.csv", table)
-    store.write_json(folder / "summary.json", summary | {"accuracy": rows})  # completion marker, last
+    store.write_json(folder / "summary.json", summary | {"accuracy": rows, "artefact": store.file_record(cpath)})
     _keep_or_drop_ckpt(folder, cfg.train.keep_ckpt)
     log(f"[critic] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}\n{md}")
     return folder

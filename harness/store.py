@@ -143,6 +143,26 @@ def load_artefact(path: Path, load, what: str):
         return None
 
 
+def file_record(path: Path) -> dict:
+    """{"name", "bytes", "sha256"} of a file: what a completion marker records of its artefact."""
+    h = hashlib.sha256()
+    path = Path(path)
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return {"name": path.name, "bytes": path.stat().st_size, "sha256": h.hexdigest()}
+
+
+def matches_record(path: Path, record: dict | None) -> bool | None:
+    """Whether ``path`` has the size and hash its marker recorded (None: the marker recorded none)."""
+    if not record:
+        return None
+    path = Path(path)
+    if not path.exists() or path.stat().st_size != record.get("bytes"):
+        return False
+    return file_record(path)["sha256"] == record.get("sha256")
+
+
 def check_writable(root: Path) -> Path:
     """Fail early, in one line, when the results root cannot be written (read-only, permissions, full)."""
     root = Path(root)

@@ -201,3 +201,17 @@ def test_sequential_evaluation_stops_by_its_anytime_valid_rule_and_resumes_ident
     table = per_task([cell], ("top-left", "top-right", "bottom-left", "bottom-right"))
     assert any(f"stopped after {k} episodes per task" in n for n in table["notes"])
     assert "(partial)" not in table["header"][1]
+
+
+def test_a_finished_evaluation_is_found_without_loading_the_model(tiny_run, monkeypatch):
+    """A cache hit reads small JSON files only: no model load, no worker, no simulator."""
+    import harness.pipeline as pipeline
+
+    cfg = _cfg(workers=1, episodes=1, cfg_weight=1.5)
+    out = evaluate(tiny_run, cfg, progress=False)
+
+    def no_load(*a, **k):
+        raise AssertionError("the model was loaded for a cache hit")
+
+    monkeypatch.setattr(pipeline, "load_policy", no_load)
+    assert evaluate(tiny_run, cfg, progress=False) == out
