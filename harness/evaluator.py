@@ -312,7 +312,9 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
                     results = map(_run_job, args)
                 else:
                     if pool is None:
-                        pool = mp.get_context("spawn").Pool(min(ev.workers, n_todo), _init_worker, init)
+                        from harness.procs import init_worker
+
+                        pool = mp.get_context("spawn").Pool(min(ev.workers, n_todo), init_worker, (_init_worker, *init))
                     results = pool.imap_unordered(_run_job, args)
                 for row in results:
                     try:

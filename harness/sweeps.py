@@ -168,7 +168,10 @@ def _pool_map(fn, items: list, jobs: int, desc: str = "", progress: bool = True)
     from concurrent.futures import as_completed
 
     out = [None] * len(items)
-    with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=get_context("spawn")) as pool:
+    from harness.procs import init_worker
+
+    with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=get_context("spawn"),
+                             initializer=init_worker) as pool:
         futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
         with tqdm(total=len(items), desc=f"{desc} ({min(jobs, len(items))} in parallel)", disable=not progress) as bar:
             for fut in as_completed(futures):
@@ -242,7 +245,9 @@ def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=F
     bar = tqdm(total=len(cells), desc="evaluations", disable=not progress)
     args = [(c, cfg, run, critic, force, progress and jobs <= 1)
             for c, cfg, (run, critic) in zip(cells, configs, prepared)]
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) if jobs > 1 else None
+    from harness.procs import init_worker
+
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=init_worker) if jobs > 1 else None
     try:
         for cell, out in (pool.map(_run_cell, args) if pool else map(_run_cell, args)):
             results.append((cell, Path(out)))
