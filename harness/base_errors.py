@@ -1,7 +1,7 @@
 """The exceptions the CLI reports as one line (bad input, missing prerequisites), never as a traceback."""
 from harness.config import ConfigError
 from harness.evaluator import PolicyError, RowsError
-from harness.registry import UnknownName
+from harness.registry import PluginError, UnknownName
 from harness.repro import ReproMismatch
 from harness.store import ArtefactError
 from harness.tables import TableError
@@ -9,4 +9,4 @@ from harness.text import TextEncoderError
 from methods.base import GuidanceError
 
 USER_ERRORS = (ConfigError, TableError, TextEncoderError, GuidanceError, FileNotFoundError, ImportError, UnknownName,
-               ArtefactError, PolicyError, RowsError, ReproMismatch)
+               ArtefactError, PolicyError, RowsError, ReproMismatch, PluginError)

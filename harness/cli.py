@@ -11,19 +11,38 @@ from harness.cliargs import _cfg, _common, _eval_args, _eval_cfg, _root, seed_ov
 
 
 # ---- commands ------------------------------------------------------------------------------------
+def _listing(registry, line) -> None:
+    """Print ``line(entry)`` for every entry; a broken plugin is reported after the others, as the error."""
+    from harness.registry import PluginError
+
+    broken = None
+    for e in registry.entries():
+        try:
+            print(line(registry.entry(e.name)))
+        except PluginError as exc:
+            broken = broken or exc
+    if broken:
+        raise broken
+
+
 def cmd_suites(args) -> None:
     from harness.registry import SUITES
 
-    for e in SUITES.entries():
+    def line(e):
         extra = f"  [extra: {e.extra}]" if e.extra else ""
-        print(f"{e.name:18s} {e.summary}{extra}")
+        try:
+            n = f"{len(SUITES.load(e.name).tasks):3d}"
+        except ImportError:  # a suite whose task list needs its (missing) extra
+            n = "  ?"
+        return f"{e.name:18s} {n} tasks  {e.summary}{extra}"
+
+    _listing(SUITES, line)
 
 
 def cmd_methods(args) -> None:
     from harness.registry import METHODS
 
-    for e in METHODS.entries():
-        print(f"{e.name:16s} guidance: {e.guidance or 'none':9s} {e.summary}")
+    _listing(METHODS, lambda e: f"{e.name:16s} guidance: {e.guidance or 'none':9s} {e.summary}")
 
 
 def cmd_config(args) -> None:

@@ -25,8 +25,20 @@ from pathlib import Path
 from harness.registry import METHODS  # light: listing the registry imports no method
 
 _TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#8c564b", "#9467bd", "#d62728", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
-LABELS = {e.name: e.display for e in METHODS.entries()}  # display names come from the registry
-COLORS = {e.name: _TAB10[i % len(_TAB10)] for i, e in enumerate(METHODS.entries())}
+def label(method: str) -> str:
+    """A method's display name, from the registry (plugins: their class's ``label``)."""
+    return METHODS.entry(method).display if method in METHODS else method
+
+
+def color(method: str, default: str = "k") -> str:
+    """A fixed colour per method, by its position in the registry."""
+    names = METHODS.names()
+    return _TAB10[names.index(method) % len(_TAB10)] if method in names else default
+
+
+def _order(method: str):
+    names = METHODS.names()
+    return (names.index(method) if method in names else len(names), method)
 
 
 def figure_names() -> list[str]:
@@ -78,7 +90,7 @@ class _Context:
                                  f"`{self.spec['command'].format(suite=self.suite)}` first")
 
     def methods(self) -> list[str]:
-        present = sorted({c.method for c in self.cells}, key=lambda m: (list(LABELS).index(m) if m in LABELS else 99, m))
+        present = sorted({c.method for c in self.cells}, key=_order)
         return [m for m in (self.spec.get("methods") or present) if m in present]
 
     def pick(self, method: str, w: float = 1.0, lam: float = 0.0):
@@ -161,14 +173,13 @@ def _cfg_sweep(ctx: _Context):
             v = np.array([rates[t] for t in ctx.task_ids if t in rates]) * 100
             xs.append(c.cfg_weight), mean.append(v.mean()), std.append(v.std()), hollow.append(not ok)
         xs, mean, std = map(np.asarray, (xs, mean, std))
-        color = COLORS.get(m, None)
-        line, = ax.plot(xs, mean, "-o", color=color, label=LABELS.get(m, m))
+        line, = ax.plot(xs, mean, "-o", color=color(m, None), label=label(m))
         ax.fill_between(xs, mean - std, mean + std, color=line.get_color(), alpha=0.18, linewidth=0)
         for x, y, h in zip(xs, mean, hollow):
             if h:
                 ax.plot([x], [y], "o", mfc="white", mec=line.get_color(), zorder=3)
         if any(hollow):
-            ctx.notes.append(f"{LABELS.get(m, m)}: hollow markers are unfinished evaluations (means of the episodes present)")
+            ctx.notes.append(f"{label(m)}: hollow markers are unfinished evaluations (means of the episodes present)")
     if not drawn:
         raise ctx.missing(f"no evaluations of {', '.join(ctx.spec['methods'])} at lambda = 0")
     ctx.check(drawn)
@@ -176,7 +187,7 @@ def _cfg_sweep(ctx: _Context):
     shown = {c.method for c in drawn}
     pts = [p for p in ctx.spec.get("paper_points", []) if p["method"] in shown]
     for i, p in enumerate(pts):
-        ax.plot([p["cfg_weight"]], [p["success"]], marker="x", ls="none", color=COLORS.get(p["method"], "k"),
+        ax.plot([p["cfg_weight"]], [p["success"]], marker="x", ls="none", color=color(p["method"]),
                 alpha=0.7, label=f"{paper_label}, published points" if i == 0 else None)
     ax.set_xlabel("CFG weight w")
     ax.set_ylabel("success (%), mean over tasks ± 1 std")
@@ -210,7 +221,7 @@ def _radar(ctx: _Context):
         rates, ok, tag = _rates(c, ctx.task_ids)
         v = np.array([100 * rates.get(t, float("nan")) for t in tasks])
         a, v = np.append(angles, angles[0]), np.append(v, v[0])
-        line, = ax.plot(a, v, marker="o", ms=3, ls="-" if ok else "--", label=f"{LABELS.get(m, m)} w={w:g}{tag}")
+        line, = ax.plot(a, v, marker="o", ms=3, ls="-" if ok else "--", label=f"{label(m)} w={w:g}{tag}")
         ax.fill(a, np.nan_to_num(v), alpha=0.1, color=line.get_color())
     ctx.check(drawn)
     ax.set_xticks(angles)
@@ -249,7 +260,7 @@ def _outcomes(ctx: _Context):
     labels = []
     for i, c in enumerate(chosen):
         _, ok, tag = _rates(c, ctx.task_ids)
-        labels.append(c.label.replace(c.method, LABELS.get(c.method, c.method), 1) + tag)
+        labels.append(c.label.replace(c.method, label(c.method), 1) + tag)
         if not ok:
             partial.append(i)
             ax.bar([i], [bottom[i]], fill=False, hatch="//", edgecolor="k", width=0.75)
@@ -278,8 +289,8 @@ def _jerk(ctx: _Context):
         if len(v) == 0:
             continue
         _, ok, tag = _rates(c, ctx.task_ids)
-        data.append(v), names.append(f"{LABELS.get(m, m)}{tag}\n(n={len(v)})"), drawn.append(c)
-        ctx.summary.append(f"{LABELS.get(m, m)}: peak jerk per episode median {np.median(v):.3g}, p90 "
+        data.append(v), names.append(f"{label(m)}{tag}\n(n={len(v)})"), drawn.append(c)
+        ctx.summary.append(f"{label(m)}: peak jerk per episode median {np.median(v):.3g}, p90 "
                            f"{np.percentile(v, 90):.3g}, max {v.max():.3g} (n = {len(v)} episodes)")
     if not data:
         raise ctx.missing("no unguided (w = 1, lambda = 0) evaluations with peak-jerk values")
@@ -289,7 +300,7 @@ def _jerk(ctx: _Context):
     ax.set_xticks(np.arange(1, len(data) + 1), names, fontsize=8)
     rng = np.random.default_rng(0)
     for i, (v, c) in enumerate(zip(data, drawn), start=1):
-        ax.scatter(i + rng.uniform(-0.15, 0.15, len(v)), v, s=6, alpha=0.5, color=COLORS.get(c.method, "k"))
+        ax.scatter(i + rng.uniform(-0.15, 0.15, len(v)), v, s=6, alpha=0.5, color=color(c.method))
     ax.set_yscale("log")
     # suites record joint positions where they have them (Metaworld: the 7 arm joints, rad), else the
     # end effector (m); the metric is the norm of the third finite difference at the control rate

@@ -1,17 +1,27 @@
-"""Name → lazy ``"module:attr"`` registry for methods and suites (DESIGN.md §3).
+"""Name → lazy ``"module:attr"`` registry for methods and suites (DESIGN.md §3), with plugins.
 
-Listing names imports nothing; ``get`` imports one entry; an unknown name fails with the closest
-names. There are no import side effects and no name rewriting: every entry is written out here.
+Listing names imports nothing; ``load`` imports one entry; an unknown name fails with the closest
+names. There are no import side effects and no name rewriting: every built-in entry is written out
+here. Installed packages add entries through entry points in the groups ``harness.methods`` and
+``harness.suites`` (``[project.entry-points."harness.methods"] my-policy = "my_policy:MyPolicy"``);
+a plugin's details (summary, guidance, options, critic) are read from its class the first time they
+are needed, and a plugin that fails to import, or names something that is not a method / suite, is
+a one-line error naming its package. The harness names no plugin anywhere: a plugin method gets the
+same matched protocol, keys and fingerprint as a built-in one (docs/extending.md).
 """
 from __future__ import annotations
 
 import difflib
 import importlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 class UnknownName(ValueError):
     """An unknown method or suite name; the message lists the closest names."""
+
+
+class PluginError(ImportError):
+    """A plugin entry point that cannot be used; the message names its package."""
 
 
 @dataclass(frozen=True)
@@ -26,33 +36,98 @@ class Entry:
     critic: str | None = None  # methods only: the module of its codebook critic (Critic, ContrastiveData,
     #                            accuracy, NEGATIVES), when the method supports critic guidance
     label: str = ""  # display name in tables and figures (default: the name)
+    plugin: str | None = None  # the distribution that provides a plugin entry ("name version")
+    resolved: bool = True  # False for a plugin entry whose class has not been read yet
 
     @property
     def display(self) -> str:
         return self.label or self.name
 
 
+def _import(target: str):
+    module_name, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
 class Registry:
-    def __init__(self, kind: str, entries: list[Entry]):
+    def __init__(self, kind: str, entries: list[Entry], group: str | None = None):
         self.kind = kind
-        self._entries = {e.name: e for e in entries}
+        self.group = group
+        self._builtin = {e.name: e for e in entries}
+        self._plugins: dict[str, Entry] | None = None  # read from entry points on first use
 
+    # ---- plugins -------------------------------------------------------------------------------------
+    def _plugin_entries(self) -> dict[str, Entry]:
+        if self._plugins is None:
+            from importlib import metadata
+
+            self._plugins = {}
+            if self.group:
+                for ep in metadata.entry_points(group=self.group):
+                    if ep.name in self._builtin or ep.name in self._plugins:
+                        continue  # built-ins win; the first installed plugin of a name wins
+                    dist = getattr(ep, "dist", None)
+                    who = f"{dist.metadata['Name']} {dist.version}" if dist is not None else ep.value
+                    self._plugins[ep.name] = Entry(ep.name, ep.value, f"(plugin from {who})", plugin=who,
+                                                   resolved=False)
+        return self._plugins
+
+    def _all(self) -> dict[str, Entry]:
+        return self._builtin | self._plugin_entries()
+
+    def _resolve(self, entry: Entry) -> Entry:
+        """A plugin entry with the details its class declares (imports it once)."""
+        if entry.resolved:
+            return entry
+        cls = self._load_plugin(entry)
+        doc = (cls.__doc__ or "").strip().splitlines()
+        fields = {"summary": f"{doc[0] if doc else cls.__name__} (plugin from {entry.plugin})", "resolved": True}
+        if self.kind == "method":
+            opts = getattr(cls, "Options", None)
+            fields |= {"guidance": getattr(cls, "guidance", None), "label": getattr(cls, "label", "") or "",
+                       "options": f"{opts.__module__}:{opts.__qualname__}" if opts is not None else None,
+                       "critic": getattr(cls, "critic_module", None)}
+        resolved = replace(entry, **fields)
+        self._plugins[entry.name] = resolved
+        return resolved
+
+    def _load_plugin(self, entry: Entry):
+        from methods.base import Method
+        from suites.base import Suite
+
+        base = Method if self.kind == "method" else Suite
+        try:
+            obj = _import(entry.target)
+        except Exception as exc:  # whatever a broken plugin raises on import, named in one line
+            raise PluginError(f"{self.kind} plugin {entry.name!r} from {entry.plugin} failed to import "
+                              f"{entry.target}: {type(exc).__name__}: {exc}") from exc
+        if not (isinstance(obj, type) and issubclass(obj, base)):
+            raise PluginError(f"{self.kind} plugin {entry.name!r} from {entry.plugin}: {entry.target} is not a "
+                              f"subclass of {base.__module__}.{base.__name__}")
+        return obj
+
+    # ---- the registry --------------------------------------------------------------------------------
     def names(self) -> list[str]:
-        return list(self._entries)
+        return list(self._all())
 
-    def entries(self) -> list[Entry]:
-        return list(self._entries.values())
+    def entries(self, resolve: bool = False) -> list[Entry]:
+        """Every entry, built-ins first; ``resolve`` reads each plugin's details from its class."""
+        out = list(self._all().values())
+        return [self._resolve(e) for e in out] if resolve else out
 
     def entry(self, name: str) -> Entry:
-        if name not in self._entries:
-            close = difflib.get_close_matches(name, self._entries, n=3, cutoff=0.4)
+        entries = self._all()
+        if name not in entries:
+            close = difflib.get_close_matches(name, entries, n=3, cutoff=0.4)
             hint = f"; did you mean {', '.join(close)}?" if close else ""
-            raise UnknownName(f"unknown {self.kind} {name!r}{hint} (known: {', '.join(self._entries)})")
-        return self._entries[name]
+            raise UnknownName(f"unknown {self.kind} {name!r}{hint} (known: {', '.join(entries)})")
+        return self._resolve(entries[name])
 
     def load(self, name: str):
         """Import and return the registered object (a class)."""
         entry = self.entry(name)
+        if entry.plugin:
+            return self._load_plugin(entry)
         module_name, attr = entry.target.split(":")
         try:
             module = importlib.import_module(module_name)
@@ -71,21 +146,18 @@ class Registry:
     def options(self, name: str):
         """The options dataclass of method ``name`` (None when it takes no options)."""
         entry = self.entry(name)
-        if not entry.options:
-            return None
-        module_name, attr = entry.options.split(":")
-        return getattr(importlib.import_module(module_name), attr)
+        return _import(entry.options) if entry.options else None
 
     def critic_module(self, name: str):
-        """The critic module of method ``name``; a one-line ValueError when it has no critic."""
+        """The critic module of method ``name``; a one-line error when it has no critic."""
         entry = self.entry(name)
         if not entry.critic:
             raise UnknownName(f"method {name!r} has no codebook critic (methods with one: "
-                              f"{', '.join(e.name for e in self.entries() if e.critic)})")
+                              f"{', '.join(e.name for e in self.entries(resolve=True) if e.critic)})")
         return importlib.import_module(entry.critic)
 
     def __contains__(self, name: str) -> bool:
-        return name in self._entries
+        return name in self._all()
 
 
 METHODS = Registry(
@@ -108,6 +180,7 @@ METHODS = Registry(
               "MT-ACT: CVAE transformer over chunks, language as FiLM and an encoder token",
               options="methods.mtact.options:MTACTOptions", label="MT-ACT"),
     ],
+    group="harness.methods",
 )
 
 SUITES = Registry(
@@ -121,6 +194,7 @@ SUITES = Registry(
               "Metaworld language-needed suite: identical starts within a group, the instruction decides",
               extra="metaworld"),
     ],
+    group="harness.suites",
 )
 
 

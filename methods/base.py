@@ -52,6 +52,9 @@ class Method(nn.Module):
     supports_critic: ClassVar[bool] = False
     uses_tokenizer: ClassVar[bool] = False
     Options: ClassVar[type | None] = None  # dataclass of the method's own [methods.<name>] options
+    # read by the registry for plugin methods (built-ins declare them in harness/registry.py):
+    label: ClassVar[str] = ""  # display name in tables and figures
+    critic_module: ClassVar[str | None] = None  # module with Critic, ContrastiveData, accuracy, NEGATIVES
 
     def __init__(self, spec: PolicySpec, cfg, tokenizer=None):
         super().__init__()
