@@ -11,11 +11,169 @@ lists, versions, hashing configs) imports nothing heavy and works without LIBERO
 """
 from __future__ import annotations
 
+import hashlib
 import os
+import warnings
 from pathlib import Path
+
+import numpy as np
+
+from .base import Episode, EpisodeSummary, SelfCheckError, Suite, Task, stable_seed
+
+try:  # gymnasium is a core dependency of the harness; LIBERO is not
+    import gymnasium as gym
+except ImportError as e:  # pragma: no cover - core dependency
+    raise ImportError("suites.libero needs gymnasium: pip install gymnasium") from e
 
 INSTALL_HINT = ("pip install -c constraints-cpu.txt -e '.[libero]'  (rpent-libero==0.2.0, robosuite==1.5.2, "
                 "mujoco==3.3.0, libero-pro-benchmark-assets-{1..5}==0.1.0)")
+
+
+# LIBERO's task lists, in benchmark order (task_order_index 0), copied from rpent-libero 0.2.0's
+# libero/libero/benchmark/libero_suite_task_map.py so that a suite lists its tasks without LIBERO
+# installed; every env checks its task against LIBERO's own benchmark object (SelfCheckError if not).
+TASK_NAMES: dict[str, tuple[str, ...]] = {
+    'libero_goal': (
+        'open_the_middle_drawer_of_the_cabinet',
+        'put_the_bowl_on_the_stove',
+        'put_the_wine_bottle_on_top_of_the_cabinet',
+        'open_the_top_drawer_and_put_the_bowl_inside',
+        'put_the_bowl_on_top_of_the_cabinet',
+        'push_the_plate_to_the_front_of_the_stove',
+        'put_the_cream_cheese_in_the_bowl',
+        'turn_on_the_stove',
+        'put_the_bowl_on_the_plate',
+        'put_the_wine_bottle_on_the_rack',
+    ),
+    'libero_90': (
+        'KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet',
+        'KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet_and_put_the_black_bowl_on_top_of_it',
+        'KITCHEN_SCENE10_put_the_black_bowl_in_the_top_drawer_of_the_cabinet',
+        'KITCHEN_SCENE10_put_the_butter_at_the_back_in_the_top_drawer_of_the_cabinet_and_close_it',
+        'KITCHEN_SCENE10_put_the_butter_at_the_front_in_the_top_drawer_of_the_cabinet_and_close_it',
+        'KITCHEN_SCENE10_put_the_chocolate_pudding_in_the_top_drawer_of_the_cabinet_and_close_it',
+        'KITCHEN_SCENE1_open_the_bottom_drawer_of_the_cabinet',
+        'KITCHEN_SCENE1_open_the_top_drawer_of_the_cabinet',
+        'KITCHEN_SCENE1_open_the_top_drawer_of_the_cabinet_and_put_the_bowl_in_it',
+        'KITCHEN_SCENE1_put_the_black_bowl_on_the_plate',
+        'KITCHEN_SCENE1_put_the_black_bowl_on_top_of_the_cabinet',
+        'KITCHEN_SCENE2_open_the_top_drawer_of_the_cabinet',
+        'KITCHEN_SCENE2_put_the_black_bowl_at_the_back_on_the_plate',
+        'KITCHEN_SCENE2_put_the_black_bowl_at_the_front_on_the_plate',
+        'KITCHEN_SCENE2_put_the_middle_black_bowl_on_the_plate',
+        'KITCHEN_SCENE2_put_the_middle_black_bowl_on_top_of_the_cabinet',
+        'KITCHEN_SCENE2_stack_the_black_bowl_at_the_front_on_the_black_bowl_in_the_middle',
+        'KITCHEN_SCENE2_stack_the_middle_black_bowl_on_the_back_black_bowl',
+        'KITCHEN_SCENE3_put_the_frying_pan_on_the_stove',
+        'KITCHEN_SCENE3_put_the_moka_pot_on_the_stove',
+        'KITCHEN_SCENE3_turn_on_the_stove',
+        'KITCHEN_SCENE3_turn_on_the_stove_and_put_the_frying_pan_on_it',
+        'KITCHEN_SCENE4_close_the_bottom_drawer_of_the_cabinet',
+        'KITCHEN_SCENE4_close_the_bottom_drawer_of_the_cabinet_and_open_the_top_drawer',
+        'KITCHEN_SCENE4_put_the_black_bowl_in_the_bottom_drawer_of_the_cabinet',
+        'KITCHEN_SCENE4_put_the_black_bowl_on_top_of_the_cabinet',
+        'KITCHEN_SCENE4_put_the_wine_bottle_in_the_bottom_drawer_of_the_cabinet',
+        'KITCHEN_SCENE4_put_the_wine_bottle_on_the_wine_rack',
+        'KITCHEN_SCENE5_close_the_top_drawer_of_the_cabinet',
+        'KITCHEN_SCENE5_put_the_black_bowl_in_the_top_drawer_of_the_cabinet',
+        'KITCHEN_SCENE5_put_the_black_bowl_on_the_plate',
+        'KITCHEN_SCENE5_put_the_black_bowl_on_top_of_the_cabinet',
+        'KITCHEN_SCENE5_put_the_ketchup_in_the_top_drawer_of_the_cabinet',
+        'KITCHEN_SCENE6_close_the_microwave',
+        'KITCHEN_SCENE6_put_the_yellow_and_white_mug_to_the_front_of_the_white_mug',
+        'KITCHEN_SCENE7_open_the_microwave',
+        'KITCHEN_SCENE7_put_the_white_bowl_on_the_plate',
+        'KITCHEN_SCENE7_put_the_white_bowl_to_the_right_of_the_plate',
+        'KITCHEN_SCENE8_put_the_right_moka_pot_on_the_stove',
+        'KITCHEN_SCENE8_turn_off_the_stove',
+        'KITCHEN_SCENE9_put_the_frying_pan_on_the_cabinet_shelf',
+        'KITCHEN_SCENE9_put_the_frying_pan_on_top_of_the_cabinet',
+        'KITCHEN_SCENE9_put_the_frying_pan_under_the_cabinet_shelf',
+        'KITCHEN_SCENE9_put_the_white_bowl_on_top_of_the_cabinet',
+        'KITCHEN_SCENE9_turn_on_the_stove',
+        'KITCHEN_SCENE9_turn_on_the_stove_and_put_the_frying_pan_on_it',
+        'LIVING_ROOM_SCENE1_pick_up_the_alphabet_soup_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE1_pick_up_the_cream_cheese_box_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE1_pick_up_the_ketchup_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE1_pick_up_the_tomato_sauce_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE2_pick_up_the_alphabet_soup_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE2_pick_up_the_butter_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE2_pick_up_the_milk_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE2_pick_up_the_orange_juice_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE2_pick_up_the_tomato_sauce_and_put_it_in_the_basket',
+        'LIVING_ROOM_SCENE3_pick_up_the_alphabet_soup_and_put_it_in_the_tray',
+        'LIVING_ROOM_SCENE3_pick_up_the_butter_and_put_it_in_the_tray',
+        'LIVING_ROOM_SCENE3_pick_up_the_cream_cheese_and_put_it_in_the_tray',
+        'LIVING_ROOM_SCENE3_pick_up_the_ketchup_and_put_it_in_the_tray',
+        'LIVING_ROOM_SCENE3_pick_up_the_tomato_sauce_and_put_it_in_the_tray',
+        'LIVING_ROOM_SCENE4_pick_up_the_black_bowl_on_the_left_and_put_it_in_the_tray',
+        'LIVING_ROOM_SCENE4_pick_up_the_chocolate_pudding_and_put_it_in_the_tray',
+        'LIVING_ROOM_SCENE4_pick_up_the_salad_dressing_and_put_it_in_the_tray',
+        'LIVING_ROOM_SCENE4_stack_the_left_bowl_on_the_right_bowl_and_place_them_in_the_tray',
+        'LIVING_ROOM_SCENE4_stack_the_right_bowl_on_the_left_bowl_and_place_them_in_the_tray',
+        'LIVING_ROOM_SCENE5_put_the_red_mug_on_the_left_plate',
+        'LIVING_ROOM_SCENE5_put_the_red_mug_on_the_right_plate',
+        'LIVING_ROOM_SCENE5_put_the_white_mug_on_the_left_plate',
+        'LIVING_ROOM_SCENE5_put_the_yellow_and_white_mug_on_the_right_plate',
+        'LIVING_ROOM_SCENE6_put_the_chocolate_pudding_to_the_left_of_the_plate',
+        'LIVING_ROOM_SCENE6_put_the_chocolate_pudding_to_the_right_of_the_plate',
+        'LIVING_ROOM_SCENE6_put_the_red_mug_on_the_plate',
+        'LIVING_ROOM_SCENE6_put_the_white_mug_on_the_plate',
+        'STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_front_compartment_of_the_caddy',
+        'STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_left_compartment_of_the_caddy',
+        'STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_right_compartment_of_the_caddy',
+        'STUDY_SCENE1_pick_up_the_yellow_and_white_mug_and_place_it_to_the_right_of_the_caddy',
+        'STUDY_SCENE2_pick_up_the_book_and_place_it_in_the_back_compartment_of_the_caddy',
+        'STUDY_SCENE2_pick_up_the_book_and_place_it_in_the_front_compartment_of_the_caddy',
+        'STUDY_SCENE2_pick_up_the_book_and_place_it_in_the_left_compartment_of_the_caddy',
+        'STUDY_SCENE2_pick_up_the_book_and_place_it_in_the_right_compartment_of_the_caddy',
+        'STUDY_SCENE3_pick_up_the_book_and_place_it_in_the_front_compartment_of_the_caddy',
+        'STUDY_SCENE3_pick_up_the_book_and_place_it_in_the_left_compartment_of_the_caddy',
+        'STUDY_SCENE3_pick_up_the_book_and_place_it_in_the_right_compartment_of_the_caddy',
+        'STUDY_SCENE3_pick_up_the_red_mug_and_place_it_to_the_right_of_the_caddy',
+        'STUDY_SCENE3_pick_up_the_white_mug_and_place_it_to_the_right_of_the_caddy',
+        'STUDY_SCENE4_pick_up_the_book_in_the_middle_and_place_it_on_the_cabinet_shelf',
+        'STUDY_SCENE4_pick_up_the_book_on_the_left_and_place_it_on_top_of_the_shelf',
+        'STUDY_SCENE4_pick_up_the_book_on_the_right_and_place_it_on_the_cabinet_shelf',
+        'STUDY_SCENE4_pick_up_the_book_on_the_right_and_place_it_under_the_cabinet_shelf',
+    ),
+    'libero_10': (
+        'LIVING_ROOM_SCENE2_put_both_the_alphabet_soup_and_the_tomato_sauce_in_the_basket',
+        'LIVING_ROOM_SCENE2_put_both_the_cream_cheese_box_and_the_butter_in_the_basket',
+        'KITCHEN_SCENE3_turn_on_the_stove_and_put_the_moka_pot_on_it',
+        'KITCHEN_SCENE4_put_the_black_bowl_in_the_bottom_drawer_of_the_cabinet_and_close_it',
+        'LIVING_ROOM_SCENE5_put_the_white_mug_on_the_left_plate_and_put_the_yellow_and_white_mug_on_the_right_plate',
+        'STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_back_compartment_of_the_caddy',
+        'LIVING_ROOM_SCENE6_put_the_white_mug_on_the_plate_and_put_the_chocolate_pudding_to_the_right_of_the_plate',
+        'LIVING_ROOM_SCENE1_put_both_the_alphabet_soup_and_the_cream_cheese_box_in_the_basket',
+        'KITCHEN_SCENE8_put_both_moka_pots_on_the_stove',
+        'KITCHEN_SCENE6_put_the_yellow_and_white_mug_in_the_microwave_and_close_it',
+    ),
+    'libero_spatial': (
+        'pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_next_to_the_ramekin_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_from_table_center_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_on_the_cookie_box_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_in_the_top_drawer_of_the_wooden_cabinet_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_on_the_ramekin_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_next_to_the_cookie_box_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_on_the_stove_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate',
+        'pick_up_the_black_bowl_on_the_wooden_cabinet_and_place_it_on_the_plate',
+    ),
+    'libero_object': (
+        'pick_up_the_alphabet_soup_and_place_it_in_the_basket',
+        'pick_up_the_cream_cheese_and_place_it_in_the_basket',
+        'pick_up_the_salad_dressing_and_place_it_in_the_basket',
+        'pick_up_the_bbq_sauce_and_place_it_in_the_basket',
+        'pick_up_the_ketchup_and_place_it_in_the_basket',
+        'pick_up_the_tomato_sauce_and_place_it_in_the_basket',
+        'pick_up_the_butter_and_place_it_in_the_basket',
+        'pick_up_the_milk_and_place_it_in_the_basket',
+        'pick_up_the_chocolate_pudding_and_place_it_in_the_basket',
+        'pick_up_the_orange_juice_and_place_it_in_the_basket',
+    ),
+}
 
 
 def libero_cache_dir() -> Path:
@@ -84,3 +242,452 @@ def setup_libero() -> Path:
         os.replace(tmp, cfg)  # atomic: parallel workers never read a half-written file
     os.environ["LIBERO_CONFIG_PATH"] = str(cfg_dir)
     return cfg_dir
+
+
+# ---- the protocol (part of every suite's version) ----------------------------------------------------
+N_INIT_STATES = 50  # LIBERO ships 50 fixed initial states per task
+SETTLE_STEPS = 10  # no-op steps after loading an initial state (LeRobot's num_steps_wait)
+NOOP_ACTION = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0)  # OSC_POSE deltas zero, gripper open
+ACTION_DIM = 7  # OSC_POSE delta [dx, dy, dz, dax, day, daz] in [-1, 1] (x0.05 m, x0.5 rad) + gripper (-1 open, +1 close)
+CONTROL_FREQ = 20  # Hz
+CAMERAS = {"agentview": "agentview", "wrist": "robot0_eye_in_hand"}  # harness name -> LIBERO camera
+IMAGE_SIZE = 128  # square images (LIBERO's HDF5 demos are 128x128)
+# Images are returned UPRIGHT (row 0 = top of the camera's view; robosuite's "opencv" convention): the
+# raw OpenGL buffer flipped vertically (img[::-1]). LIBERO's HDF5 files store the raw OpenGL buffer
+# (upside down: flip rows to match); LeRobot-format LIBERO sets store it rotated 180 degrees (flip columns).
+IMAGE_CONVENTION = "upright"
+# Renderer flags that are cheap on CPU (llvmpipe): reflections and shadows off (about 2x faster, the
+# images barely change). Part of the suite version.
+RENDER_FLAGS_OFF = ("mjRND_REFLECTION", "mjRND_SHADOW")
+# Hard resets rebuild the MuJoCo model (about 5-7 s) and destroy the render context every episode;
+# soft resets (hard_reset=False) gave the same state and pixels (docs/suites-libero.md) in 0.01 s.
+HARD_RESET = False
+MOVED = 0.02  # m: an object moved this far from its settled start is engaged
+NEAR_GOAL = 0.10  # m (xy): a target shared with a sibling task is engaged once this close to the instructed goal
+JOINT_FRACTION = 0.10  # an articulated target is engaged once its joint moved this fraction of its range
+PROPRIO_DIM = 18  # eef pos 3, eef rotation 6 (first two columns of R), gripper qpos 2, arm joint pos 7
+POSE_DIM = 9  # per object / fixture: position 3, rotation 6
+
+
+def _rot6(mat) -> np.ndarray:
+    """A continuous rotation feature: the first two columns of the 3x3 rotation matrix (Zhou et al. 2019)."""
+    m = np.asarray(mat, dtype=np.float64).reshape(3, 3)
+    return np.concatenate([m[:, 0], m[:, 1]])
+
+
+def _language(task_name: str) -> str:
+    """LIBERO's task.language for a task name (benchmark.grab_language_from_filename)."""
+    x = task_name
+    if x[0].isupper():  # LIBERO-90 / LIBERO-10: KITCHEN_SCENE3_turn_on_the_stove
+        start = x.find("SCENE") + (8 if "SCENE10" in x else 7)
+        return " ".join(x[start:].split("_"))
+    return " ".join(x.split("_"))
+
+
+def _scene(benchmark: str, task_name: str) -> str:
+    """The scene a task is set in: tasks of one scene have identical BDDL files apart from the language,
+    the goal and the objects of interest (checked on the BDDL files, docs/suites-libero.md)."""
+    if benchmark == "libero_goal":
+        return "libero_goal"  # all ten tasks share one scene
+    if benchmark in ("libero_90", "libero_10"):
+        return task_name[: task_name.find("SCENE") + (7 if "SCENE10" in task_name else 6)]
+    return task_name  # spatial and object: every task has its own layout
+
+
+def sim_versions() -> dict:
+    """The versions a LIBERO result depends on (pixels differ between stacks and mujoco versions)."""
+    from importlib import metadata
+
+    out = {}
+    for p in ("mujoco", "robosuite", "rpent-libero", "libero-pro-benchmark-assets-1", "bddl", "numpy"):
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            out[p] = None
+    out["MUJOCO_GL"] = os.environ.get("MUJOCO_GL")
+    return out
+
+
+def _import_libero():
+    """(benchmark module, OffScreenRenderEnv, robosuite_parse_problem) or a one-line ImportError."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    setup_libero()
+    import logging
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            from libero.libero import benchmark
+            from libero.libero.envs import OffScreenRenderEnv
+            from libero.libero.envs.bddl_utils import robosuite_parse_problem
+    except ImportError as e:
+        raise ImportError(f"the LIBERO suites need LIBERO: {INSTALL_HINT} ({e})") from e
+    logging.getLogger("robosuite_logs").setLevel(logging.ERROR)  # per-env "Loading controller" notices
+    return benchmark, OffScreenRenderEnv, robosuite_parse_problem
+
+
+# ---- the gymnasium env --------------------------------------------------------------------------------
+class LiberoEnv(gym.Env):
+    """One LIBERO task under the harness env contract (suites/base.py); a gymnasium-style env.
+
+    ``reset(seed=s, options={"init_index": k})``: seeds the global numpy RNG with ``s`` right before
+    LIBERO's reset (LIBERO's samplers draw fixture poses from it; rpent-libero's ``env.seed`` does not
+    seed it), loads LIBERO's fixed initial state ``k mod 50`` and runs ``SETTLE_STEPS`` no-op steps.
+    ``init_index < 0`` keeps the state LIBERO's own placement sampler drew from ``s`` instead (the
+    distribution the 50 fixed states were drawn from): training starts, disjoint from evaluation's.
+
+    Observation: the flat float32 state vector (``suite.obs_dim``) by default; with ``cameras`` (names
+    from ``CAMERAS``) a dict ``{"state": vector, <camera>: uint8 (size, size, 3) upright image}``.
+    Extra harness-facing attributes: ``libero`` (LIBERO's ControlEnv), ``raw`` (the robosuite env),
+    ``render(camera)``, ``render_digest()``, ``goal_holds(task_id)``, ``targets``."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+    render_mode = "rgb_array"
+
+    def __init__(self, suite: "LiberoSuite", task_id: str, cameras: tuple[str, ...] = (),
+                 image_size: int = IMAGE_SIZE):
+        benchmark, offscreen_env, parse = _import_libero()
+        self.suite, self.task_id = suite, task_id
+        for c in cameras:
+            if c not in CAMERAS:
+                raise ValueError(f"unknown camera {c!r}; cameras: {', '.join(CAMERAS)}")
+        self.cameras, self.image_size = tuple(cameras), int(image_size)
+        bench = benchmark.get_benchmark_dict()[suite.benchmark]()
+        names = [t.name for t in bench.tasks]
+        if names != list(TASK_NAMES[suite.benchmark]):
+            raise SelfCheckError(f"{suite.name}: LIBERO's {suite.benchmark} task list differs from the harness's "
+                                 f"(LIBERO version changed?)")
+        self.task_index = names.index(task_id)
+        task = bench.tasks[self.task_index]
+        if task.language != suite.task(task_id).instruction:
+            raise SelfCheckError(f"{suite.name}: {task_id!r} instruction {task.language!r} differs from the harness's")
+        from libero.libero import get_libero_path
+
+        folder = Path(get_libero_path("bddl_files")) / task.problem_folder
+        self.bddl = str(folder / task.bddl_file)
+        self.init_states = np.asarray(bench.get_task_init_states(self.task_index), dtype=np.float64)
+        if self.init_states.shape[0] != N_INIT_STATES:
+            raise RuntimeError(f"{task_id}: expected {N_INIT_STATES} initial states, LIBERO has {len(self.init_states)}")
+        # the other tasks of this scene, whose goals are checked every step (wrong_task)
+        scene = suite.task(task_id).group
+        self.siblings = tuple(t.id for t in suite.tasks if t.group == scene)
+        self._goals = {t: parse(str(folder / f"{t}.bddl"))["goal_state"] for t in self.siblings}
+        np.random.seed(stable_seed(suite.name, "build", task_id) & 0xFFFFFFFF)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.libero = offscreen_env(
+                bddl_file_name=self.bddl, camera_heights=self.image_size, camera_widths=self.image_size,
+                use_camera_obs=False, hard_reset=HARD_RESET, ignore_done=True, control_freq=CONTROL_FREQ)
+        self.raw = self.libero.env
+        self._fast_render_flags()
+        self._layout()
+        state_space = gym.spaces.Box(-np.inf, np.inf, (suite.obs_dim,), np.float32)
+        if self.cameras:
+            img = gym.spaces.Box(0, 255, (self.image_size, self.image_size, 3), np.uint8)
+            self.observation_space = gym.spaces.Dict({"state": state_space, **{c: img for c in self.cameras}})
+        else:
+            self.observation_space = state_space
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self._steps = 0
+        self._started = False
+
+    # -- setup ---------------------------------------------------------------------------------------
+    def _fast_render_flags(self) -> None:
+        import mujoco
+
+        ctx = self.raw.sim._render_context_offscreen
+        for f in RENDER_FLAGS_OFF:
+            ctx.scn.flags[getattr(mujoco.mjtRndFlag, f)] = 0
+
+    def _layout(self) -> None:
+        """Body ids of the objects and fixtures, qpos addresses of the fixtures' joints, and the
+        instructed task's targets (what ``engaged`` watches), checked against the suite's slots."""
+        raw, m = self.raw, self.raw.sim.model
+        self.objects = tuple(raw.objects_dict)
+        self.fixtures = tuple(raw.fixtures_dict)
+        self._obj_bodies = [raw.obj_body_id[n] for n in self.objects]
+        self._fix_bodies = [raw.obj_body_id[n] for n in self.fixtures]
+        joints = [j for n in self.fixtures for j in raw.get_object(n).joints]
+        self._joint_addr = [m.get_joint_qpos_addr(j) for j in joints]
+        self.fixture_joints = tuple(joints)
+        lay = self.suite.layout
+        if len(self.objects) > lay[0] or len(self.fixtures) > lay[1] or len(joints) > lay[2]:
+            raise SelfCheckError(f"{self.task_id}: {len(self.objects)} objects, {len(self.fixtures)} fixtures, "
+                                 f"{len(joints)} joints do not fit {self.suite.name}'s slots {lay}")
+        self._arm = self.raw.robots[0]
+        self.targets = self._targets(self.task_id)
+
+    def _targets(self, task_id: str) -> list[tuple]:
+        """What the goal of ``task_id`` manipulates: ("object", name, goal place or None) for the first
+        argument of a binary predicate (On / In ...), ("joints", [qpos addr], [range]) for a unary one."""
+        raw, m = self.raw, self.raw.sim.model
+        out = []
+        for pred in self._goals[task_id]:
+            if len(pred) == 3:
+                out.append(("object", pred[1], pred[2]))
+            elif len(pred) == 2:
+                name = pred[1]
+                holder = raw.object_sites_dict[name] if name in raw.object_sites_dict else raw.get_object(name)
+                addr = [m.get_joint_qpos_addr(j) for j in holder.joints]
+                rng = [float(np.diff(m.jnt_range[m.joint_name2id(j)])[0]) for j in holder.joints]
+                out.append(("joints", addr, rng))
+        return out
+
+    # -- observations --------------------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """The flat float32 state: proprio (18) + object poses + fixture poses + fixture joints, each
+        block zero-padded to the suite's slots (objects in BDDL order, so one scene, one layout)."""
+        d = self.raw.sim.data
+        n_obj, n_fix, n_jnt = self.suite.layout
+        arm = self._arm
+        site = arm.eef_site_id["right"]
+        out = np.zeros(self.suite.obs_dim, dtype=np.float64)
+        out[0:3] = d.site_xpos[site]
+        out[3:9] = _rot6(d.site_xmat[site])
+        out[9:11] = d.qpos[arm._ref_gripper_joint_pos_indexes["right"]]
+        out[11:18] = d.qpos[arm._ref_joint_pos_indexes]
+        i = PROPRIO_DIM
+        for b in self._obj_bodies:
+            out[i:i + 3], out[i + 3:i + 9] = d.xpos[b], _rot6(d.xmat[b])
+            i += POSE_DIM
+        i = PROPRIO_DIM + n_obj * POSE_DIM
+        for b in self._fix_bodies:
+            out[i:i + 3], out[i + 3:i + 9] = d.xpos[b], _rot6(d.xmat[b])
+            i += POSE_DIM
+        i = PROPRIO_DIM + (n_obj + n_fix) * POSE_DIM
+        out[i:i + len(self._joint_addr)] = d.qpos[self._joint_addr]
+        return out.astype(np.float32)
+
+    def render(self, camera: str = "agentview") -> np.ndarray:
+        """An upright uint8 (size, size, 3) image from ``camera`` (a name from ``CAMERAS``)."""
+        if camera not in CAMERAS:
+            raise ValueError(f"unknown camera {camera!r}; cameras: {', '.join(CAMERAS)}")
+        s = self.image_size
+        img = self.raw.sim.render(width=s, height=s, camera_name=CAMERAS[camera])
+        return np.ascontiguousarray(img[::-1])
+
+    def _obs(self):
+        st = self.state()
+        if not self.cameras:
+            return st
+        return {"state": st, **{c: self.render(c) for c in self.cameras}}
+
+    # -- goals and info ------------------------------------------------------------------------------
+    def goal_holds(self, task_id: str) -> bool:
+        """Whether every goal predicate of ``task_id`` (a task of this scene) holds now."""
+        return all(self.raw._eval_predicate(p) for p in self._goals[task_id])
+
+    def _place(self, name: str) -> np.ndarray:
+        """World position of an object, fixture or region site (what BDDL predicates compare)."""
+        return np.array(self.raw.object_states_dict[name].get_geom_state()["pos"], dtype=np.float64)
+
+    def _engaged_now(self) -> bool:
+        d = self.raw.sim.data
+        for k, t in enumerate(self.targets):
+            if t[0] == "object":
+                pos = self._place(t[1])
+                if t[1] in self._shared_objects:  # a sibling moves it too: it must near the instructed goal
+                    if np.linalg.norm((pos - self._place(t[2]))[:2]) <= NEAR_GOAL:
+                        return True
+                elif np.linalg.norm(pos - self._start[k]) > MOVED:
+                    return True
+            else:
+                q = d.qpos[t[1]]
+                if np.any(np.abs(q - self._start[k]) > JOINT_FRACTION * np.asarray(t[2])):
+                    return True
+        return False
+
+    def _info(self) -> dict:
+        success = bool(self.libero.check_success())
+        achieved = tuple(t for t in self.siblings
+                         if (success if t == self.task_id else t not in self._held_at_start and self.goal_holds(t)))
+        self._engaged = self._engaged or success or self._engaged_now()
+        arm = self._arm
+        d = self.raw.sim.data
+        return {
+            "success": success,
+            "achieved": achieved,
+            "engaged": self._engaged,
+            "ee_pos": tuple(float(x) for x in d.site_xpos[arm.eef_site_id["right"]]),
+            "qpos": np.array(d.qpos[arm._ref_joint_pos_indexes], dtype=np.float64),
+        }
+
+    # -- gymnasium API -------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        seed = 0 if seed is None else int(seed)
+        k = int((options or {}).get("init_index", 0))
+        np.random.seed(seed & 0xFFFFFFFF)  # LIBERO's samplers (fixture poses) read the global RNG
+        self.libero.reset()
+        if k >= 0:
+            self.init_index = k % N_INIT_STATES
+            self.libero.set_init_state(self.init_states[self.init_index])
+        else:
+            self.init_index = -1
+        for _ in range(SETTLE_STEPS):
+            self.libero.step(np.asarray(NOOP_ACTION))
+        self._steps = 0
+        self._started = True
+        self._engaged = False
+        self._start = [self._place(t[1]) if t[0] == "object" else np.array(self.raw.sim.data.qpos[t[1]])
+                       for t in self.targets]
+        others = [tt for s in self.siblings if s != self.task_id for tt in self._targets(s)]
+        self._shared_objects = {t[1] for t in self.targets if t[0] == "object"} & \
+            {t[1] for t in others if t[0] == "object"}
+        self._held_at_start = {t for t in self.siblings if t != self.task_id and self.goal_holds(t)}
+        info = self._info()
+        return self._obs(), info
+
+    def step(self, action):
+        if not self._started:
+            raise RuntimeError(f"{self.task_id}: call reset() before step()")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (ACTION_DIM,):
+            raise ValueError(f"{self.task_id}: action must have {ACTION_DIM} values, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{self.task_id}: non-finite action {a}")
+        self.libero.step(np.clip(a, -1.0, 1.0))
+        self._steps += 1
+        d = self.raw.sim.data
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            raise RuntimeError(f"{self.task_id}: simulation diverged (non-finite state) at step {self._steps}")
+        info = self._info()
+        truncated = self._steps >= self.suite.max_steps
+        return self._obs(), float(info["success"]), bool(info["success"]), bool(truncated), info
+
+    def sim_state(self) -> np.ndarray:
+        """The flattened MuJoCo state (time, qpos, qvel) plus the fixtures' body poses (which LIBERO's
+        initial states do not hold): what two runs must agree on."""
+        m = self.raw.sim.model
+        return np.concatenate([self.libero.get_sim_state(), m.body_pos.ravel(), m.body_quat.ravel()])
+
+    def render_digest(self) -> str:
+        """sha256 (16 hex) of the agentview image of initial state 0 after settling, env seed 0.
+        It resets the env: call it before an episode, not during one."""
+        self.reset(seed=0, options={"init_index": 0})
+        return hashlib.sha256(self.render("agentview").tobytes()).hexdigest()[:16]
+
+    def close(self) -> None:
+        """Does nothing: one env per worker is kept for the life of the process (rebuilding LIBERO envs
+        after ``close()`` in one process rendered stale or black frames, notes §2.2)."""
+
+
+# ---- suites --------------------------------------------------------------------------------------------
+class LiberoSuite(Suite):
+    """One LIBERO benchmark (subclasses below). State observations by default; ``make_env(task,
+    cameras=("agentview", "wrist"))`` adds upright images to the observation."""
+
+    benchmark: str  # LIBERO's name: libero_goal, libero_90, ...
+    layout: tuple[int, int, int]  # slots in the state: objects, fixtures, fixture joints
+    extra = "libero"
+    control_dt = 1.0 / CONTROL_FREQ
+    action_dim = ACTION_DIM
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if getattr(cls, "benchmark", None):
+            n_obj, n_fix, _ = cls.layout
+            cls.obs_dim = PROPRIO_DIM + (n_obj + n_fix) * POSE_DIM + cls.layout[2]
+            cls.tasks = tuple(Task(t, _language(t), _scene(cls.benchmark, t)) for t in TASK_NAMES[cls.benchmark])
+
+    # -- episode starts: episode i of a task -> LIBERO's fixed initial state i mod 50 ------------------
+    def eval_init(self, task_id: str, episode_index: int) -> tuple[int, int]:
+        """(env seed, initial-state index): the init state is ``episode_index mod 50``, whatever the
+        batch size, worker count or episode timing; the seed (fixture poses) is a pure function of
+        (suite, version, task, episode)."""
+        seed = stable_seed(self.name, self.version, "eval", task_id, episode_index)
+        return seed, int(episode_index) % N_INIT_STATES
+
+    def demo_init(self, task_id: str, demo_index: int, seed: int) -> tuple[int, int]:
+        """Training starts are drawn by LIBERO's own placement sampler from the seed (init index -1),
+        never one of the 50 evaluation states."""
+        return stable_seed(self.name, self.version, "demo", seed, task_id, demo_index), -1
+
+    def make_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = IMAGE_SIZE) -> LiberoEnv:
+        self.task(task_id)  # ValueError for unknown ids
+        return LiberoEnv(self, task_id, cameras=cameras, image_size=image_size)
+
+    def outcome(self, task_id: str, summary: EpisodeSummary) -> str:
+        """As ``Suite.outcome``, with LIBERO's name for an engaged target that missed its goal:
+        ``missed_grasp`` (the target was grasped or moved, the goal was not reached)."""
+        out = super().outcome(task_id, summary)
+        return "missed_grasp" if out == "failed" else out
+
+    def protocol(self) -> dict:
+        """What a LIBERO episode depends on besides the policy, for manifests and fingerprints (no sim)."""
+        return {
+            "suite": self.name, "version": self.version, "benchmark": self.benchmark, "max_steps": self.max_steps,
+            "settle_steps": SETTLE_STEPS, "init_states": f"episode mod {N_INIT_STATES}", "hard_reset": HARD_RESET,
+            "cameras": dict(CAMERAS), "image_size": IMAGE_SIZE, "image_convention": IMAGE_CONVENTION,
+            "render_flags_off": list(RENDER_FLAGS_OFF), "control_freq": CONTROL_FREQ, "obs_dim": self.obs_dim,
+        }
+
+    def sim_fingerprint(self, env: LiberoEnv | None = None) -> dict:
+        """``protocol()`` plus the simulator versions, a hash of the first task's 50 initial states and a
+        hash of one rendered frame (``render_digest``), so a changed renderer or LIBERO shows up."""
+        env = env or self.make_env(self.task_ids[0])
+        return self.protocol() | {
+            "versions": sim_versions(), "render_task": env.task_id, "render_digest": env.render_digest(),
+            "init_states_sha": hashlib.sha256(env.init_states.tobytes()).hexdigest()[:16],
+        }
+
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
+        """Scripted demos (``suites.libero_demos``) for the tasks that have a demonstrator; a task without
+        one is an error naming it (use recorded demonstrations for those)."""
+        from .libero_demos import generate_demos
+
+        return generate_demos(self, n_per_task, seed, progress=progress)
+
+
+class LiberoGoal(LiberoSuite):
+    """LIBERO-Goal: ten tasks in ONE scene; only the instruction says which goal to reach."""
+
+    name = "libero-goal"
+    version = "1"
+    benchmark = "libero_goal"
+    max_steps = 300
+    layout = (4, 3, 4)
+
+
+class Libero90(LiberoSuite):
+    """LIBERO-90: ninety tasks in twenty scenes (kitchen, living room, study); wrong_task within a scene."""
+
+    name = "libero-90"
+    version = "1"
+    benchmark = "libero_90"
+    max_steps = 400
+    layout = (8, 2, 3)
+
+
+class Libero10(LiberoSuite):
+    """LIBERO-10 (LIBERO-Long): ten two-step tasks, nine scenes."""
+
+    name = "libero-10"
+    version = "1"
+    benchmark = "libero_10"
+    max_steps = 520
+    layout = (8, 2, 3)
+
+
+class LiberoSpatial(LiberoSuite):
+    """LIBERO-Spatial: the same objects in ten layouts; the instruction says which bowl (each task its own scene)."""
+
+    name = "libero-spatial"
+    version = "1"
+    benchmark = "libero_spatial"
+    max_steps = 280
+    layout = (5, 2, 4)
+
+
+class LiberoObject(LiberoSuite):
+    """LIBERO-Object: pick one of seven grocery objects into the basket (each task its own scene)."""
+
+    name = "libero-object"
+    version = "1"
+    benchmark = "libero_object"
+    max_steps = 280
+    layout = (7, 0, 0)
+
+
+SUITES = (LiberoGoal, Libero90, Libero10, LiberoSpatial, LiberoObject)

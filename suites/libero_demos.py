@@ -1,0 +1,264 @@
+"""Scripted demonstrators for LIBERO-Goal (docs/suites-libero.md, "Demonstrations").
+
+Waypoint scripts on LIBERO's OSC_POSE controller, reading object poses from the simulator (the
+policy sees only the state vector). Position: ``a[:3] = clip(10 (target - eef), +-vmax)``;
+orientation: ``a[3:6] = clip(3 rotvec(R_des R^T))`` toward the gripper pointing down with the fingers
+opening along world y (the Panda's pose after LIBERO's reset), turned by a yaw; gripper -1 open,
++1 closed. Each phase ends when the hand is within its tolerance or after its step budget.
+
+What is covered (measured rates in the docs): the bowl tasks (stove, plate, top of the cabinet) with a
+rim grasp, the cream cheese into the bowl, the stove knob, the wine bottle onto the cabinet. Tasks
+without a script (the drawers, pushing the plate, the wine rack) raise ``NoDemonstrator``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .base import Episode
+
+DEMO_TAIL_STEPS = 10  # demos keep this many steps after the first success
+R_HOME = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # grip site, pointing down
+BOWL_RIM = np.array([0.0, 0.034, 0.02])  # one finger inside the bowl, one outside its wall (notes)
+
+
+class NoDemonstrator(NotImplementedError):
+    """The task has no scripted demonstrator: supply recorded demonstrations for it."""
+
+
+def _rz(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    """Axis-angle vector of rotation matrix ``r``."""
+    cos = np.clip((np.trace(r) - 1) / 2, -1.0, 1.0)
+    ang = math.acos(cos)
+    if ang < 1e-6:
+        return np.zeros(3)
+    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    n = np.linalg.norm(v)
+    if n < 1e-9:  # ang ~ pi: axis from the diagonal
+        axis = np.sqrt(np.maximum((np.diag(r) + 1) / 2, 0))
+        return axis * ang
+    return v / n * ang
+
+
+@dataclass
+class Phase:
+    """Move the hand to ``target()`` (evaluated once, when the phase starts) with the gripper at ``grip``."""
+
+    name: str
+    target: Callable[[], np.ndarray]
+    grip: float
+    tol: float = 0.01
+    steps: int = 80  # budget
+    vmax: float = 1.0
+    hold: int = 0  # run exactly this many steps (gripper closing / opening) instead of a tolerance
+    yaw: float | None = None  # None: the script's yaw
+
+
+class Script:
+    """A list of phases run on one env; ``action()`` is the next action (None when all phases ran)."""
+
+    def __init__(self, env, phases: list[Phase], yaw: float = 0.0):
+        self.env, self.phases, self.yaw = env, phases, yaw
+        self.i, self.t, self.goal = 0, 0, None
+
+    def eef(self) -> np.ndarray:
+        d = self.env.raw.sim.data
+        return np.array(d.site_xpos[self.env._arm.eef_site_id["right"]])
+
+    def rot(self) -> np.ndarray:
+        d = self.env.raw.sim.data
+        return np.array(d.site_xmat[self.env._arm.eef_site_id["right"]]).reshape(3, 3)
+
+    def action(self) -> np.ndarray | None:
+        while self.i < len(self.phases):
+            ph = self.phases[self.i]
+            if self.goal is None:
+                self.goal, self.t = np.asarray(ph.target(), dtype=np.float64), 0
+            err = self.goal - self.eef()
+            done = self.t >= ph.hold if ph.hold else (np.linalg.norm(err) <= ph.tol or self.t >= ph.steps)
+            if done:
+                self.i, self.goal = self.i + 1, None
+                continue
+            self.t += 1
+            yaw = self.yaw if ph.yaw is None else ph.yaw
+            r_des = _rz(yaw) @ R_HOME
+            a = np.zeros(7)
+            a[:3] = np.clip(10.0 * err, -ph.vmax, ph.vmax)
+            a[3:6] = np.clip(3.0 * _rotvec(r_des @ self.rot().T), -1.0, 1.0)
+            a[6] = ph.grip
+            return a
+        return None
+
+
+# ---- scripts ---------------------------------------------------------------------------------------------
+def _long_axis_yaw(env, body: str) -> float:
+    """Yaw (rad) of an object's long horizontal axis, from its geoms' bounding boxes in the world."""
+    m, d = env.raw.sim.model, env.raw.sim.data
+    bid = env.raw.obj_body_id[body]
+    pts = []
+    for g in range(m.ngeom):
+        b = m.geom_bodyid[g]
+        while b not in (0, bid):
+            b = m.body_parentid[b]
+        if b != bid:
+            continue
+        c, h = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                for sz in (-1, 1):
+                    pts.append(d.geom_xpos[g] + d.geom_xmat[g].reshape(3, 3) @ (c + h * [sx, sy, sz]))
+    p = np.asarray(pts)[:, :2]
+    p = p - p.mean(0)
+    w, v = np.linalg.eigh(p.T @ p)
+    ax = v[:, np.argmax(w)]
+    return math.atan2(ax[1], ax[0])
+
+
+def _wrap_half_pi(a: float) -> float:
+    """The equivalent gripper yaw (a gripper is symmetric under a half turn) nearest to 0."""
+    return (a + math.pi / 2) % math.pi - math.pi / 2
+
+
+def pick_place(env, obj: str, place: Callable[[], np.ndarray], offset=np.zeros(3), lift_z: float = 1.15,
+               release_z: float = 0.95, yaw: float = 0.0) -> Script:
+    """Grasp ``obj`` at its position + ``offset``, lift to ``lift_z``, carry over ``place()`` (+ the same
+    xy offset), lower the hand to ``release_z``, open, retreat."""
+    pos = lambda: env._place(obj)  # noqa: E731
+    up = lambda p, z: np.array([p[0], p[1], z])  # noqa: E731
+    s: Script
+    phases = [
+        Phase("above", lambda: pos() + offset + [0, 0, 0.10], -1, tol=0.01, steps=100),
+        Phase("descend", lambda: pos() + offset, -1, tol=0.006, steps=60, vmax=0.5),
+        Phase("close", lambda: s.eef(), 1, hold=12),
+        Phase("lift", lambda: up(s.eef(), lift_z), 1, tol=0.02, steps=80),
+        Phase("carry", lambda: up(place() + offset, lift_z), 1, tol=0.015, steps=120),
+        Phase("lower", lambda: up(place() + offset, release_z), 1, tol=0.01, steps=60, vmax=0.5),
+        Phase("open", lambda: s.eef(), -1, hold=10),
+        Phase("retreat", lambda: s.eef() + [0, 0, 0.10], -1, tol=0.02, steps=30),
+    ]
+    s = Script(env, phases, yaw=yaw)
+    return s
+
+
+def turn_on_stove(env) -> Script:
+    """Closed gripper beside the knob's lever, pushed +y at full speed (the lever turns on), backed off."""
+    knob = env._place("flat_stove_1")  # the fixture's root; the knob body is looked up below
+    m, d = env.raw.sim.model, env.raw.sim.data
+    try:
+        knob = np.array(d.xpos[m.body_name2id("flat_stove_1_button")])
+    except Exception:  # noqa: BLE001 - older asset naming: fall back to the fixture root
+        pass
+    s: Script
+    phases = [
+        Phase("above", lambda: np.array([knob[0] + 0.025, knob[1] - 0.035, 1.0]), 1, tol=0.01, steps=100),
+        Phase("down", lambda: np.array([knob[0] + 0.025, knob[1] - 0.035, 0.93]), 1, tol=0.008, steps=60, vmax=0.5),
+        Phase("push", lambda: np.array([knob[0] + 0.025, knob[1] + 0.07, 0.93]), 1, tol=0.01, steps=60),
+        Phase("back", lambda: s.eef() - [0, 0.03, 0], 1, tol=0.01, steps=20),
+        Phase("lift", lambda: s.eef() + [0, 0, 0.10], 1, tol=0.02, steps=30),
+    ]
+    s = Script(env, phases)
+    return s
+
+
+def _site(env, name: str) -> Callable[[], np.ndarray]:
+    return lambda: env._place(name)
+
+
+def goal_script(env, task_id: str) -> Script:
+    """The scripted demonstrator of one LIBERO-Goal task (NoDemonstrator where there is none)."""
+    bowl = "akita_black_bowl_1"
+    if task_id == "put_the_bowl_on_the_stove":
+        return pick_place(env, bowl, _site(env, "flat_stove_1_cook_region"), BOWL_RIM, 1.15, 0.96)
+    if task_id == "put_the_bowl_on_the_plate":
+        return pick_place(env, bowl, _site(env, "plate_1"), BOWL_RIM, 1.15, 0.95)
+    if task_id == "put_the_bowl_on_top_of_the_cabinet":
+        return pick_place(env, bowl, _site(env, "wooden_cabinet_1_top_side"), BOWL_RIM, 1.27, 1.157)
+    if task_id == "put_the_cream_cheese_in_the_bowl":
+        yaw = _wrap_half_pi(_long_axis_yaw(env, "cream_cheese_1"))  # fingers (site x = world y at yaw 0)
+        # close across the short side: the finger axis is perpendicular to the long axis
+        return pick_place(env, "cream_cheese_1", _site(env, bowl), np.array([0, 0, 0.01]), 1.10, 0.98,
+                          yaw=_wrap_half_pi(yaw))
+    if task_id == "put_the_wine_bottle_on_top_of_the_cabinet":
+        return pick_place(env, "wine_bottle_1", _site(env, "wooden_cabinet_1_top_side"), np.array([0, 0, 0.12]),
+                          1.30, 1.127 + 0.12 + 0.02)
+    if task_id == "turn_on_the_stove":
+        return turn_on_stove(env)
+    raise NoDemonstrator(f"libero-goal task {task_id!r} has no scripted demonstrator yet; supply recorded demos")
+
+
+SCRIPTS = {"libero-goal": goal_script}
+
+
+def has_demonstrator(suite, task_id: str) -> bool:
+    return task_id in COVERED.get(suite.name, ())
+
+
+COVERED = {"libero-goal": ("put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
+                           "put_the_bowl_on_top_of_the_cabinet", "put_the_cream_cheese_in_the_bowl",
+                           "put_the_wine_bottle_on_top_of_the_cabinet", "turn_on_the_stove")}
+
+
+def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail: int | None = DEMO_TAIL_STEPS,
+            suite_name: str = "libero-goal") -> dict:
+    """Run the task's script from (seed, init_index); stop ``tail`` steps after the first success (or
+    when the script ends / at ``max_steps``). Returns obs, actions, first-success step, outcome parts."""
+    obs, info = env.reset(seed=seed, options={"init_index": init_index})
+    script = SCRIPTS[suite_name](env, task_id)
+    obs_l, act_l = [], []
+    success_step, achieved, engaged = None, set(info["achieved"]), False
+    for t in range(max_steps):
+        a = script.action()
+        if a is None:
+            break
+        obs_l.append(obs["state"] if isinstance(obs, dict) else obs)
+        act_l.append(a.astype(np.float32))
+        obs, _, _, truncated, info = env.step(a)
+        achieved.update(info["achieved"])
+        engaged |= info["engaged"]
+        if info["success"] and success_step is None:
+            success_step = t + 1
+        if tail is not None and success_step is not None and t + 1 >= success_step + tail:
+            break
+        if truncated:
+            break
+    return {"obs": np.asarray(obs_l, np.float32), "actions": np.asarray(act_l, np.float32),
+            "success_step": success_step, "achieved": achieved, "engaged": engaged, "steps": len(act_l),
+            "end_success": bool(info["success"]), "phase": script.i}
+
+
+def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tasks=None) -> list[Episode]:
+    """``n_per_task`` successful scripted demos per task from ``suite.demo_init`` starts (LIBERO's sampler,
+    never an evaluation state); a task needing more than ``2n + 10`` attempts raises RuntimeError."""
+    from tqdm import tqdm
+
+    tasks = tuple(tasks or suite.task_ids)
+    missing = [t for t in tasks if t not in COVERED.get(suite.name, ())]
+    if missing:
+        raise NoDemonstrator(f"{suite.name}: no scripted demonstrator for {len(missing)} of {len(tasks)} tasks "
+                             f"({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''}); pass tasks= or "
+                             f"supply recorded demonstrations")
+    out: list[Episode] = []
+    bar = tqdm(total=n_per_task * len(tasks), desc=f"demos {suite.name}", disable=not progress)
+    for tid in tasks:
+        env = suite.make_env(tid)
+        got, idx = 0, 0
+        while got < n_per_task:
+            if idx >= 2 * n_per_task + 10:
+                raise RuntimeError(f"{suite.name}: demonstrator reached {got}/{n_per_task} on {tid!r} in {idx} attempts")
+            s, k = suite.demo_init(tid, idx, seed)
+            ep = rollout(env, tid, s, k, suite.max_steps, suite_name=suite.name)
+            idx += 1
+            if ep["success_step"] is not None:
+                out.append(Episode(tid, ep["obs"], ep["actions"], True))
+                got += 1
+                bar.update(1)
+    bar.close()
+    return out
