@@ -148,19 +148,17 @@ def pick_place(env, obj: str, place: Callable[[], np.ndarray], offset=np.zeros(3
     return s
 
 
-def turn_on_stove(env) -> Script:
-    """Closed gripper beside the knob's lever, pushed +y at full speed (the lever turns on), backed off."""
-    knob = env._place("flat_stove_1")  # the fixture's root; the knob body is looked up below
+def turn_on_stove(env, dx: float = 0.035, z: float = 0.925, push: float = 0.10) -> Script:
+    """Closed gripper on the -y side of the knob's lever, ``dx`` out from its pivot (toward the tip), pushed
+    +y at full speed (the lever turns about z: +q moves its tip +y; on at q >= 0.5), then backed off."""
     m, d = env.raw.sim.model, env.raw.sim.data
-    try:
-        knob = np.array(d.xpos[m.body_name2id("flat_stove_1_button")])
-    except Exception:  # noqa: BLE001 - older asset naming: fall back to the fixture root
-        pass
+    knob = np.array(d.xpos[m.body_name2id("flat_stove_1_button")])
+    x, y0 = knob[0] + dx, knob[1] - 0.035
     s: Script
     phases = [
-        Phase("above", lambda: np.array([knob[0] + 0.025, knob[1] - 0.035, 1.0]), 1, tol=0.01, steps=100),
-        Phase("down", lambda: np.array([knob[0] + 0.025, knob[1] - 0.035, 0.93]), 1, tol=0.008, steps=60, vmax=0.5),
-        Phase("push", lambda: np.array([knob[0] + 0.025, knob[1] + 0.07, 0.93]), 1, tol=0.01, steps=60),
+        Phase("above", lambda: np.array([x, y0, 1.0]), 1, tol=0.01, steps=100),
+        Phase("down", lambda: np.array([x, y0, z]), 1, tol=0.008, steps=60, vmax=0.5),
+        Phase("push", lambda: np.array([x, knob[1] + push, z]), 1, tol=0.01, steps=60),
         Phase("back", lambda: s.eef() - [0, 0.03, 0], 1, tol=0.01, steps=20),
         Phase("lift", lambda: s.eef() + [0, 0, 0.10], 1, tol=0.02, steps=30),
     ]
