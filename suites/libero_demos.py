@@ -201,7 +201,8 @@ def has_demonstrator(suite, task_id: str) -> bool:
 
 COVERED = {"libero-goal": ("put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
                            "put_the_bowl_on_top_of_the_cabinet", "put_the_cream_cheese_in_the_bowl",
-                           "put_the_wine_bottle_on_top_of_the_cabinet", "turn_on_the_stove")}
+                           "put_the_wine_bottle_on_top_of_the_cabinet")}
+# turn_on_the_stove has a script (turn_on_stove) that does not reach q >= 0.5 yet: not covered
 
 
 def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail: int | None = DEMO_TAIL_STEPS,
