@@ -90,7 +90,7 @@ def main() -> None:
         import metaworld  # noqa: F401
     except ImportError:
         STAGES.pop("simulator (400 metaworld steps)")
-    print(f"| stage | setting | idle s | busy s (1 competing process) | slowdown | goal |\n|---|---|---|---|---|---|")
+    print("| stage | setting | idle s | busy s (1 competing process) | slowdown | goal |\n|---|---|---|---|---|---|")
     for stage, code in STAGES.items():
         for name, setting in SETTINGS:
             if stage.startswith("simulator") and setting["threads"] != 1:

@@ -110,7 +110,7 @@ def cmd_runs(args) -> None:
         return
     if args.status:
         items = [i for i in items if i.status == args.status]
-    print(f"| kind | suite | key | what | status | size |\n|---|---|---|---|---|---|")
+    print("| kind | suite | key | what | status | size |\n|---|---|---|---|---|---|")
     for i in items:
         print(f"| {i.kind} | {i.suite} | {i.key} | {i.what} | {i.status} | {human(i.bytes)} |")
     total = sum(i.bytes for i in items)
