@@ -313,12 +313,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", help="latency table: only this preset's benchmark")
     p.add_argument("--results", help="results root")
     p.set_defaults(fn=cmd_table, writes=True)
-    from harness import analysis, figures, repro, runs
+    from harness import analysis, figures, report, repro, runs
 
     figures.add_parser(sub)
     analysis.add_parsers(sub)
     repro.add_parser(sub)
     runs.add_parser(sub)
+    report.add_parser(sub)
     p = sub.add_parser("sweep", help="run a sweep spec (cfg, critic, codebook, table1, or --spec FILE)")
     p.add_argument("name", nargs="?", default="cfg", help="shipped sweep: cfg, critic, codebook, table1")
     _common(p, method=False)
