@@ -113,6 +113,11 @@ def cmd_eval(args) -> None:
 
             critic = ensure_critic(cfg, root, progress=not args.quiet) if args.train_critic else critic_dir(cfg, run)
         outs.append(evaluate(run, cfg, progress=not args.quiet, force=args.force, critic_dir=critic))
+        if args.record or args.video:
+            from harness.record import record
+
+            files = record(run, cfg, outs[-1], args.record, args.video, critic, progress=not args.quiet)
+            print(f"recordings and videos: {len(files)} files under {outs[-1]}", file=sys.stderr)
     suite = make_suite(cfgs[0].data.suite)
     print(markdown(per_task(cells_of([(None, o) for o in outs], root, cfgs[0].data.suite), suite.task_ids)))
     print(f"episodes: {', '.join(str(o / 'episodes.csv') for o in outs)}  ({time.perf_counter() - t0:.1f} s)")

@@ -31,6 +31,10 @@ def _eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", help="training seeds, e.g. 0,1,2: one policy (and tokenizer, critic) per seed, "
                                    "evaluated on the same episodes; tables pool them")
     p.add_argument("--train-critic", action="store_true", help="with --critic-lambda: train the critic if missing")
+    p.add_argument("--record", type=int, default=0, metavar="N",
+                   help="rerun recordings (.rrd) of the first N episodes of each task (the 'record' extra)")
+    p.add_argument("--video", type=int, default=0, metavar="N",
+                   help="mp4 videos of the first N episodes of each task, and a contact sheet (the 'record' extra)")
     p.add_argument("--until-ci", type=float, metavar="W",
                    help="sequential: add one episode per task at a time until the anytime-valid 95 %% interval is "
                         "within W points either side (or --episodes, the cap, is reached)")

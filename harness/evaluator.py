@@ -112,7 +112,10 @@ def _sim(fn, *args, **kwargs):
         raise SimError(f"{type(exc).__name__}: {exc}") from exc
 
 
-def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict) -> dict:
+def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict,
+                observer=None) -> dict:
+    """One episode; ``observer`` (recordings, ``harness/record.py``) is told what happens (reset,
+    every plan with the method's trace, every step) and changes nothing of it."""
     task_id, episode = job
     policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
     if task_id not in _W["envs"]:  # one env per task per worker, reused across its episodes
@@ -127,10 +130,17 @@ def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed:
     try:
         obs, info = _sim(env.reset, seed=env_seed, options={"init_index": init_index})
         traj.append(info.get("qpos", info.get("ee_pos")))
+        if observer is not None:
+            observer.reset(env, obs, info)
         for _ in range(suite.max_steps):
             if executor.needs_plan():
                 tp = time.perf_counter()
-                chunk = policy.act(obs[None], [task_id], guidance, [gen])[0]
+                if observer is None:
+                    chunk = policy.act(obs[None], [task_id], guidance, [gen])[0]
+                else:
+                    chunk, tr = policy.act(obs[None], [task_id], guidance, [gen], trace=True)
+                    chunk = chunk[0]
+                    observer.plan(summary.steps, chunk, {k: v[0] for k, v in tr.items()})
                 policy_s += time.perf_counter() - tp
                 n_plans += 1
                 if not np.all(np.isfinite(chunk)):
@@ -142,6 +152,8 @@ def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed:
             action = np.clip(executor.next(), env.action_space.low, env.action_space.high)
             obs, reward, terminated, truncated, info = _sim(env.step, action)
             summary.steps += 1
+            if observer is not None:
+                observer.step(summary.steps, env, obs, action, info)
             ret += float(reward)
             traj.append(info.get("qpos", info.get("ee_pos")))
             summary.achieved.update(info.get("achieved", ()))

@@ -242,11 +242,15 @@ class LoadedPolicy:
     run_dir: Path
     digests: dict
 
-    def act(self, obs: np.ndarray, task_ids: list[str], guidance, generators) -> np.ndarray:
-        """(B, D) raw observations → (B, H, A) actions in env units."""
+    def act(self, obs: np.ndarray, task_ids: list[str], guidance, generators, trace: bool = False):
+        """(B, D) raw observations → (B, H, A) actions in env units; with ``trace``, (actions, the
+        method's trace: ``Method.trace_chunk``, bit-identical actions)."""
         o = torch.as_tensor(self.norm.obs(np.asarray(obs, dtype=np.float32)), dtype=torch.float32)
         txt = self.text[[self.task_ids.index(t) for t in task_ids]]
         with torch.no_grad():
+            if trace:
+                a, tr = self.method.trace_chunk(o, txt, guidance, generators)
+                return self.norm.unact(a.numpy()), {k: v.detach().numpy() for k, v in tr.items()}
             a = self.method.predict_chunk(o, txt, guidance, generators)
         return self.norm.unact(a.numpy())
 

@@ -69,6 +69,14 @@ class Method(nn.Module):
         """(B, D) normalised obs, (B, Dt) text → (B, H, A) normalised actions."""
         raise NotImplementedError
 
+    def trace_chunk(self, obs: torch.Tensor, text: torch.Tensor, guidance: Guidance,
+                    generators: list[torch.Generator]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """``predict_chunk``'s actions (bit-identical) plus what the method can show of how it chose them,
+        for recordings: {name: tensor with a leading batch dim}. Methods with an explicit preference over
+        action codes return it per integration step (VQActFlow: ``probs`` (B, N, L, K), ...). The
+        default shows nothing."""
+        return self.predict_chunk(obs, text, guidance, generators), {}
+
     def reset(self) -> None:
         """Called at the start of every evaluation episode (stateless methods do nothing)."""
 

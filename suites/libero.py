@@ -194,7 +194,7 @@ def _find_dir(module: str) -> Path | None:
         return None
     if spec is None or not spec.submodule_search_locations:
         return None
-    return Path(list(spec.submodule_search_locations)[0])
+    return Path(next(iter(spec.submodule_search_locations)))
 
 
 def setup_libero() -> Path:
@@ -324,7 +324,26 @@ def _import_libero():
     except ImportError as e:
         raise ImportError(f"the LIBERO suites need LIBERO: {INSTALL_HINT} ({e})") from e
     logging.getLogger("robosuite_logs").setLevel(logging.ERROR)  # per-env "Loading controller" notices
+    _patch_floor_robot()
     return benchmark, OffScreenRenderEnv, robosuite_parse_problem
+
+
+# rpent-libero 0.2.0's OnTheGroundPanda (living-room and floor scenes: LIBERO-Object, the LIVING_ROOM
+# tasks of LIBERO-90 / LIBERO-10) declares ``default_base = None``, robosuite 1.4's "no mount"; robosuite
+# 1.5 looks None up in BASE_MAPPING and fails ("'str' object is not callable"). robosuite 1.5's name for
+# an empty base is "NullMount". Recorded in the suites' protocol (``FLOOR_ROBOT_BASE``).
+FLOOR_ROBOT_BASE = "NullMount"
+
+
+def _patch_floor_robot() -> None:
+    from libero.libero.envs.robots import on_the_ground_panda as m
+
+    cls = m.OnTheGroundPanda
+    if getattr(cls, "_harness_patched", False):
+        return
+    original = cls.default_base
+    cls.default_base = property(lambda self: original.fget(self) or FLOOR_ROBOT_BASE)
+    cls._harness_patched = True
 
 
 # ---- the gymnasium env --------------------------------------------------------------------------------
@@ -342,10 +361,10 @@ class LiberoEnv(gym.Env):
     Extra harness-facing attributes: ``libero`` (LIBERO's ControlEnv), ``raw`` (the robosuite env),
     ``render(camera)``, ``render_digest()``, ``goal_holds(task_id)``, ``targets``."""
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata = {"render_modes": ["rgb_array"]}  # noqa: RUF012 - gymnasium's attribute
     render_mode = "rgb_array"
 
-    def __init__(self, suite: "LiberoSuite", task_id: str, cameras: tuple[str, ...] = (),
+    def __init__(self, suite: LiberoSuite, task_id: str, cameras: tuple[str, ...] = (),
                  image_size: int = IMAGE_SIZE):
         benchmark, offscreen_env, parse = _import_libero()
         self.suite, self.task_id = suite, task_id
@@ -439,7 +458,7 @@ class LiberoEnv(gym.Env):
         """The flat float32 state: proprio (18) + object poses + fixture poses + fixture joints, each
         block zero-padded to the suite's slots (objects in BDDL order, so one scene, one layout)."""
         d = self.raw.sim.data
-        n_obj, n_fix, n_jnt = self.suite.layout
+        n_obj, n_fix, _ = self.suite.layout
         arm = self._arm
         site = arm.eef_site_id["right"]
         out = np.zeros(self.suite.obs_dim, dtype=np.float64)
@@ -621,6 +640,7 @@ class LiberoSuite(Suite):
             "settle_steps": SETTLE_STEPS, "init_states": f"episode mod {N_INIT_STATES}", "hard_reset": HARD_RESET,
             "cameras": dict(CAMERAS), "image_size": IMAGE_SIZE, "image_convention": IMAGE_CONVENTION,
             "render_flags_off": list(RENDER_FLAGS_OFF), "control_freq": CONTROL_FREQ, "obs_dim": self.obs_dim,
+            "floor_robot_base": FLOOR_ROBOT_BASE,
         }
 
     def sim_fingerprint(self, env: LiberoEnv | None = None) -> dict:

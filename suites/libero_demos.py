@@ -6,15 +6,16 @@ orientation: ``a[3:6] = clip(3 rotvec(R_des R^T))`` toward the gripper pointing 
 opening along world y (the Panda's pose after LIBERO's reset), turned by a yaw; gripper -1 open,
 +1 closed. Each phase ends when the hand is within its tolerance or after its step budget.
 
-What is covered (measured rates in the docs): the bowl tasks (stove, plate, top of the cabinet) with a
-rim grasp, the cream cheese into the bowl, the stove knob, the wine bottle onto the cabinet. Tasks
-without a script (the drawers, pushing the plate, the wine rack) raise ``NoDemonstrator``.
+Covered (``COVERED``; measured rates in the docs): the three bowl tasks (stove, plate, top of the
+cabinet) with a rim grasp and the wine bottle onto the cabinet. Scripts that do not succeed yet: the
+cream cheese into the bowl, the stove knob. No script: the two drawer tasks, pushing the plate, the
+wine rack. ``generate_demos`` raises ``NoDemonstrator`` for a task that is not covered.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -127,12 +128,13 @@ def _wrap_half_pi(a: float) -> float:
     return (a + math.pi / 2) % math.pi - math.pi / 2
 
 
-def pick_place(env, obj: str, place: Callable[[], np.ndarray], offset=np.zeros(3), lift_z: float = 1.15,
+def pick_place(env, obj: str, place: Callable[[], np.ndarray], offset=(0.0, 0.0, 0.0), lift_z: float = 1.15,
                release_z: float = 0.95, yaw: float = 0.0) -> Script:
     """Grasp ``obj`` at its position + ``offset``, lift to ``lift_z``, carry over ``place()`` (+ the same
     xy offset), lower the hand to ``release_z``, open, retreat."""
-    pos = lambda: env._place(obj)  # noqa: E731
-    up = lambda p, z: np.array([p[0], p[1], z])  # noqa: E731
+    offset = np.asarray(offset, dtype=np.float64)
+    pos = lambda: env._place(obj)
+    up = lambda p, z: np.array([p[0], p[1], z])
     s: Script
     phases = [
         Phase("above", lambda: pos() + offset + [0, 0, 0.10], -1, tol=0.01, steps=100),
@@ -200,9 +202,9 @@ def has_demonstrator(suite, task_id: str) -> bool:
 
 
 COVERED = {"libero-goal": ("put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
-                           "put_the_bowl_on_top_of_the_cabinet", "put_the_cream_cheese_in_the_bowl",
-                           "put_the_wine_bottle_on_top_of_the_cabinet")}
-# turn_on_the_stove has a script (turn_on_stove) that does not reach q >= 0.5 yet: not covered
+                           "put_the_bowl_on_top_of_the_cabinet", "put_the_wine_bottle_on_top_of_the_cabinet")}
+# Scripts that exist but do not succeed yet (not covered): put_the_cream_cheese_in_the_bowl (0/4) and
+# turn_on_the_stove (0/2: the lever reaches q ~ 0.29 of the 0.5 needed, then slips back).
 
 
 def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail: int | None = DEMO_TAIL_STEPS,

@@ -373,10 +373,25 @@ class MetaworldEnv(gym.Env):
                 obs[4:7] = self.mw._get_site_pos(site) + np.array([0.0, 0.0, -0.01])
         return np.clip(np.asarray(self._experts[tid].get_action(obs), dtype=np.float32), -1.0, 1.0)
 
-    def render(self):
-        return self.mw.render()
+    def render(self, size: int = 128, camera: str = "corner2") -> np.ndarray:
+        """(size, size, 3) uint8 image from ``camera`` with the settings that are fast on llvmpipe
+        (no shadows, reflections or MSAA: notes/metaworld-and-aloha.md §1.6), un-rotated (metaworld's
+        corner cameras come out turned 180°). Rendering changes no physics."""
+        mj = self._mujoco
+        if getattr(self, "_renderer", None) is None or self._renderer[1] != (size, camera):
+            self.mw.model.vis.quality.offsamples = 0
+            self.mw.model.vis.quality.shadowsize = 0
+            self._renderer = (mj.Renderer(self.mw.model, size, size), (size, camera))
+        r = self._renderer[0]
+        r.update_scene(self.mw.data, camera=camera)
+        r.scene.flags[mj.mjtRndFlag.mjRND_SHADOW] = 0
+        r.scene.flags[mj.mjtRndFlag.mjRND_REFLECTION] = 0
+        return np.ascontiguousarray(r.render()[::-1, ::-1])
 
     def close(self):
+        if getattr(self, "_renderer", None) is not None:
+            self._renderer[0].close()
+            self._renderer = None
         self.mw.close()
 
 

@@ -47,6 +47,26 @@ class PointmassEnv(gym.Env):
         self.vel = np.zeros(2)
         return self._obs(), {"success": False, "achieved": (), "ee_pos": (*self.pos, 0.0)}
 
+    def render(self, size: int = 64) -> np.ndarray:
+        """(size, size, 3) uint8 top-down image: the four goals (coloured squares, the instructed one
+        outlined) and the point mass (black); image row 0 is the top (+y), column 0 the left (-x)."""
+        img = np.full((size, size, 3), 255, dtype=np.uint8)
+
+        def px(p):  # world [-1.5, 1.5]^2 -> pixel (row, col)
+            return (int(round((1.5 - p[1]) / 3.0 * (size - 1))), int(round((p[0] + 1.5) / 3.0 * (size - 1))))
+
+        colours = [(230, 80, 60), (60, 160, 70), (60, 90, 220), (220, 170, 40)]
+        r = max(1, size // 24)
+        for (name, g), c in zip(GOALS.items(), colours):
+            y, x = px(g)
+            img[max(0, y - r):y + r + 1, max(0, x - r):x + r + 1] = c
+            if name == self.task_id:
+                img[max(0, y - r - 1):y + r + 2, max(0, x - r - 1)] = 0
+                img[max(0, y - r - 1):y + r + 2, min(size - 1, x + r + 1)] = 0
+        y, x = px(self.pos)
+        img[max(0, y - r):y + r + 1, max(0, x - r):x + r + 1] = 0
+        return img
+
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         self.vel = (1 - GAIN) * self.vel + GAIN * a

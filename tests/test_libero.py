@@ -17,8 +17,8 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from suites.base import EpisodeSummary  # noqa: E402
-from suites.libero import (  # noqa: E402
+from suites.base import EpisodeSummary
+from suites.libero import (
     N_INIT_STATES,
     SETTLE_STEPS,
     SUITES,
@@ -131,7 +131,7 @@ def test_env_smoke(libero, cls):
         assert img.std() > 10 and len(np.unique(img.reshape(-1, 3), axis=0)) > 200  # real content, not black
     first = obs["wrist"].copy()
     for _ in range(8):  # move the hand up: the wrist camera must see a different picture (not stale)
-        obs, r, term, trunc, info = env.step(np.array([0, 0, 1.0, 0, 0, 0, -1]))
+        obs, r, _, trunc, info = env.step(np.array([0, 0, 1.0, 0, 0, 0, -1]))
     assert obs["state"][2] > st[2] + 0.05
     assert np.abs(obs["wrist"].astype(int) - first).mean() > 2
     assert isinstance(r, float) and trunc is False and info["success"] is False
@@ -214,3 +214,27 @@ def test_settle_and_protocol(libero):
     assert fp["settle_steps"] == SETTLE_STEPS and fp["max_steps"] == 300
     assert fp["versions"]["mujoco"] and fp["versions"]["robosuite"] and len(fp["render_digest"]) == 16
     assert fp["render_digest"] == env.render_digest()  # stable within a process
+
+
+# ---- scripted demonstrators ----------------------------------------------------------------------------
+def test_uncovered_tasks_are_a_clear_error():
+    from suites.libero_demos import NoDemonstrator
+
+    with pytest.raises(NoDemonstrator, match="no scripted demonstrator"):
+        GOAL.generate_demos(1, seed=0, progress=False)  # the drawer tasks have none; raised before any sim
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task_id", ["put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
+                                     "put_the_bowl_on_top_of_the_cabinet",
+                                     "put_the_wine_bottle_on_top_of_the_cabinet"])
+def test_demonstrator_on_two_init_states(libero, task_id):
+    from suites.libero_demos import COVERED, rollout
+
+    assert task_id in COVERED["libero-goal"]
+    env = _env(libero, GOAL, task_id, cameras=())
+    for i in (0, 1):
+        seed, k = GOAL.eval_init(task_id, i)
+        ep = rollout(env, task_id, seed, k, GOAL.max_steps)
+        assert ep["success_step"] is not None and ep["achieved"] == {task_id}, (task_id, i)
+        assert ep["obs"].shape == (ep["steps"], GOAL.obs_dim) and ep["actions"].shape == (ep["steps"], 7)

@@ -39,11 +39,19 @@ def guided_forward(net: Callable, x: torch.Tensor, t: torch.Tensor, ctx: torch.T
     ``net(x, t, ctx)`` → prediction (logits or velocity). With w = 1 (or no null context) only the
     conditional pass runs.
     """
+    return guided_parts(net, x, t, ctx, ctx_null, w)[0]
+
+
+def guided_parts(net: Callable, x: torch.Tensor, t: torch.Tensor, ctx: torch.Tensor,
+                 ctx_null: torch.Tensor | None, w: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``guided_forward``'s (guided, conditional) outputs, from the same single batched forward (the
+    conditional output is what w = 1 would use: recordings show what CFG changed)."""
     if w == 1.0 or ctx_null is None:
-        return net(x, t, ctx)
+        out = net(x, t, ctx)
+        return out, out
     out = net(torch.cat([x, x]), torch.cat([t, t]), torch.cat([ctx, ctx_null]))
     cond, null = out.chunk(2)
-    return cfg_combine(cond, null, w)
+    return cfg_combine(cond, null, w), cond
 
 
 def euler(x0: torch.Tensor, velocity: Callable[[torch.Tensor, float], torch.Tensor], n_steps: int) -> torch.Tensor:

@@ -18,7 +18,8 @@ import torch.nn.functional as F
 
 from methods.base import Guidance, Method, PolicySpec
 from methods.common.dit import DiT, Conditioner
-from methods.common.flow import guided_forward, ot_path, randn_rows, time_grid
+from methods.common.flow import guided_parts, ot_path, randn_rows, time_grid
+from methods.common.simplex import entropy_weight
 
 
 @dataclass
@@ -26,6 +27,7 @@ class ChunkSample:
     actions: torch.Tensor  # (B, H, A) normalised
     codes: torch.Tensor  # (B, L) chosen code indices
     probs: torch.Tensor  # (B, N, L, K) code probabilities used at every Euler step (after guidance)
+    trace: dict | None = None  # with sample(trace=True): what recordings show, per Euler step
 
 
 class VQActFlow(Method):
@@ -62,28 +64,47 @@ class VQActFlow(Method):
 
     # ---- inference: Eqs. 7-10 (+ 11-12 via the critic) -------------------------------------------
     @torch.no_grad()
-    def sample(self, obs, text, guidance: Guidance, generators) -> ChunkSample:
+    def sample(self, obs, text, guidance: Guidance, generators, trace: bool = False) -> ChunkSample:
+        """trace: also return, per Euler step, the conditional probabilities (what w = 1 would use),
+        the probabilities after CFG and before the critic, their entropy, lambda(t) and the critic's
+        score (the same arithmetic as without trace, so the same actions)."""
         tok = self.tokenizer
         E = tok.codebook  # (K, d_e)
         B, N = obs.shape[0], guidance.euler_steps
         ctx = self.context(obs, text)
         ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
         x = randn_rows(generators, (tok.seq_len, tok.embed_dim))  # x_0 (B, L, d_e)
-        trace = []
+        probs, extra = [], {"cond": [], "cfg": [], "entropy": [], "lambda": [], "critic_score": []}
         for t in time_grid(N):
             tb = torch.full((B,), t)
-            h = guided_forward(self.net, x, tb, ctx, ctx_null, guidance.cfg_weight)  # (B, L, K), Eq. 9
+            h, h_c = guided_parts(self.net, x, tb, ctx, ctx_null, guidance.cfg_weight)  # (B, L, K), Eq. 9
             p = h.softmax(-1)  # Eq. 10
+            if trace:
+                extra["cond"].append(h_c.softmax(-1))
+                extra["cfg"].append(p)
             if guidance.critic_lambda > 0:
+                if trace:
+                    extra["lambda"].append(entropy_weight(p, guidance.critic_lambda)[..., 0])  # (B, L)
+                    extra["critic_score"].append(guidance.critic(obs, text, p, tb))  # (B,)
                 with torch.enable_grad():
                     p = guidance.critic.guide(p, t, obs, text, guidance.critic_lambda, guidance.critic_step)  # Eqs. 11-12
-            trace.append(p)
+            if trace:
+                extra["entropy"].append(torch.special.entr(p.clamp(min=0)).sum(-1))  # (B, L)
+            probs.append(p)
             mu = p @ E  # posterior mean, Eq. 7: (B, L, d_e)
             v = (mu - x) / (1 - t)  # Eq. 8
             x = x + v / N
         codes = tok.nearest(x)  # (B, L)
         actions = tok.decode(tok.embed(codes))
-        return ChunkSample(actions, codes, torch.stack(trace, dim=1))
+        out = ChunkSample(actions, codes, torch.stack(probs, dim=1))
+        if trace:
+            out.trace = {k: torch.stack(v, dim=1) for k, v in extra.items() if v}  # (B, N, ...)
+            out.trace |= {"probs": out.probs, "codes": codes}
+        return out
+
+    def trace_chunk(self, obs, text, guidance, generators):
+        s = self.sample(obs, text, guidance, generators, trace=True)
+        return s.actions, s.trace
 
     def predict_chunk(self, obs, text, guidance, generators):
         return self.sample(obs, text, guidance, generators).actions
