@@ -227,6 +227,22 @@ def _row_ok(r: dict) -> bool:
     return True
 
 
+def sim_fingerprint(suite, root: Path) -> dict | None:
+    """The suite's ``sim_fingerprint()`` (versions, protocol, a hash of a rendered frame), computed once
+    per software stack and cached under ``<root>/cache/sim/`` (building the env to render costs seconds);
+    None for suites without one."""
+    make = getattr(suite, "sim_fingerprint", None)
+    if make is None:
+        return None
+    versions = getattr(suite, "protocol", lambda: {})() | {"stack": store.manifest()["versions"]}
+    path = store.cache_dir(root) / "sim" / f"{suite.name}-{store.key_of(versions)}.json"
+    cached = store.load_artefact(path, store.read_json, "simulator fingerprint")
+    if cached is None:
+        cached = make()
+        store.write_json(path, cached)
+    return cached
+
+
 def init_states_digest(suite, episodes: int) -> str:
     """A hash of every evaluation episode's (task, episode, env seed, initial-state index)."""
     return store.key_of([[t, e, *suite.eval_init(t, e)] for t in suite.task_ids for e in range(episodes)])
@@ -274,6 +290,9 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
                                   f"delete the run directory to retrain it")
     fields = store.fingerprint_fields(dataclasses.replace(policy.cfg, eval=ev), suite.version, policy.digests,
                                       init_states_digest(suite, ev.episodes))
+    sim = sim_fingerprint(suite, run_dir.parents[3])
+    if sim is not None:  # suites that declare one (LIBERO): simulator versions, init states, a rendered frame
+        fields["sim"] = store.key_of(sim)
     fp = store.key_of(fields)
     train_pre = store.read_json(run_dir / "config.json")
     train_pre.pop("resolved", None)
