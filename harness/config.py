@@ -20,7 +20,8 @@ from typing import Any
 
 PROTOCOL_VERSION = "2"  # bump when the meaning of a config field or the training/eval protocol changes
 # 2: thread counts in the keys (default 1), Discrete Policy predicts the endpoint, wrong_task needs an
-#    unengaged target, NaN actions stop the run, fingerprints hash the data and its statistics.
+#    unengaged target, NaN actions stop the run, fingerprints hash the data and its statistics. Image
+#    observations ([obs], mode != "state") join the keys and the fingerprint only when used.
 
 
 SEED_KEYS = ("train.seed", "tokenizer.seed", "critic.seed")  # one training seed sets all three (`--seeds`)
@@ -83,6 +84,21 @@ class DataConfig:
 class TextConfig:
     encoder: str = _f("minilm", "frozen text encoder", ("minilm", "clip-b32"))
     path: str = _f("", "local checkpoint folder for clip-b32 (HF CLIP format); minilm ships in its wheel")
+
+
+@dataclass(frozen=True)
+class ObsConfig:
+    mode: str = _f("state", "what the policy observes: the suite's state vector, camera images, or both "
+                            "(images use one visual encoder shared by every method: methods/common/vision.py)",
+                   ("state", "image", "image+state"))
+    cameras: str = _f("", "comma-separated camera names (\"\": the suite's default cameras)")
+    image_size: int = _f(64, "square image side in pixels (rendered once per demo step, cached in HDF5)", ge=16)
+    encoder: str = _f("conv", "image trunk: conv (small CNN, the cpu preset) or resnet18 (the paper's)",
+                      ("conv", "resnet18"))
+    tokens: int = _f(4, "image tokens per camera: the trunk's feature map average-pooled to a sqrt x sqrt grid "
+                        "(a square number)", ge=1)
+    aug_shift: int = _f(4, "random-shift augmentation (DrQ): pad by this many pixels and crop back, per sample, "
+                           "training only, the same shifts for every method of a seed (0 = off)", ge=0)
 
 
 @dataclass(frozen=True)
@@ -168,6 +184,7 @@ class CriticConfig:
 class RunConfig:
     method: str = _f("vqactflow", "method name (see `harness methods`)")
     data: DataConfig = field(default_factory=DataConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
     text: TextConfig = field(default_factory=TextConfig)
     tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -327,6 +344,9 @@ def check(cfg: RunConfig) -> None:
         raise ConfigError(f"critic.d_model={cfg.critic.d_model} is not divisible by critic.heads={cfg.critic.heads}")
     if cfg.tokenizer.channels % 8:
         raise ConfigError(f"tokenizer.channels={cfg.tokenizer.channels} must be a multiple of 8 (GroupNorm(8, C))")
+    side = int(round(cfg.obs.tokens ** 0.5))
+    if side * side != cfg.obs.tokens:
+        raise ConfigError(f"obs.tokens={cfg.obs.tokens} must be a square number (the pooled grid is sqrt x sqrt)")
     if cfg.critic.t_min > cfg.critic.t_max:
         raise ConfigError(f"critic.t_min={cfg.critic.t_min} is above critic.t_max={cfg.critic.t_max}")
     from harness.registry import METHODS, SUITES

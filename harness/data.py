@@ -31,6 +31,8 @@ def write_demos(tmp: Path, episodes: list[Episode]) -> None:
         "obs": np.concatenate([e.obs for e in episodes]).astype(np.float32),
         "actions": np.concatenate([e.actions for e in episodes]).astype(np.float32),
     }
+    if all(e.start is not None for e in episodes):  # where each started: replaying it renders its frames
+        arrays["starts"] = np.array([e.start for e in episodes], dtype=np.int64)
     with open(tmp, "wb") as f:  # a file object: numpy would otherwise append ".npz" to the name
         np.savez_compressed(f, **arrays)
 
@@ -44,6 +46,9 @@ def read_demos(path: Path, suite, n_per_task: int) -> list[Episode]:
         if missing:
             raise ValueError(f"missing arrays {missing}")
         task_ids, lengths, obs, actions = (z[k] for k in DEMO_KEYS)
+        starts = z["starts"] if "starts" in z.files else None
+    if starts is not None and starts.shape != (len(lengths), 2):
+        raise ValueError(f"array starts has shape {starts.shape}, expected ({len(lengths)}, 2)")
     total = int(lengths.sum())
     if obs.shape != (total, suite.obs_dim) or actions.shape != (total, suite.action_dim):
         raise ValueError(f"arrays obs {obs.shape} / actions {actions.shape} do not match {len(lengths)} demos of "
@@ -55,7 +60,91 @@ def read_demos(path: Path, suite, n_per_task: int) -> list[Episode]:
     if any(c != n_per_task for c in counts.values()):
         raise ValueError(f"expected {n_per_task} demos per task, found {counts}")
     ends = np.cumsum(lengths)
-    return [Episode(str(tid), obs[e - n:e], actions[e - n:e]) for tid, n, e in zip(task_ids, lengths, ends)]
+    return [Episode(str(tid), obs[e - n:e], actions[e - n:e],
+                    start=None if starts is None else (int(starts[i, 0]), int(starts[i, 1])))
+            for i, (tid, n, e) in enumerate(zip(task_ids, lengths, ends))]
+
+
+# ---- images: rendered once per demo step, in one chunked, compressed HDF5 file -------------------------
+def image_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int, cameras: tuple[str, ...], size: int) -> Path:
+    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}-n{n_per_task}-{'+'.join(cameras)}-{size}.h5"
+
+
+def write_images(tmp: Path, episodes: list[Episode], frames, cameras: tuple[str, ...], size: int) -> None:
+    """Write the frames of ``episodes`` (``frames(episode) -> {camera: (T, size, size, 3) uint8}``, one
+    episode at a time, so a suite's frames never sit in memory together) to the HDF5 file ``tmp``: one
+    dataset per camera, (N, size, size, 3) uint8, one chunk per frame, lzf-compressed."""
+    import h5py
+
+    total = sum(len(e.actions) for e in episodes)
+    with h5py.File(tmp, "w") as f:
+        f.attrs["cameras"] = ",".join(cameras)
+        f.attrs["size"] = size
+        f.attrs["lengths"] = np.array([len(e.actions) for e in episodes], dtype=np.int64)
+        ds = {c: f.create_dataset(c, (total, size, size, 3), dtype="uint8", chunks=(1, size, size, 3),
+                                  compression="lzf") for c in cameras}
+        at = 0
+        for e in episodes:
+            fr = frames(e)
+            for c in cameras:
+                if fr[c].shape != (len(e.actions), size, size, 3):
+                    raise ValueError(f"{c}: {fr[c].shape} frames for an episode of {len(e.actions)} steps")
+                ds[c][at:at + len(e.actions)] = fr[c]
+            at += len(e.actions)
+
+
+class ImageStore:
+    """Reads frames from an image cache file on demand (a batch at a time; the file is opened lazily in
+    each process). ``read(frame_index)`` → (B, C, size, size, 3) uint8 in camera order."""
+
+    def __init__(self, path: Path, cameras: tuple[str, ...], size: int):
+        self.path, self.cameras, self.size = Path(path), tuple(cameras), size
+        self._file = None
+
+    @classmethod
+    def check(cls, path: Path, episodes: list[Episode], cameras: tuple[str, ...], size: int) -> "ImageStore":
+        """The store of ``path`` after checking it matches ``episodes`` (ValueError naming the problem)."""
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("cameras") != ",".join(cameras) or int(f.attrs.get("size", -1)) != size:
+                raise ValueError(f"holds cameras {f.attrs.get('cameras')!r} at {f.attrs.get('size')} px, "
+                                 f"not {','.join(cameras)!r} at {size}")
+            want = [len(e.actions) for e in episodes]
+            if list(f.attrs.get("lengths", [])) != want:
+                raise ValueError("its episode lengths differ from the demos'")
+            for c in cameras:
+                if f[c].shape != (sum(want), size, size, 3):
+                    raise ValueError(f"dataset {c} has shape {f[c].shape}")
+            f[cameras[0]][sum(want) - 1]  # the last chunk decodes: the file is whole
+        return cls(path, cameras, size)
+
+    def read(self, index) -> "torch.Tensor":
+        import h5py
+
+        if self._file is None:
+            self._file = h5py.File(self.path, "r")
+        idx = np.asarray(index, dtype=np.int64)
+        order = np.unique(idx)  # h5py reads increasing, unique indices
+        pos = np.searchsorted(order, idx)
+        out = np.stack([self._file[c][order][pos] for c in self.cameras], axis=1)  # (B, C, s, s, 3)
+        return torch.from_numpy(out)
+
+    def __getstate__(self):  # picklable for spawned workers: the file handle reopens there
+        return {"path": self.path, "cameras": self.cameras, "size": self.size, "_file": None}
+
+
+def random_shift(images: "torch.Tensor", pad: int, gen: "torch.Generator") -> "torch.Tensor":
+    """DrQ random shift: (B, C, H, W, 3) uint8, each sample padded by ``pad`` (edge pixels repeated)
+    and cropped back at an offset drawn from ``gen`` (the same offset for all its cameras)."""
+    if pad <= 0:
+        return images
+    B, C, H, W, _ = images.shape
+    x = images.permute(0, 1, 4, 2, 3).flatten(1, 2).float()  # (B, C*3, H, W)
+    x = torch.nn.functional.pad(x, (pad, pad, pad, pad), mode="replicate")
+    off = torch.randint(0, 2 * pad + 1, (B, 2), generator=gen)
+    out = torch.stack([x[b, :, off[b, 0]:off[b, 0] + H, off[b, 1]:off[b, 1] + W] for b in range(B)])
+    return out.view(B, C, 3, H, W).permute(0, 1, 3, 4, 2).round().to(torch.uint8)
 
 
 @dataclass
@@ -107,10 +196,13 @@ def split_episodes(episodes: list[Episode], val_every: int) -> tuple[list[Episod
 class ChunkDataset:
     """All training samples as tensors: obs (N, D), task (N,), actions (N, H, A), episode (N,), t (N,).
 
-    ``task`` indexes ``task_ids`` (and the text-embedding table built from their instructions).
+    ``task`` indexes ``task_ids`` (and the text-embedding table built from their instructions). With an
+    ``images`` store, a sample's observation is ``{"state": (D,), "images": (C, s, s, 3) uint8}``, its
+    frames read from the store when a batch is made (never all in memory).
     """
 
-    def __init__(self, episodes: list[Episode], task_ids: tuple[str, ...], horizon: int, norm: Normalizer):
+    def __init__(self, episodes: list[Episode], task_ids: tuple[str, ...], horizon: int, norm: Normalizer,
+                 images: ImageStore | None = None):
         index = {t: i for i, t in enumerate(task_ids)}
         obs, task, chunks, ep, ts = [], [], [], [], []
         for k, e in enumerate(episodes):
@@ -129,10 +221,23 @@ class ChunkDataset:
         self.episode = torch.as_tensor(np.concatenate(ep), dtype=torch.long)
         self.t = torch.as_tensor(np.concatenate(ts), dtype=torch.long)
         self.task_ids = task_ids
+        self.images = images
+        if images is not None:  # each sample's frame in the store
+            self.frame = torch.as_tensor(np.concatenate([e.frame0 + np.arange(len(e.actions)) for e in episodes]))
 
     def __len__(self) -> int:
         return len(self.obs)
 
+    def obs_at(self, idx: torch.Tensor):
+        """The observations of samples ``idx``: (B, D), or {"state": (B, D), "images": (B, C, s, s, 3)}."""
+        if self.images is None:
+            return self.obs[idx]
+        return {"state": self.obs[idx], "images": self.images.read(self.frame[idx].numpy())}
+
     def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
-        return {"obs": self.obs[idx], "task": self.task[idx], "actions": self.actions[idx],
+        return {"obs": self.obs_at(idx), "task": self.task[idx], "actions": self.actions[idx],
                 "episode": self.episode[idx], "t": self.t[idx], "index": idx}
+
+    def action_batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Only the action chunks (the tokenizer's batches: no observation is read)."""
+        return {"actions": self.actions[idx]}

@@ -119,7 +119,8 @@ def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed:
     task_id, episode = job
     policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
     if task_id not in _W["envs"]:  # one env per task per worker, reused across its episodes
-        _W["envs"][task_id] = suite.make_env(task_id)
+        spec = policy.method.spec  # image observations: the cameras the policy was trained on
+        _W["envs"][task_id] = suite.make_camera_env(task_id, spec.cameras, spec.image_size)
     env = _W["envs"][task_id]
     env_seed, init_index = suite.eval_init(task_id, episode)
     gen = torch.Generator().manual_seed(stable_seed(eval_seed, suite.name, task_id, episode))
@@ -135,10 +136,11 @@ def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed:
         for _ in range(suite.max_steps):
             if executor.needs_plan():
                 tp = time.perf_counter()
+                one = {k: np.asarray(v)[None] for k, v in obs.items()} if isinstance(obs, dict) else obs[None]
                 if observer is None:
-                    chunk = policy.act(obs[None], [task_id], guidance, [gen])[0]
+                    chunk = policy.act(one, [task_id], guidance, [gen])[0]
                 else:
-                    chunk, tr = policy.act(obs[None], [task_id], guidance, [gen], trace=True)
+                    chunk, tr = policy.act(one, [task_id], guidance, [gen], trace=True)
                     chunk = chunk[0]
                     observer.plan(summary.steps, chunk, {k: v[0] for k, v in tr.items()})
                 policy_s += time.perf_counter() - tp

@@ -23,12 +23,14 @@ import torch
 
 from harness import store
 from harness.config import CriticConfig, RunConfig, from_dict, to_dict
-from harness.data import ChunkDataset, Normalizer, demo_cache_path, read_demos, split_episodes, write_demos
+from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, image_cache_path, random_shift,
+                          read_demos, split_episodes, write_demos, write_images)
 from harness.registry import METHODS, make_suite
 from harness.text import DIMS, embed
 from harness.tokenizer import VQVAE
 from harness.trainer import LoopConfig, train
 from methods.base import PolicySpec
+from suites.base import stable_seed
 
 CRITIC_VERSION = "1"  # bump when the meaning of the critic's inputs or training changes
 
@@ -66,10 +68,18 @@ class Data:
     text: torch.Tensor  # (n_tasks, Dt)
     spec: PolicySpec
     digests: dict  # hashes of what was trained on: data, split, normalisation, text (the fingerprint's)
+    aug_shift: int = 0  # image augmentation (obs.aug_shift), training batches only
+    aug_seed: int = 0  # the training seed: the same shifts for every method of a seed
 
-    def make_batch(self, idx: torch.Tensor) -> dict:
+    def make_batch(self, idx: torch.Tensor, step: int | None = None) -> dict:
+        """A training batch; with images and obs.aug_shift, randomly shifted by offsets drawn from a
+        generator seeded by (training seed, step), so every method of a seed sees the same shifts and a
+        resumed training the same ones as an uninterrupted run."""
         b = self.train.batch(idx)
         b["text"] = self.text[b["task"]]
+        if self.aug_shift and isinstance(b["obs"], dict) and step is not None:
+            gen = torch.Generator().manual_seed(stable_seed("aug", self.aug_seed, step))
+            b["obs"]["images"] = random_shift(b["obs"]["images"], self.aug_shift, gen)
         return b
 
 
@@ -85,16 +95,80 @@ def data_digests(episodes, train_eps, norm: Normalizer, text: torch.Tensor) -> d
     }
 
 
+def ensure_images(cfg: RunConfig, root: Path, suite, episodes, progress: bool = True) -> tuple[ImageStore, dict]:
+    """The demos' camera frames (obs.cameras at obs.image_size), rendered once by replaying each demo's
+    actions from its recorded start and cached in one HDF5 file; (store, its file record). A replay
+    that does not reproduce a demo's states is an error (the simulator is not deterministic)."""
+    from harness.config import ConfigError
+
+    try:
+        cameras = suite.camera_names(cfg.obs.cameras)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    size, n, seed = cfg.obs.image_size, cfg.data.n_demos, cfg.data.demo_seed
+    path = image_cache_path(store.cache_dir(root), suite, n, seed, cameras, size)
+    frame0 = np.cumsum([0] + [len(e.actions) for e in episodes])[:-1]
+    for e, f0 in zip(episodes, frame0):
+        e.frame0 = int(f0)
+    images = store.load_artefact(path, lambda p: ImageStore.check(p, episodes, cameras, size), "image cache")
+    if images is None:
+        if any(e.start is None for e in episodes):  # a demo cache without starts: regenerate them (same demos)
+            again = suite.generate_demos(n, seed, progress=progress)
+            if [e.task_id for e in again] != [e.task_id for e in episodes] or any(
+                    not (np.array_equal(a.obs, b.obs) and np.array_equal(a.actions, b.actions)) for a, b in zip(again, episodes)):
+                raise store.ArtefactError(f"regenerating the demos of {suite.name} for their starts gave other demos")
+            for a, b in zip(again, episodes):
+                b.start = a.start
+        envs: dict = {}
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(episodes), desc=f"rendering {suite.name} demos", disable=not progress)
+
+        def frames(e):
+            if e.task_id not in envs:
+                envs[e.task_id] = suite.make_camera_env(e.task_id, cameras, size)
+            env = envs[e.task_id]
+            obs, _ = env.reset(seed=e.start[0], options={"init_index": e.start[1]})
+            out = {c: [] for c in cameras}
+            for t, a in enumerate(e.actions):
+                if not np.array_equal(np.asarray(obs["state"], np.float32), e.obs[t]):
+                    raise store.ArtefactError(f"replaying a {e.task_id} demo from its start diverged at step {t}: "
+                                              f"the simulator is not deterministic here, images cannot be rendered")
+                for c in cameras:
+                    out[c].append(obs[c])
+                if t + 1 < len(e.actions):
+                    obs, *_ = env.step(a)
+            bar.update(1)
+            return {c: np.stack(v) for c, v in out.items()}
+
+        try:
+            store.atomic_write(path, lambda tmp: write_images(tmp, episodes, frames, cameras, size))
+        finally:
+            bar.close()
+            for env in envs.values():
+                env.close()
+        images = ImageStore.check(path, episodes, cameras, size)
+    return images, store.file_record(path)
+
+
 def build_data(cfg: RunConfig, root: Path, progress: bool = True) -> Data:
     suite, episodes, _ = ensure_demos(cfg, root, progress)
+    images, record = (None, None)
+    if cfg.obs.mode != "state":
+        images, record = ensure_images(cfg, root, suite, episodes, progress)
     train_eps, val_eps = split_episodes(episodes, cfg.data.val_every)
     norm = Normalizer.fit(train_eps)
     H = cfg.data.horizon
-    train_ds = ChunkDataset(train_eps, suite.task_ids, H, norm)
-    val_ds = ChunkDataset(val_eps, suite.task_ids, H, norm) if val_eps else None
+    train_ds = ChunkDataset(train_eps, suite.task_ids, H, norm, images)
+    val_ds = ChunkDataset(val_eps, suite.task_ids, H, norm, images) if val_eps else None
     text = text_table(cfg, suite, root)
     spec = PolicySpec(suite.obs_dim, suite.action_dim, H, DIMS[cfg.text.encoder], suite.task_ids)
-    return Data(suite, train_ds, val_ds, norm, text, spec, data_digests(episodes, train_eps, norm, text))
+    digests = data_digests(episodes, train_eps, norm, text)
+    if images is not None:
+        spec = dataclasses.replace(spec, obs_mode=cfg.obs.mode, cameras=images.cameras, image_size=images.size)
+        digests["images"] = record["sha256"][:16]
+    return Data(suite, train_ds, val_ds, norm, text, spec, digests, cfg.obs.aug_shift if images is not None else 0,
+                cfg.train.seed)
 
 
 def _done(artefact: Path, marker: Path, load, what: str, need: bool = True):
@@ -152,7 +226,7 @@ def ensure_tokenizer(cfg: RunConfig, root: Path, data: Data | None = None, progr
     loop = LoopConfig(steps=t.steps, batch_size=t.batch_size, lr=t.lr, warmup=min(200, t.steps // 10),
                       seed=t.seed, ckpt_every=max(1000, t.steps // 4), threads=cfg.train.threads)
     log(f"[tokenizer] training VQ-VAE K={t.codebook_size} S={t.stages} on {len(data.train)} chunks")
-    summary = train(tok, len(data.train), data.train.batch, loop, folder, desc="tokenizer", progress=progress)
+    summary = train(tok, len(data.train), data.train.action_batch, loop, folder, desc="tokenizer", progress=progress)
     tok.freeze()
     report = {"train": tok.report(data.train.actions), "train_s": summary["train_s"]}
     if data.val is not None:
@@ -242,10 +316,19 @@ class LoadedPolicy:
     run_dir: Path
     digests: dict
 
-    def act(self, obs: np.ndarray, task_ids: list[str], guidance, generators, trace: bool = False):
-        """(B, D) raw observations → (B, H, A) actions in env units; with ``trace``, (actions, the
-        method's trace: ``Method.trace_chunk``, bit-identical actions)."""
-        o = torch.as_tensor(self.norm.obs(np.asarray(obs, dtype=np.float32)), dtype=torch.float32)
+    def obs_batch(self, obs):
+        """Raw env observations, batched: (B, D), or {"state": (B, D), <camera>: (B, s, s, 3)} → the
+        method's normalised input."""
+        if isinstance(obs, dict):
+            spec = self.method.spec
+            return {"state": torch.as_tensor(self.norm.obs(np.asarray(obs["state"], dtype=np.float32)), dtype=torch.float32),
+                    "images": torch.as_tensor(np.stack([np.asarray(obs[c]) for c in spec.cameras], axis=1))}
+        return torch.as_tensor(self.norm.obs(np.asarray(obs, dtype=np.float32)), dtype=torch.float32)
+
+    def act(self, obs, task_ids: list[str], guidance, generators, trace: bool = False):
+        """(B, D) raw observations (or the dict of state and images) → (B, H, A) actions in env units;
+        with ``trace``, (actions, the method's trace: ``Method.trace_chunk``, bit-identical actions)."""
+        o = self.obs_batch(obs)
         txt = self.text[[self.task_ids.index(t) for t in task_ids]]
         with torch.no_grad():
             if trace:
@@ -271,7 +354,7 @@ def load_policy(run: Path) -> LoadedPolicy:
         raise FileNotFoundError(f"no trained policy at {path}: run `harness train` with the same options first")
     cfg = from_dict(RunConfig, state["config"])
     spec_d = dict(state["spec"])
-    spec = PolicySpec(**(spec_d | {"task_ids": tuple(spec_d["task_ids"])}))
+    spec = PolicySpec(**(spec_d | {"task_ids": tuple(spec_d["task_ids"]), "cameras": tuple(spec_d.get("cameras", ()))}))
     cls = method_class(cfg)
     tokenizer = VQVAE(spec.action_dim, spec.horizon, cfg.tokenizer) if cls.uses_tokenizer else None
     method = cls(spec, cfg, tokenizer)

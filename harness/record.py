@@ -127,8 +127,9 @@ class Recorder:
 
     def _state(self, step: int, obs) -> None:
         if self.rec is not None:
+            state = obs["state"] if isinstance(obs, dict) else obs
             self.rec.set_time("step", sequence=step)
-            self.rec.log("env/state", self.rr.Tensor(np.asarray(obs, dtype=np.float32), dim_names=["feature"]))
+            self.rec.log("env/state", self.rr.Tensor(np.asarray(state, dtype=np.float32), dim_names=["feature"]))
 
     def finish(self, row: dict) -> None:
         if self.rec is None:

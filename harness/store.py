@@ -200,6 +200,8 @@ def train_preimage(cfg: RunConfig, method_cls) -> dict:
     }
     if method_cls.uses_tokenizer:
         pre["tokenizer"] = d["tokenizer"]
+    if cfg.obs.mode != "state":  # the state-only protocol's keys stay as they were without an [obs] table
+        pre["obs"] = d["obs"]
     return pre
 
 
@@ -257,7 +259,7 @@ def fingerprint_fields(cfg: RunConfig, suite_version: str, digests: dict, init_s
         "horizon": cfg.data.horizon, "n_exec": cfg.eval.n_exec, "temporal_ensemble": cfg.eval.temporal_ensemble,
         "eval_episodes": cfg.eval.episodes, "eval_seed": cfg.eval.seed, "init_states": init_states,
         "until_ci": cfg.eval.until_ci,
-    }
+    } | ({"obs": to_dict(cfg)["obs"]} if cfg.obs.mode != "state" else {})
 
 
 # ---- directories ---------------------------------------------------------------------------------

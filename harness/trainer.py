@@ -80,6 +80,12 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
     if log_path.exists():
         with log_path.open() as f:
             rows = [r for r in csv.DictReader(f) if (r.get("step") or "").isdigit() and int(r["step"]) <= step]
+    import inspect
+
+    try:  # make_batch(idx, step): batches that depend on the step (image augmentation)
+        with_step = len(inspect.signature(make_batch).parameters) >= 2
+    except (TypeError, ValueError):
+        with_step = False
     model.train()
     metrics: dict = {}
     t0 = time.perf_counter()
@@ -88,7 +94,7 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
         idx = torch.randint(n_samples, (cfg.batch_size,), generator=order)
         for g in opt.param_groups:
             g["lr"] = lr_at(step, cfg)
-        loss, metrics = model.loss(make_batch(idx))
+        loss, metrics = model.loss(make_batch(idx, step) if with_step else make_batch(idx))
         if not torch.isfinite(loss):
             raise FloatingPointError(f"{desc}: loss is {loss.item()} at step {step}; lower train.lr or check the data")
         opt.zero_grad(set_to_none=True)

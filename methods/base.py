@@ -35,11 +35,14 @@ class Guidance:
 class PolicySpec:
     """What a method is told about the data it will see."""
 
-    obs_dim: int
+    obs_dim: int  # the state vector's size (always present: "image" mode still has it for the critic's data)
     action_dim: int
     horizon: int  # H
     text_dim: int
     task_ids: tuple[str, ...]
+    obs_mode: str = "state"  # "state" | "image" | "image+state" (obs.mode)
+    cameras: tuple[str, ...] = ()  # image observations: camera names, in the order of obs["images"]
+    image_size: int = 0
 
 
 class GuidanceError(ValueError):

@@ -49,6 +49,8 @@ class Episode:
     obs: np.ndarray  # (T, obs_dim) float32
     actions: np.ndarray  # (T, action_dim) float32
     success: bool = True
+    start: tuple[int, int] | None = None  # (env seed, init index) it started from: replaying renders its frames
+    frame0: int | None = None  # index of its first frame in an image store (harness/data.py), when loaded
 
 
 @dataclass
@@ -80,6 +82,8 @@ class Suite(ABC):
     tasks: tuple[Task, ...]
     extra: str | None = None  # pip extra that provides the simulator, for error messages
     control_dt: float = 0.0125  # seconds per env step (the rate of the jerk metrics)
+    cameras: tuple[str, ...] = ()  # cameras its envs can render (the first is the default); () = none
+    native_cameras: bool = False  # make_env(task, cameras=, image_size=) returns image observations itself
 
     # ---- tasks ---------------------------------------------------------------------------------
     def task(self, task_id: str) -> Task:
@@ -110,6 +114,29 @@ class Suite(ABC):
     def make_env(self, task_id: str):
         """A gymnasium env for ``task_id`` following the env contract in this module's docstring."""
 
+    def make_camera_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = 64):
+        """``make_env``, with observations ``{"state": vector, <camera>: uint8 (size, size, 3)}`` when
+        ``cameras`` are named (the env's ``render(size=, camera=)`` after every reset and step, unless
+        the suite makes image observations itself)."""
+        if not cameras:
+            return self.make_env(task_id)
+        bad = [c for c in cameras if c not in self.cameras]
+        if bad:
+            raise ValueError(f"suite {self.name!r} has no camera {bad[0]!r}; cameras: {', '.join(self.cameras) or 'none'}")
+        if self.native_cameras:
+            return self.make_env(task_id, cameras=tuple(cameras), image_size=image_size)
+        return CameraObs(self.make_env(task_id), tuple(cameras), image_size)
+
+    def camera_names(self, requested: str) -> tuple[str, ...]:
+        """The cameras an ``obs.cameras`` string names ("" = the default camera); a one-line error otherwise."""
+        if not self.cameras:
+            raise ValueError(f"suite {self.name!r} renders no images: use obs.mode=state")
+        names = tuple(c.strip() for c in requested.split(",") if c.strip()) or self.cameras[:1]
+        bad = [c for c in names if c not in self.cameras]
+        if bad:
+            raise ValueError(f"obs.cameras: suite {self.name!r} has no camera {bad[0]!r}; cameras: {', '.join(self.cameras)}")
+        return names
+
     @abstractmethod
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """Roll out the scripted experts: ``n_per_task`` successful demos of every task."""
@@ -133,3 +160,29 @@ class Suite(ABC):
 
     def describe(self) -> str:
         return f"{len(self.tasks)} tasks, obs {self.obs_dim}-d, action {self.action_dim}-d, {self.max_steps} steps"
+
+
+class CameraObs:
+    """An env whose observations become ``{"state": vector, <camera>: image}``: the inner env's state
+    observation plus ``env.render(size=, camera=)`` for each camera, after every reset and step.
+    Everything else (action space, info, the harness-facing attributes) is the inner env's."""
+
+    def __init__(self, env, cameras: tuple[str, ...], size: int):
+        self.env, self.cameras, self.size = env, cameras, size
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def _obs(self, state) -> dict:
+        return {"state": state, **{c: self.env.render(size=self.size, camera=c) for c in self.cameras}}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._obs(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._obs(obs), reward, terminated, truncated, info
+
+    def close(self):
+        self.env.close()

@@ -61,6 +61,9 @@ class Phase:
     vmax: float = 1.0
     hold: int = 0  # run exactly this many steps (gripper closing / opening) instead of a tolerance
     yaw: float | None = None  # None: the script's yaw
+    rot: np.ndarray | None = None  # an explicit hand orientation (site frame in the world), overrides yaw
+    track: bool = False  # re-evaluate ``target()`` every step (pushing), not once
+    wmax: float = 1.0  # orientation action limit
 
 
 class Script:
@@ -83,17 +86,21 @@ class Script:
             ph = self.phases[self.i]
             if self.goal is None:
                 self.goal, self.t = np.asarray(ph.target(), dtype=np.float64), 0
+            elif ph.track:
+                self.goal = np.asarray(ph.target(), dtype=np.float64)
             err = self.goal - self.eef()
             done = self.t >= ph.hold if ph.hold else (np.linalg.norm(err) <= ph.tol or self.t >= ph.steps)
             if done:
                 self.i, self.goal = self.i + 1, None
                 continue
             self.t += 1
-            yaw = self.yaw if ph.yaw is None else ph.yaw
-            r_des = _rz(yaw) @ R_HOME
+            if ph.rot is not None:
+                r_des = ph.rot
+            else:
+                r_des = _rz(self.yaw if ph.yaw is None else ph.yaw) @ R_HOME
             a = np.zeros(7)
             a[:3] = np.clip(10.0 * err, -ph.vmax, ph.vmax)
-            a[3:6] = np.clip(3.0 * _rotvec(r_des @ self.rot().T), -1.0, 1.0)
+            a[3:6] = np.clip(3.0 * _rotvec(r_des @ self.rot().T), -ph.wmax, ph.wmax)
             a[6] = ph.grip
             return a
         return None
@@ -128,48 +135,141 @@ def _wrap_half_pi(a: float) -> float:
     return (a + math.pi / 2) % math.pi - math.pi / 2
 
 
-def pick_place(env, obj: str, place: Callable[[], np.ndarray], offset=(0.0, 0.0, 0.0), lift_z: float = 1.15,
-               release_z: float = 0.95, yaw: float = 0.0) -> Script:
+def pick_place_phases(env, ref: list, obj: str, place: Callable[[], np.ndarray], offset=(0.0, 0.0, 0.0),
+                      lift_z: float = 1.15, release_z: float = 0.95, yaw: float = 0.0,
+                      place_offset=None) -> list[Phase]:
     """Grasp ``obj`` at its position + ``offset``, lift to ``lift_z``, carry over ``place()`` (+ the same
-    xy offset), lower the hand to ``release_z``, open, retreat."""
+    xy offset, or ``place_offset``), lower the hand to ``release_z``, open, retreat (``ref[0]``: the script)."""
     offset = np.asarray(offset, dtype=np.float64)
+    at = offset if place_offset is None else np.asarray(place_offset, dtype=np.float64)
     pos = lambda: env._place(obj)
     up = lambda p, z: np.array([p[0], p[1], z])
-    s: Script
-    phases = [
-        Phase("above", lambda: pos() + offset + [0, 0, 0.10], -1, tol=0.01, steps=100),
-        Phase("descend", lambda: pos() + offset, -1, tol=0.006, steps=60, vmax=0.5),
-        Phase("close", lambda: s.eef(), 1, hold=12),
-        Phase("lift", lambda: up(s.eef(), lift_z), 1, tol=0.02, steps=80),
-        Phase("carry", lambda: up(place() + offset, lift_z), 1, tol=0.015, steps=120),
-        Phase("lower", lambda: up(place() + offset, release_z), 1, tol=0.01, steps=60, vmax=0.5),
-        Phase("open", lambda: s.eef(), -1, hold=10),
-        Phase("retreat", lambda: s.eef() + [0, 0, 0.10], -1, tol=0.02, steps=30),
+    eef = lambda: ref[0].eef()
+    return [
+        Phase("above", lambda: pos() + offset + [0, 0, 0.10], -1, tol=0.01, steps=100, yaw=yaw),
+        Phase("descend", lambda: pos() + offset, -1, tol=0.006, steps=60, vmax=0.5, yaw=yaw),
+        Phase("close", lambda: eef(), 1, hold=12, yaw=yaw),
+        Phase("lift", lambda: up(eef(), lift_z), 1, tol=0.02, steps=80, yaw=yaw),
+        Phase("carry", lambda: up(place() + at, lift_z), 1, tol=0.015, steps=120, yaw=yaw),
+        Phase("lower", lambda: up(place() + at, release_z), 1, tol=0.01, steps=60, vmax=0.5, yaw=yaw),
+        Phase("open", lambda: eef(), -1, hold=10, yaw=yaw),
+        Phase("retreat", lambda: eef() + [0, 0, 0.10], -1, tol=0.02, steps=30, yaw=yaw),
     ]
-    s = Script(env, phases, yaw=yaw)
+
+
+def _script(env, phases_fn, **kw) -> Script:
+    """A Script from ``phases_fn(ref)`` whose phases reach the script through ``ref[0]``."""
+    ref: list = []
+    s = Script(env, phases_fn(ref), **kw)
+    ref.append(s)
     return s
 
 
-def turn_on_stove(env, dx: float = 0.035, z: float = 0.925, push: float = 0.10) -> Script:
-    """Closed gripper on the -y side of the knob's lever, ``dx`` out from its pivot (toward the tip), pushed
-    +y at full speed (the lever turns about z: +q moves its tip +y; on at q >= 0.5), then backed off."""
+def pick_place(env, obj: str, place: Callable[[], np.ndarray], offset=(0.0, 0.0, 0.0), lift_z: float = 1.15,
+               release_z: float = 0.95, yaw: float = 0.0, place_offset=None) -> Script:
+    """``pick_place_phases`` as one script."""
+    return _script(env, lambda ref: pick_place_phases(env, ref, obj, place, offset, lift_z, release_z, yaw,
+                                                      place_offset), yaw=yaw)
+
+
+def turn_on_stove(env, z: float = 0.94, yaw: float = 0.9, knob_body: str = "flat_stove_1_button") -> Script:
+    """Grasp the knob's handle (a bar along x over the pivot, 2.5 cm thick in y, top at z ~0.955) with the
+    fingers across it, centred on the pivot, then turn the wrist by ``yaw`` (+q turns the knob on, at
+    q >= 0.5; the joint has damping but no spring, so it stays on), open and lift."""
     m, d = env.raw.sim.model, env.raw.sim.data
-    knob = np.array(d.xpos[m.body_name2id("flat_stove_1_button")])
-    x, y0 = knob[0] + dx, knob[1] - 0.035
+    p = np.array(d.xpos[m.body_name2id(knob_body)]) * [1, 1, 0] + [0, 0.0015, z]
     s: Script
     phases = [
-        Phase("above", lambda: np.array([x, y0, 1.0]), 1, tol=0.01, steps=100),
-        Phase("down", lambda: np.array([x, y0, z]), 1, tol=0.008, steps=60, vmax=0.5),
-        Phase("push", lambda: np.array([x, knob[1] + push, z]), 1, tol=0.01, steps=60),
-        Phase("back", lambda: s.eef() - [0, 0.03, 0], 1, tol=0.01, steps=20),
-        Phase("lift", lambda: s.eef() + [0, 0, 0.10], 1, tol=0.02, steps=30),
+        Phase("above", lambda: p + [0, 0, 0.08], -1, tol=0.01, steps=100),
+        Phase("down", lambda: p, -1, tol=0.006, steps=40, vmax=0.5),
+        Phase("close", lambda: p, 1, hold=12),
+        Phase("turn", lambda: p, 1, hold=25, yaw=yaw),
+        Phase("open", lambda: s.eef(), -1, hold=8, yaw=yaw),
+        Phase("lift", lambda: s.eef() + [0, 0, 0.10], -1, tol=0.02, steps=30, yaw=yaw),
     ]
     s = Script(env, phases)
     return s
 
 
+def r_forward(beta: float = 0.26) -> np.ndarray:
+    """The hand pointing along world -y (toward the cabinet's drawer fronts), tipped down by ``beta`` rad,
+    fingers opening in the vertical plane (site x = opening axis, site z = approach axis). Of the two
+    equivalent hands (a half turn about the approach axis) this is the one 75 degrees from ``R_HOME``
+    (a rotation about -x); the other is a half turn away, where the rotation vector flips between steps."""
+    cb, sb = math.cos(beta), math.sin(beta)
+    approach, opening = np.array([0.0, -cb, -sb]), np.array([0.0, sb, -cb])
+    return np.stack([opening, np.cross(approach, opening), approach], axis=1)
+
+
+DRAWER_HANDLES = {"top": "wooden_cabinet_1_g18", "middle": "wooden_cabinet_1_g29", "bottom": "wooden_cabinet_1_g40"}
+
+
+def drawer_phases(env, level: str, ref: list, pull: float = 0.20, beta: float = 0.26, high: float = 1.18,
+                  handles: dict | None = None, back: bool = True) -> list[Phase]:
+    """Open a drawer of the cabinet (its front faces +y; a drawer opens along +y, open at q < -0.14): turn
+    the hand to point at the cabinet (``r_forward``: from above, the drawer above blocks the middle and
+    bottom handles) while moving high over the table objects, drop to the handle's height 12 cm in front of
+    it, close the fingers on the bar from the front (one finger above it, one below), pull it ``pull`` m
+    toward +y (0.20: past the joint's 0.16 m travel), open (and back off). ``beta`` tips the hand down so
+    the palm clears the plate's rim below it and the top drawer's handle above it. ``ref[0]``: the script."""
+    m, d = env.raw.sim.model, env.raw.sim.data
+    gid = m.geom_name2id((handles or DRAWER_HANDLES)[level])
+    hc = np.array(d.geom_xpos[gid])
+    r = r_forward(beta)
+    eef = lambda: ref[0].eef()
+    out = [
+        Phase("lift", lambda: eef() * [1, 1, 0] + [0, 0, high], -1, tol=0.03, steps=30),
+        Phase("over", lambda: hc * [1, 1, 0] + [0, 0.12, high], -1, tol=0.02, steps=100, rot=r, wmax=0.5),
+        Phase("front", lambda: hc + [0, 0.12, 0], -1, tol=0.01, steps=60, rot=r),
+        Phase("approach", lambda: hc + [0, -0.002, 0], -1, tol=0.006, steps=60, vmax=0.6, rot=r),
+        Phase("close", lambda: hc + [0, -0.002, 0], 1, hold=10, rot=r),
+        Phase("pull", lambda: hc + [0, pull, 0], 1, tol=0.008, steps=50, rot=r),
+        Phase("open", lambda: eef(), -1, hold=6, rot=r),
+    ]
+    if back:
+        out.append(Phase("back", lambda: eef() + [0, 0.08, 0], -1, tol=0.02, steps=30, rot=r))
+    return out
+
+
+def open_drawer(env, level: str = "middle") -> Script:
+    return _script(env, lambda ref: drawer_phases(env, level, ref))
+
+
+BOWL_RIM_X = np.array([0.034, 0.0, 0.02])  # the rim grasp with the fingers along x (yaw 90 degrees)
+
+
+def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "wooden_cabinet_1_top_region",
+                        pull: float = 0.15, radius: float = 0.056) -> Script:
+    """Open the top drawer to q ~ -0.14 (not all the way: fully open, its front stands over the bowl's
+    usual place and the hand hits it), raise the hand turning it back to pointing down (fingers along x),
+    rim-grasp the bowl on its +x side and lower it into the drawer, centred in y between the cabinet's
+    front edge and the drawer's front (read after the drawer opened), at the region site's x."""
+    m, d = env.raw.sim.model, env.raw.sim.data
+    base = m.body_name2id("wooden_cabinet_1_base")
+    drawer = m.body_name2id("wooden_cabinet_1_cabinet_top")
+    front0 = float(d.xpos[drawer][1])  # the drawer body at q = 0 sits at the cabinet's origin
+    cab_front = float(d.xpos[base][1]) + 0.078  # the cabinet's front edge (top board ends at y = -0.17)
+    yaw = math.pi / 2
+
+    def place():
+        drawer_front = float(d.xpos[drawer][1]) - front0 + cab_front - 0.005
+        y = 0.5 * (cab_front + drawer_front)
+        return np.array([env._place(region)[0], y, 0.0])
+
+    def phases(ref):
+        eef = lambda: ref[0].eef()
+        return [*drawer_phases(env, "top", ref, pull=pull, back=False),
+                Phase("rise", lambda: eef() + [0, 0.04, 0.12], -1, tol=0.02, steps=40, yaw=yaw, wmax=0.6),
+                *pick_place_phases(env, ref, obj, place, BOWL_RIM_X, 1.20, 1.105, yaw)]
+    return _script(env, phases, yaw=yaw)
+
+
 def _site(env, name: str) -> Callable[[], np.ndarray]:
     return lambda: env._place(name)
+
+
+CHEESE_GRASP = np.array([0.0, 0.0, 0.0])  # grip site at the box's origin height: fingers reach the table
+# (the earlier +1 cm put the finger pads above the 1.8 cm tall box, and they closed on nothing)
 
 
 def goal_script(env, task_id: str) -> Script:
@@ -182,15 +282,18 @@ def goal_script(env, task_id: str) -> Script:
     if task_id == "put_the_bowl_on_top_of_the_cabinet":
         return pick_place(env, bowl, _site(env, "wooden_cabinet_1_top_side"), BOWL_RIM, 1.27, 1.157)
     if task_id == "put_the_cream_cheese_in_the_bowl":
-        yaw = _wrap_half_pi(_long_axis_yaw(env, "cream_cheese_1"))  # fingers (site x = world y at yaw 0)
-        # close across the short side: the finger axis is perpendicular to the long axis
-        return pick_place(env, "cream_cheese_1", _site(env, bowl), np.array([0, 0, 0.01]), 1.10, 0.98,
-                          yaw=_wrap_half_pi(yaw))
+        # fingers (site x = world y at yaw 0) across the box's short side: yaw = the long axis's yaw
+        yaw = _wrap_half_pi(_long_axis_yaw(env, "cream_cheese_1"))
+        return pick_place(env, "cream_cheese_1", _site(env, bowl), CHEESE_GRASP, 1.10, 0.98, yaw=yaw)
     if task_id == "put_the_wine_bottle_on_top_of_the_cabinet":
         return pick_place(env, "wine_bottle_1", _site(env, "wooden_cabinet_1_top_side"), np.array([0, 0, 0.12]),
                           1.30, 1.127 + 0.12 + 0.02)
     if task_id == "turn_on_the_stove":
         return turn_on_stove(env)
+    if task_id == "open_the_middle_drawer_of_the_cabinet":
+        return open_drawer(env, "middle")
+    if task_id == "open_the_top_drawer_and_put_the_bowl_inside":
+        return top_drawer_and_bowl(env)
     raise NoDemonstrator(f"libero-goal task {task_id!r} has no scripted demonstrator yet; supply recorded demos")
 
 
@@ -202,9 +305,9 @@ def has_demonstrator(suite, task_id: str) -> bool:
 
 
 COVERED = {"libero-goal": ("put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
-                           "put_the_bowl_on_top_of_the_cabinet", "put_the_wine_bottle_on_top_of_the_cabinet")}
-# Scripts that exist but do not succeed yet (not covered): put_the_cream_cheese_in_the_bowl (0/4) and
-# turn_on_the_stove (0/2: the lever reaches q ~ 0.29 of the 0.5 needed, then slips back).
+                           "put_the_bowl_on_top_of_the_cabinet", "put_the_wine_bottle_on_top_of_the_cabinet",
+                           "put_the_cream_cheese_in_the_bowl", "turn_on_the_stove",
+                           "open_the_middle_drawer_of_the_cabinet")}
 
 
 def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail: int | None = DEMO_TAIL_STEPS,

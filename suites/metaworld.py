@@ -400,6 +400,7 @@ class _MetaworldSuite(Suite):
     obs_dim = 39
     action_dim = 4
     extra = "metaworld"
+    cameras = ("corner2", "corner", "topview", "behindGripper")
     version = "1"
     control_dt = 0.0125  # metaworld: frame_skip 5 x timestep 0.0025 s (checked against env.dt in tests)
 
@@ -435,7 +436,7 @@ class _MetaworldSuite(Suite):
                         attempts += 1
                         idx += 1
                         if ep["success_step"] is not None:
-                            episodes.append(Episode(task.id, ep["obs"], ep["actions"], True))
+                            episodes.append(Episode(task.id, ep["obs"], ep["actions"], True, start=(env_seed, k)))
                             got += 1
                             bar.update(1)
                 finally:

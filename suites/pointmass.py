@@ -47,7 +47,7 @@ class PointmassEnv(gym.Env):
         self.vel = np.zeros(2)
         return self._obs(), {"success": False, "achieved": (), "ee_pos": (*self.pos, 0.0)}
 
-    def render(self, size: int = 64) -> np.ndarray:
+    def render(self, size: int = 64, camera: str = "top") -> np.ndarray:
         """(size, size, 3) uint8 top-down image: the four goals (coloured squares, the instructed one
         outlined) and the point mass (black); image row 0 is the top (+y), column 0 the left (-x)."""
         img = np.full((size, size, 3), 255, dtype=np.uint8)
@@ -93,6 +93,7 @@ class PointmassGoal(Suite):
     obs_dim = 4
     action_dim = 2
     control_dt = DT
+    cameras = ("top",)
     tasks = tuple(Task(k, f"move to the {k.replace('-', ' ')} corner", group="corners") for k in GOALS)
 
     def make_env(self, task_id: str):
@@ -117,5 +118,6 @@ class PointmassGoal(Suite):
                     extra += 1
                     if extra > 5:  # a few steps past first success, so chunks near the end stay valid
                         break
-            episodes.append(Episode(task_id, np.stack(obs_l), np.stack(act_l), success=extra > 0))
+            episodes.append(Episode(task_id, np.stack(obs_l), np.stack(act_l), success=extra > 0,
+                                    start=(env_seed, init_index)))
         return episodes

@@ -23,6 +23,7 @@ import torch
 
 from methods.base import Guidance, Method, PolicySpec
 from methods.common.dit import DiT, Conditioner
+from methods.common.vision import make_obs_encoder
 from methods.common.flow import randn_rows
 from methods.common.velocity import sample_velocity, velocity_loss
 
@@ -36,7 +37,8 @@ class CFM(Method):
         super().__init__(spec, cfg)
         self.cond_drop = cfg.train.cond_drop
         H, A = spec.horizon, spec.action_dim
-        self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model)
+        self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model,
+                                       make_obs_encoder(spec, cfg, cfg.model.d_model, cfg.model.obs_tokens))
         self.net = DiT(in_dim=A, out_dim=A, seq_len=H, cfg=cfg.model)  # one position per action step
 
     def context(self, obs: torch.Tensor, text: torch.Tensor, drop=None) -> torch.Tensor:

@@ -93,33 +93,39 @@ class DiT(nn.Module):
 
 
 class Conditioner(nn.Module):
-    """Observation and language → context tokens (B, obs_tokens + 1, d_model).
+    """Observation and language → context tokens (B, n_obs + 1, d_model).
 
-    The frozen text embedding is projected to one token; ``drop`` (B,) bool replaces it with a
-    learned null embedding (the CFG unconditional branch, trained by conditioning dropout).
+    The observation: state (B, D) through an MLP to ``obs_tokens`` tokens, or, with ``vision`` (the
+    shared ``methods.common.vision.ObsEncoder``), the image (and state) tokens it emits. The frozen text
+    embedding is projected to one token; ``drop`` (B,) bool replaces it with a learned null embedding
+    (the CFG unconditional branch, trained by conditioning dropout).
     """
 
-    def __init__(self, obs_dim: int, text_dim: int, cfg: ModelConfig):
+    def __init__(self, obs_dim: int, text_dim: int, cfg: ModelConfig, vision: nn.Module | None = None):
         super().__init__()
         d, n = cfg.d_model, cfg.obs_tokens
-        self.n_obs = n
-        self.obs = nn.Sequential(nn.Linear(obs_dim, d), nn.SiLU(), nn.Linear(d, n * d))
+        if vision is None:
+            self.n_obs = n
+            self.obs = nn.Sequential(nn.Linear(obs_dim, d), nn.SiLU(), nn.Linear(d, n * d))
+        else:
+            self.n_obs = vision.n_tokens
+            self.obs = vision
         self.text = nn.Linear(text_dim, d)
         self.null = nn.Parameter(torch.zeros(d))
         nn.init.normal_(self.null, std=0.02)
-        self.token_type = nn.Parameter(torch.zeros(1, n + 1, d))
+        self.token_type = nn.Parameter(torch.zeros(1, self.n_obs + 1, d))
         nn.init.normal_(self.token_type, std=0.02)
 
-    def forward(self, obs: torch.Tensor, text: torch.Tensor, drop: torch.Tensor | None = None) -> torch.Tensor:
-        B = obs.shape[0]
+    def forward(self, obs, text: torch.Tensor, drop: torch.Tensor | None = None) -> torch.Tensor:
+        B = text.shape[0]
         o = self.obs(obs).view(B, self.n_obs, -1)  # (B, n, d)
         c = self.text(text)  # (B, d)
         if drop is not None:
             c = torch.where(drop[:, None], self.null.expand_as(c), c)
         return torch.cat([o, c[:, None]], dim=1) + self.token_type  # (B, n + 1, d)
 
-    def null_context(self, obs: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
-        return self(obs, text, torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device))
+    def null_context(self, obs, text: torch.Tensor) -> torch.Tensor:
+        return self(obs, text, torch.ones(text.shape[0], dtype=torch.bool, device=text.device))
 
     @staticmethod
     def drop_mask(batch_size: int, p: float, device=None) -> torch.Tensor:

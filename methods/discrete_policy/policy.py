@@ -24,6 +24,7 @@ import torch
 
 from methods.base import Guidance, Method, PolicySpec
 from methods.common.dit import DiT, Conditioner
+from methods.common.vision import make_obs_encoder
 from methods.common.flow import randn_rows
 from methods.common.velocity import fm_loss, fm_sample
 from methods.discrete_policy.options import DiscretePolicyOptions
@@ -41,7 +42,8 @@ class DiscretePolicy(Method):
         self.tokenizer = tokenizer.freeze()
         self.cond_drop = cfg.train.cond_drop
         L, d_e = tokenizer.seq_len, tokenizer.embed_dim
-        self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model)
+        self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model,
+                                       make_obs_encoder(spec, cfg, cfg.model.d_model, cfg.model.obs_tokens))
         self.net = DiT(in_dim=d_e, out_dim=d_e, seq_len=L, cfg=cfg.model)  # x^_1 (or a velocity) in embedding space
 
     def context(self, obs: torch.Tensor, text: torch.Tensor, drop=None) -> torch.Tensor:

@@ -40,6 +40,7 @@ import torch
 import torch.nn as nn
 
 from methods.base import Guidance, Method, PolicySpec
+from methods.common.vision import make_obs_encoder
 from methods.mtact.options import MTACTOptions
 
 
@@ -82,6 +83,27 @@ class FiLMObsMLP(nn.Module):
         return self.out(h).view(obs.shape[0], self.n, -1)  # (B, n, d)
 
 
+class FiLMTokens(nn.Module):
+    """Image observations: the shared encoder's tokens (B, n, d), FiLM'd by the instruction,
+    (1 + gamma) x + beta with (gamma, beta) = Linear(text), zero-initialised (the identity at start)."""
+
+    def __init__(self, vision: nn.Module, text_dim: int, d: int):
+        super().__init__()
+        self.vision = vision
+        self.film = nn.Linear(text_dim, 2 * d)
+        nn.init.zeros_(self.film.weight)
+        nn.init.zeros_(self.film.bias)
+
+    def forward(self, obs, text: torch.Tensor) -> torch.Tensor:
+        gamma, beta = self.film(text).chunk(2, dim=-1)  # (B, d) each
+        return (1 + gamma[:, None]) * self.vision(obs) + beta[:, None]  # (B, n, d)
+
+
+def state_of(obs):
+    """The state vector of an observation batch: (B, D), or the dict's "state"."""
+    return obs["state"] if isinstance(obs, dict) else obs
+
+
 class MTACT(Method):
     name = "mtact"
     guidance = None
@@ -92,36 +114,48 @@ class MTACT(Method):
         super().__init__(spec, cfg)
         o = self.opts = cfg.method_options(MTACTOptions)
         D, Dt, H, A, d = spec.obs_dim, spec.text_dim, spec.horizon, spec.action_dim, o.d_model
+        self.use_state = spec.obs_mode != "image"  # the proprio tokens see the state unless images only
         # ---- CVAE encoder q(z | o, a): [CLS, proprio, a_1..a_H] ----
         self.vae_cls = learned(1, 1, d)
-        self.vae_proprio = nn.Linear(D, d)
+        self.vae_proprio = nn.Linear(D, d) if self.use_state else None
         self.vae_action = nn.Linear(A, d)
-        self.vae_pos = learned(1, 2 + H, d)
+        self.vae_pos = learned(1, 1 + self.use_state + H, d)
         self.vae_encoder = encoder(o, o.vae_layers)
         self.latent = nn.Linear(d, 2 * o.latent_dim)  # → (mu, log sigma^2)
         # ---- decoder p(a | z, o, c): memory [z, proprio, obs features, language] + H queries ----
         self.z_token = nn.Linear(o.latent_dim, d)
-        self.proprio = nn.Linear(D, d)
-        self.obs_features = FiLMObsMLP(D, Dt, d, o.obs_tokens)
+        self.proprio = nn.Linear(D, d) if self.use_state else None
+        vision = make_obs_encoder(spec, cfg, d, state_tokens=0)  # images: the shared encoder's tokens,
+        if vision is None:  # FiLM'd by the instruction ((1 + gamma) x + beta, as resnet_film)
+            self.obs_features = FiLMObsMLP(D, Dt, d, o.obs_tokens)
+            n_obs = o.obs_tokens
+        else:
+            self.obs_features = FiLMTokens(vision, Dt, d)
+            n_obs = vision.n_tokens
         self.text_token = nn.Linear(Dt, d)
-        self.memory_pos = learned(1, 3 + o.obs_tokens, d)
+        self.memory_pos = learned(1, 2 + self.use_state + n_obs, d)
         self.encoder = encoder(o, o.enc_layers)
         self.queries = learned(1, H, d)
         self.decoder = nn.TransformerDecoder(transformer_layer(o, decoder=True), o.dec_layers, norm=nn.LayerNorm(d))
         self.action_head = nn.Linear(d, A)
 
-    def posterior(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, D), (B, H, A) → mu, logvar (B, z_dim) from the CVAE encoder's CLS output."""
-        B = obs.shape[0]
-        x = torch.cat([self.vae_cls.expand(B, -1, -1), self.vae_proprio(obs)[:, None], self.vae_action(actions)], 1)
+    def posterior(self, obs, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """obs (B, D) or its dict, (B, H, A) → mu, logvar (B, z_dim) from the CVAE encoder's CLS output."""
+        B = actions.shape[0]
+        parts = [self.vae_cls.expand(B, -1, -1)]
+        if self.use_state:
+            parts.append(self.vae_proprio(state_of(obs))[:, None])
+        x = torch.cat(parts + [self.vae_action(actions)], 1)
         h = self.vae_encoder(x + self.vae_pos)[:, 0]  # (B, d)
         return self.latent(h).chunk(2, dim=-1)
 
-    def decode(self, z: torch.Tensor, obs: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
-        """z (B, z_dim), obs (B, D), text (B, Dt) → a^ (B, H, A)."""
-        B = obs.shape[0]
-        memory = torch.cat([self.z_token(z)[:, None], self.proprio(obs)[:, None], self.obs_features(obs, text),
-                            self.text_token(text)[:, None]], dim=1)  # (B, 3 + n, d)
+    def decode(self, z: torch.Tensor, obs, text: torch.Tensor) -> torch.Tensor:
+        """z (B, z_dim), obs (B, D) or its dict, text (B, Dt) → a^ (B, H, A)."""
+        B = z.shape[0]
+        parts = [self.z_token(z)[:, None]]
+        if self.use_state:
+            parts.append(self.proprio(state_of(obs))[:, None])
+        memory = torch.cat(parts + [self.obs_features(obs, text), self.text_token(text)[:, None]], dim=1)  # (B, 3 + n, d)
         memory = self.encoder(memory + self.memory_pos)
         h = self.decoder(self.queries.expand(B, -1, -1), memory)  # (B, H, d)
         return self.action_head(h)  # (B, H, A)
@@ -139,5 +173,5 @@ class MTACT(Method):
     # ---- inference: z = prior mean ---------------------------------------------------------------------
     @torch.no_grad()
     def predict_chunk(self, obs, text, guidance: Guidance, generators):
-        z = obs.new_zeros(obs.shape[0], self.opts.latent_dim)
+        z = text.new_zeros(text.shape[0], self.opts.latent_dim)
         return self.decode(z, obs, text)  # (B, H, A), deterministic

@@ -31,6 +31,7 @@ import torch.nn.functional as F
 
 from harness.config import CriticConfig
 from methods.common.dit import TimestepEmbedder
+from methods.common.vision import ObsEncoder, obs_map
 from methods.common.simplex import entropy_weight, project_simplex, tangent
 
 NEGATIVES = ("temporal_shuffle", "code_replacement", "wrong_observation", "cross_demo_swap",
@@ -61,7 +62,7 @@ class Critic(nn.Module):
         """A fresh critic around a trained VQActFlow's frozen observation encoder (a copy, never
         updated) and its tokenizer's sizes (L, K)."""
         enc = copy.deepcopy(method.conditioner.obs)
-        obs_feat = enc[-1].out_features
+        obs_feat = enc.out_features if isinstance(enc, ObsEncoder) else enc[-1].out_features
         tok = method.tokenizer
         return cls(enc, obs_feat, text_dim, tok.seq_len, tok.codebook_size, cfg)
 
@@ -80,7 +81,7 @@ class Critic(nn.Module):
     def forward(self, obs: torch.Tensor, text: torch.Tensor, p: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """obs (B, D), text (B, Dt), p (B, L, K) on the simplex, t (B,) → (B,) scores."""
         with torch.no_grad():
-            f = self.obs_encoder(obs)  # (B, n * d_policy), frozen
+            f = self.obs_encoder(obs).flatten(1)  # (B, n * d_policy), frozen
         cond = self.fuse(torch.cat([f, text], -1))[:, None]  # (B, 1, d)
         x = self.inp(p) + self.pos + self.time(t)[:, None]  # (B, L, d)
         h = self.encoder(torch.cat([cond, x], 1))  # (B, L + 1, d)
@@ -99,7 +100,8 @@ class Critic(nn.Module):
         if t is None:
             t = self.cfg.t_min + (self.cfg.t_max - self.cfg.t_min) * torch.rand(B)
         tt = t[:, None].expand(B, M)  # one t per positive and its negatives
-        s = self(obs.flatten(0, 1), text.flatten(0, 1), self.noised(codes, tt).flatten(0, 1), tt.flatten())
+        s = self(obs_map(lambda v: v.flatten(0, 1), obs), text.flatten(0, 1), self.noised(codes, tt).flatten(0, 1),
+                 tt.flatten())
         return s.view(B, M), valid
 
     def loss(self, batch):
@@ -158,6 +160,7 @@ def candidates(batch: dict, K: int, replace_frac: float):
     by the shared trainer).
     """
     obs, text, task, codes = batch["obs"], batch["text"], batch["task"], batch["codes"]
+    state = obs["state"] if isinstance(obs, dict) else obs  # what "differs" compares
     B, L = codes.shape
     rows = torch.arange(B)
     yes = torch.ones(B, dtype=torch.bool)
@@ -182,12 +185,18 @@ def candidates(batch: dict, K: int, replace_frac: float):
     j_txt = torch.where(other_task, torch.rand(B, B), torch.full((B, B), -1.0)).argmax(1)
     txt_wrong = text[j_txt]
 
-    obs_c = torch.stack([obs, obs, obs, obs[j_obs], obs, obs, obs, batch["obs_vision"]], 1)
+    vis = batch["obs_vision"]
+    if isinstance(obs, dict):
+        obs_c = {k: torch.stack([v, v, v, v[j_obs], v, v, v, vis[k]], 1) for k, v in obs.items()}
+        vis_state = vis["state"]
+    else:
+        obs_c = torch.stack([obs, obs, obs, obs[j_obs], obs, obs, obs, vis], 1)
+        vis_state = vis
     text_c = torch.stack([text, text, text, text, text, text, txt_wrong, text], 1)
     codes_c = torch.stack([codes, shuf, repl, codes, batch["codes_swap"], batch["codes_shift"], codes, codes], 1)
-    valid = torch.stack([yes, ~const, yes, _differs(obs[j_obs], obs), _differs(batch["codes_swap"], codes),
+    valid = torch.stack([yes, ~const, yes, _differs(state[j_obs], state), _differs(batch["codes_swap"], codes),
                          _differs(batch["codes_shift"], codes), _differs(txt_wrong, text),
-                         _differs(batch["obs_vision"], obs)], 1)
+                         _differs(vis_state, state)], 1)
     return obs_c, text_c, codes_c, valid
 
 
@@ -234,7 +243,7 @@ class ContrastiveData:
         n, first = self.task_count[idx], self.pos_in_task[s]
         rest = (n - T).clamp(min=1)
         k = (first + T + (u[:, 2] * rest).long().clamp(max=rest - 1)) % n
-        b["obs_vision"] = self.ds.obs[self.by_task[self.task_start[idx] + k]]
+        b["obs_vision"] = self.ds.obs_at(self.by_task[self.task_start[idx] + k])
         return b
 
 

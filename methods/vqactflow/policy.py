@@ -18,6 +18,7 @@ import torch.nn.functional as F
 
 from methods.base import Guidance, Method, PolicySpec
 from methods.common.dit import DiT, Conditioner
+from methods.common.vision import make_obs_encoder
 from methods.common.flow import guided_parts, ot_path, randn_rows, time_grid
 from methods.common.simplex import entropy_weight
 
@@ -41,7 +42,8 @@ class VQActFlow(Method):
         self.tokenizer = tokenizer.freeze()
         self.cond_drop = cfg.train.cond_drop
         L, d_e, K = tokenizer.seq_len, tokenizer.embed_dim, tokenizer.codebook_size
-        self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model)
+        self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model,
+                                       make_obs_encoder(spec, cfg, cfg.model.d_model, cfg.model.obs_tokens))
         self.net = DiT(in_dim=d_e, out_dim=K, seq_len=L, cfg=cfg.model)
 
     def context(self, obs: torch.Tensor, text: torch.Tensor, drop=None) -> torch.Tensor:
@@ -70,7 +72,7 @@ class VQActFlow(Method):
         score (the same arithmetic as without trace, so the same actions)."""
         tok = self.tokenizer
         E = tok.codebook  # (K, d_e)
-        B, N = obs.shape[0], guidance.euler_steps
+        B, N = text.shape[0], guidance.euler_steps
         ctx = self.context(obs, text)
         ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
         x = randn_rows(generators, (tok.seq_len, tok.embed_dim))  # x_0 (B, L, d_e)

@@ -56,6 +56,7 @@ import torch.nn.functional as F
 from vector_quantize_pytorch import ResidualVQ
 
 from methods.base import Guidance, Method, PolicySpec
+from methods.common.vision import make_obs_encoder
 from methods.vqbet.options import VQBeTOptions
 
 G = 2  # residual VQ layers: the reference fixes two (primary and secondary code)
@@ -93,15 +94,17 @@ class VQBeT(Method):
                               kmeans_init=o.kmeans_init, dead_code_threshold_ratio=o.dead_code_ratio)
         self.decoder = mlp([o.latent_dim, o.enc_hidden, o.enc_hidden, H * A])
         self.register_buffer("vq_calls", torch.zeros((), dtype=torch.long))  # stage-1 calls done so far
-        # ---- stage 2: GPT over [language, observation] + code and offset heads ----
+        # ---- stage 2: GPT over [language, observation token(s)] + code and offset heads ----
         self.text_token = nn.Linear(spec.text_dim, d)
-        self.obs_token = nn.Linear(spec.obs_dim, d)
-        self.pos = nn.Parameter(torch.zeros(1, 2, d))
+        self.vision = make_obs_encoder(spec, cfg, d, state_tokens=1)  # None with state observations
+        self.obs_token = nn.Linear(spec.obs_dim, d) if self.vision is None else None
+        n_seq = 2 if self.vision is None else 1 + self.vision.n_tokens
+        self.pos = nn.Parameter(torch.zeros(1, n_seq, d))
         nn.init.normal_(self.pos, std=0.02)
         block = nn.TransformerEncoderLayer(d, o.gpt_heads, 4 * d, o.dropout, activation="gelu",
                                            batch_first=True, norm_first=True)
         self.gpt = nn.TransformerEncoder(block, o.gpt_layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
-        self.register_buffer("causal", nn.Transformer.generate_square_subsequent_mask(2), persistent=False)
+        self.register_buffer("causal", nn.Transformer.generate_square_subsequent_mask(n_seq), persistent=False)
         self.code_head = mlp([d, o.head_hidden, o.head_hidden, G * C])
         self.offset_head = mlp([d, o.head_hidden, o.head_hidden, G * C * H * A])
 
@@ -125,10 +128,13 @@ class VQBeT(Method):
         return self.decoder(z).view(-1, self.spec.horizon, self.spec.action_dim)  # (B, H, A)
 
     # ---- the GPT and its heads -----------------------------------------------------------------------
-    def heads(self, obs: torch.Tensor, text: torch.Tensor):
-        """→ code logits (B, G, C), offsets (B, G, C, H*A) from the GPT output at the observation token."""
-        B, C = obs.shape[0], self.opts.codebook_size
-        x = torch.stack([self.text_token(text), self.obs_token(obs)], dim=1) + self.pos  # (B, 2, d)
+    def heads(self, obs, text: torch.Tensor):
+        """→ code logits (B, G, C), offsets (B, G, C, H*A) from the GPT output at the last observation token."""
+        B, C = text.shape[0], self.opts.codebook_size
+        if self.vision is None:
+            x = torch.stack([self.text_token(text), self.obs_token(obs)], dim=1) + self.pos  # (B, 2, d)
+        else:  # [language, image (and state) tokens of the shared encoder]
+            x = torch.cat([self.text_token(text)[:, None], self.vision(obs)], dim=1) + self.pos  # (B, 1 + n, d)
         h = self.gpt(x, mask=self.causal, is_causal=True)[:, -1]  # (B, d)
         return self.code_head(h).view(B, G, C), self.offset_head(h).view(B, G, C, -1)
 
