@@ -137,24 +137,30 @@ def _wrap_half_pi(a: float) -> float:
 
 def pick_place_phases(env, ref: list, obj: str, place: Callable[[], np.ndarray], offset=(0.0, 0.0, 0.0),
                       lift_z: float = 1.15, release_z: float = 0.95, yaw: float = 0.0,
-                      place_offset=None) -> list[Phase]:
+                      place_offset=None, rot: np.ndarray | None = None, descend_steps: int = 60) -> list[Phase]:
     """Grasp ``obj`` at its position + ``offset``, lift to ``lift_z``, carry over ``place()`` (+ the same
-    xy offset, or ``place_offset``), lower the hand to ``release_z``, open, retreat (``ref[0]``: the script)."""
+    xy offset, or ``place_offset``), lower the hand to ``release_z``, open, retreat (``ref[0]``: the script).
+    The hand points down turned by ``yaw``, or holds ``rot``."""
     offset = np.asarray(offset, dtype=np.float64)
     at = offset if place_offset is None else np.asarray(place_offset, dtype=np.float64)
     pos = lambda: env._place(obj)
     up = lambda p, z: np.array([p[0], p[1], z])
     eef = lambda: ref[0].eef()
     return [
-        Phase("above", lambda: pos() + offset + [0, 0, 0.10], -1, tol=0.01, steps=100, yaw=yaw),
-        Phase("descend", lambda: pos() + offset, -1, tol=0.006, steps=60, vmax=0.5, yaw=yaw),
-        Phase("close", lambda: eef(), 1, hold=12, yaw=yaw),
-        Phase("lift", lambda: up(eef(), lift_z), 1, tol=0.02, steps=80, yaw=yaw),
-        Phase("carry", lambda: up(place() + at, lift_z), 1, tol=0.015, steps=120, yaw=yaw),
-        Phase("lower", lambda: up(place() + at, release_z), 1, tol=0.01, steps=60, vmax=0.5, yaw=yaw),
-        Phase("open", lambda: eef(), -1, hold=10, yaw=yaw),
-        Phase("retreat", lambda: eef() + [0, 0, 0.10], -1, tol=0.02, steps=30, yaw=yaw),
+        Phase("above", lambda: pos() + offset + [0, 0, 0.10], -1, tol=0.01, steps=100, yaw=yaw, rot=rot),
+        Phase("descend", lambda: pos() + offset, -1, tol=0.006, steps=descend_steps, vmax=0.5, yaw=yaw, rot=rot),
+        Phase("close", lambda: eef(), 1, hold=12, yaw=yaw, rot=rot),
+        Phase("lift", lambda: up(eef(), lift_z), 1, tol=0.02, steps=80, yaw=yaw, rot=rot),
+        Phase("carry", lambda: up(place() + at, lift_z), 1, tol=0.015, steps=120, yaw=yaw, rot=rot),
+        Phase("lower", lambda: up(place() + at, release_z), 1, tol=0.01, steps=60, vmax=0.5, yaw=yaw, rot=rot),
+        Phase("open", lambda: eef(), -1, hold=10, yaw=yaw, rot=rot),
+        Phase("retreat", lambda: eef() + [0, 0, 0.10], -1, tol=0.02, steps=30, yaw=yaw, rot=rot),
     ]
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def _script(env, phases_fn, **kw) -> Script:
@@ -239,10 +245,11 @@ BOWL_RIM_X = np.array([0.034, 0.0, 0.02])  # the rim grasp with the fingers alon
 
 
 def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "wooden_cabinet_1_top_region",
-                        pull: float = 0.15, radius: float = 0.056) -> Script:
+                        pull: float = 0.15, tilt: float = 0.5) -> Script:
     """Open the top drawer to q ~ -0.14 (not all the way: fully open, its front stands over the bowl's
     usual place and the hand hits it), raise the hand turning it back to pointing down (fingers along x),
-    rim-grasp the bowl on its +x side and lower it into the drawer, centred in y between the cabinet's
+    rim-grasp the bowl on its +x side with the hand tilted ``tilt`` rad about x (the bowl sits just in front
+    of the drawer: an upright palm hits the drawer's front) and lower it into the drawer, centred in y between the cabinet's
     front edge and the drawer's front (read after the drawer opened), at the region site's x."""
     m, d = env.raw.sim.model, env.raw.sim.data
     base = m.body_name2id("wooden_cabinet_1_base")
@@ -250,6 +257,7 @@ def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "woo
     front0 = float(d.xpos[drawer][1])  # the drawer body at q = 0 sits at the cabinet's origin
     cab_front = float(d.xpos[base][1]) + 0.078  # the cabinet's front edge (top board ends at y = -0.17)
     yaw = math.pi / 2
+    rot = _rx(-tilt) @ _rz(yaw) @ R_HOME  # fingertips toward -y: the palm leans away from the open drawer
 
     def place():
         drawer_front = float(d.xpos[drawer][1]) - front0 + cab_front - 0.005
@@ -259,8 +267,8 @@ def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "woo
     def phases(ref):
         eef = lambda: ref[0].eef()
         return [*drawer_phases(env, "top", ref, pull=pull, back=False),
-                Phase("rise", lambda: eef() + [0, 0.04, 0.12], -1, tol=0.02, steps=40, yaw=yaw, wmax=0.6),
-                *pick_place_phases(env, ref, obj, place, BOWL_RIM_X, 1.20, 1.105, yaw)]
+                Phase("rise", lambda: eef() + [0, 0.04, 0.12], -1, tol=0.02, steps=40, rot=rot, wmax=0.6),
+                *pick_place_phases(env, ref, obj, place, BOWL_RIM_X, 1.20, 1.105, yaw, rot=rot, descend_steps=30)]
     return _script(env, phases, yaw=yaw)
 
 
@@ -366,3 +374,68 @@ def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tas
                 bar.update(1)
     bar.close()
     return out
+
+
+def measure(suite, tasks=None, n_demo: int = 5, n_eval: int = 5, seed: int = 0, log=print) -> dict:
+    """Each task's script from ``n_demo`` training starts (``suite.demo_init``, LIBERO's sampler) and the
+    first ``n_eval`` evaluation init states: {task: {"rate", "rows"}} (a row per start: kind, index,
+    first-success step or None, steps, whether it still held at the end, tasks achieved, seconds)."""
+    import time
+
+    out = {}
+    for tid in tuple(tasks or suite.task_ids):
+        t0 = time.perf_counter()
+        env = suite.make_env(tid)
+        build = time.perf_counter() - t0
+        rows = []
+        starts = [("demo", i, *suite.demo_init(tid, i, seed)) for i in range(n_demo)] + \
+                 [("eval", i, *suite.eval_init(tid, i)) for i in range(n_eval)]
+        for kind, i, s, k in starts:
+            t = time.perf_counter()
+            ep = rollout(env, tid, s, k, suite.max_steps, tail=None, suite_name=suite.name)
+            rows.append({"kind": kind, "i": i, "init_index": k, "first": ep["success_step"], "steps": ep["steps"],
+                         "end": ep["end_success"], "achieved": sorted(ep["achieved"]),
+                         "s": round(time.perf_counter() - t, 1)})
+            log(f"{tid} {rows[-1]}")
+        ok = sum(r["first"] is not None for r in rows)
+        out[tid] = {"rate": ok / max(len(rows), 1), "ok": ok, "n": len(rows), "build_s": round(build, 1), "rows": rows}
+        log(f"RATE {tid}: {ok}/{len(rows)}")
+    return out
+
+
+def main(argv=None) -> None:
+    """``python -m suites.libero_demos [--tasks a,b] [--demo 5] [--eval 5] [--json out.json]``: print each
+    LIBERO-Goal task's demonstrator success (tasks without a script are reported as such)."""
+    import argparse
+    import json
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from .libero import LiberoGoal
+
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("--tasks", default="", help="comma-separated task ids (default: every covered task)")
+    p.add_argument("--demo", type=int, default=5, help="training starts per task")
+    p.add_argument("--eval", type=int, default=5, help="evaluation init states per task (0..n-1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default="")
+    a = p.parse_args(argv)
+    suite = LiberoGoal()
+    tasks = [t for t in a.tasks.split(",") if t] or list(COVERED[suite.name])
+    res = measure(suite, tasks, a.demo, a.eval, a.seed)
+    print("\ntask | success | first success (steps)")
+    for tid in suite.task_ids:
+        if tid in res:
+            r = res[tid]
+            firsts = [x["first"] for x in r["rows"] if x["first"] is not None]
+            span = f"{min(firsts)}-{max(firsts)}" if firsts else "-"
+            print(f"{tid} | {r['ok']}/{r['n']} | {span}")
+        elif tid not in COVERED[suite.name]:
+            print(f"{tid} | no demonstrator | -")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

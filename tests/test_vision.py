@@ -1,0 +1,160 @@
+"""Image observations (methods/common/vision.py, harness/data.py): the encoder, the image cache, the
+augmentation, rendering, every method on images, and a tiny image policy that learns."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from harness import store
+from harness.cli import main
+from harness.config import resolve
+from harness.evaluator import read_rows
+from harness.registry import METHODS, make_suite
+from methods.base import Guidance
+from methods.common.vision import ObsEncoder, ResNet18
+
+ROOT = Path(__file__).resolve().parents[1]
+IMG = ["obs.mode=image", "obs.image_size=32", "data.n_demos=12", "model.d_model=64", "model.layers=1", "model.heads=2",
+       "tokenizer.codebook_size=32", "tokenizer.channels=32", "tokenizer.steps=20", "train.steps=6", "train.batch_size=16",
+       "methods.vqbet.gpt_width=64", "methods.mtact.d_model=64", "methods.mtact.dim_ff=128"]
+
+
+def test_resnet18_has_timms_parameter_count_and_image_tokens_have_their_shapes():
+    assert sum(p.numel() for p in ResNet18(classifier=True).parameters()) == 11_689_512
+    x = {"state": torch.randn(2, 4), "images": torch.randint(0, 256, (2, 3, 64, 64, 3), dtype=torch.uint8)}
+    enc = ObsEncoder(4, cameras=3, d=32, trunk="conv", tokens=4, state_tokens=2)
+    assert enc(x).shape == (2, 3 * 4 + 2, 32) and enc.out_features == 14 * 32
+    assert ResNet18()(torch.zeros(1, 3, 128, 128)).shape == (1, 512, 4, 4)
+    with pytest.raises(ValueError, match="square"):
+        ObsEncoder(4, 1, 32, tokens=3)
+
+
+def _cfg(*extra, method="vqactflow"):
+    return resolve("cpu", suite="pointmass-goal", method=method, overrides=IMG + list(extra))
+
+
+@pytest.fixture(scope="module")
+def img_root(tmp_path_factory):
+    return tmp_path_factory.mktemp("images")
+
+
+@pytest.fixture(scope="module")
+def data(img_root):
+    from harness.pipeline import build_data
+
+    return build_data(_cfg(), img_root, progress=False)
+
+
+def test_the_image_cache_round_trips_and_streams(data, img_root):
+    import h5py
+
+    (path,) = (img_root / "cache" / "demos").glob("*.h5")
+    ds = data.train
+    idx = torch.tensor([5, 0, 5, 17])
+    b = ds.batch(idx)
+    assert b["obs"]["images"].shape == (4, 1, 32, 32, 3) and b["obs"]["images"].dtype == torch.uint8
+    with h5py.File(path) as f:  # byte-identical frames, read in any order with repeats
+        want = f["top"][:][ds.frame[idx].numpy()]
+        assert f["top"].chunks == (1, 32, 32, 3) and f["top"].compression == "lzf"
+    assert np.array_equal(b["obs"]["images"][:, 0].numpy(), want)
+    assert torch.equal(b["obs"]["state"], ds.obs[idx])
+
+
+def test_a_truncated_image_cache_is_named_moved_aside_and_rebuilt(data, img_root, capsys, tmp_path):
+    import shutil
+
+    shutil.copytree(img_root / "cache", tmp_path / "cache")  # its own root: the fixture's store stays open
+    img_root = tmp_path
+    (path,) = (img_root / "cache" / "demos").glob("*.h5")
+    good = store.file_record(path)["sha256"]
+    path.write_bytes(path.read_bytes()[:1000])
+    args = ["train", "--results", str(img_root), "--suite", "pointmass-goal", "--quiet"]
+    for s in IMG + ["train.steps=2"]:
+        args += ["--set", s]
+    assert main(args + ["--no-rebuild"]) == 2
+    assert f"image cache {path} is unreadable" in capsys.readouterr().err
+    assert main(args) == 0
+    assert f"image cache {path} is unreadable" in capsys.readouterr().err and (path.parent / (path.name + ".corrupt")).exists()
+    assert store.file_record(path)["sha256"] == good  # rebuilt by replaying the demos: the same frames
+
+
+def test_augmentation_is_the_same_for_every_method_of_a_seed_and_off_at_evaluation(img_root, data):
+    from harness.pipeline import build_data
+
+    other = build_data(_cfg(method="discrete_policy"), img_root, progress=False)
+    idx = torch.arange(8)
+    a, b = data.make_batch(idx, step=3), other.make_batch(idx, step=3)
+    assert torch.equal(a["obs"]["images"], b["obs"]["images"])  # same seed and step: same shifts
+    plain = data.train.batch(idx)["obs"]["images"]
+    assert not torch.equal(a["obs"]["images"], plain)  # shifted during training
+    assert not torch.equal(data.make_batch(idx, step=4)["obs"]["images"], a["obs"]["images"])
+    seed1 = build_data(_cfg("train.seed=1"), img_root, progress=False).make_batch(idx, step=3)
+    assert not torch.equal(seed1["obs"]["images"], a["obs"]["images"])
+    assert torch.equal(data.make_batch(idx)["obs"]["images"], plain)  # no step (not training): no shift
+
+
+def test_rendering_is_real_fresh_after_reset_and_the_same_across_processes():
+    suite = make_suite("pointmass-goal")
+    env = suite.make_camera_env("top-left", ("top",), 32)
+    obs, _ = env.reset(seed=1, options={"init_index": 0})
+    first = obs["top"]
+    assert first.shape == (32, 32, 3) and first.std() > 10  # not blank
+    for _ in range(5):
+        obs, *_ = env.step(np.array([-1.0, 1.0]))
+    assert not np.array_equal(obs["top"], first)
+    obs, _ = env.reset(seed=1, options={"init_index": 0})
+    assert np.array_equal(obs["top"], first)  # not stale after reset
+    pytest.importorskip("metaworld")
+    code = ("import numpy as np, hashlib; from harness.registry import make_suite; s = make_suite('metaworld-goal');"
+            "e = s.make_camera_env('faucet-open', ('corner2',), 48); o, _ = e.reset(seed=3, options={'init_index': 1});"
+            "print(hashlib.sha256(o['corner2'].tobytes()).hexdigest(), float(o['corner2'].std()))")
+    outs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
+            for _ in range(2)]
+    assert outs[0] == outs[1] and float(outs[0].split()[1]) > 10
+
+
+@pytest.mark.parametrize("name", METHODS.names())
+def test_every_method_trains_and_predicts_on_images(name, img_root):
+    from harness.pipeline import ensure_policy, load_policy
+
+    cfg = _cfg("obs.mode=image+state", method=name)
+    policy = load_policy(ensure_policy(cfg, img_root, progress=False))
+    assert policy.method.spec.cameras == ("top",) and policy.method.spec.obs_mode == "image+state"
+    env = make_suite("pointmass-goal").make_camera_env("top-right", ("top",), 32)
+    obs, _ = env.reset(seed=0, options={"init_index": 0})
+    one = {k: np.asarray(v)[None] for k, v in obs.items()}
+    a = policy.act(one, ["top-right"], Guidance(euler_steps=3), [torch.Generator().manual_seed(0)])
+    assert a.shape == (1, cfg.data.horizon, 2) and np.isfinite(a).all()
+
+
+def test_the_image_protocol_is_in_the_keys_and_the_fingerprint_only_when_used():
+    from harness.pipeline import method_class
+
+    state, image = resolve("cpu", suite="pointmass-goal"), _cfg()
+    cls = method_class(state)
+    assert "obs" not in store.train_preimage(state, cls) and store.train_preimage(image, cls)["obs"]["mode"] == "image"
+    dig = {"data": "d", "split": "s", "normalisation": "n", "text": "t"}
+    assert "obs" not in store.fingerprint_fields(state, "1", dig, "i")
+    assert store.fingerprint_fields(image, "1", dig, "i")["obs"]["encoder"] == "conv"
+    assert store.fingerprint_fields(_cfg("obs.encoder=\"resnet18\""), "1", dig, "i") != store.fingerprint_fields(image, "1", dig, "i")
+
+
+def test_a_tiny_image_policy_learns_pointmass_through_the_cli(tmp_path):
+    """Images only (32 x 32 top view, no state): the instructed corner in at least half of 40 episodes
+    (chance 25 %: 20/40 by luck has probability 6e-4)."""
+    args = ["eval", "--results", str(tmp_path), "--suite", "pointmass-goal", "--quiet"]
+    for s in ["obs.mode=image", "obs.image_size=32", "data.n_demos=20", "model.d_model=64", "model.layers=2",
+              "model.heads=2", "tokenizer.codebook_size=32", "tokenizer.channels=32", "tokenizer.steps=300",
+              "train.steps=800", "train.batch_size=64", "train.lr=1e-3", "train.warmup=50", "eval.episodes=10",
+              "eval.workers=1"]:
+        args += ["--set", s]
+    assert main(args) == 0
+    (ev,) = (tmp_path / "runs" / "pointmass-goal" / "vqactflow").glob("*/eval/*/episodes.csv")
+    rows = read_rows(ev)
+    rate = sum(int(r["success"]) for r in rows) / len(rows)
+    assert len(rows) == 40 and rate >= 0.5, rate
