@@ -315,7 +315,7 @@ def has_demonstrator(suite, task_id: str) -> bool:
 COVERED = {"libero-goal": ("put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
                            "put_the_bowl_on_top_of_the_cabinet", "put_the_wine_bottle_on_top_of_the_cabinet",
                            "put_the_cream_cheese_in_the_bowl", "turn_on_the_stove",
-                           "open_the_middle_drawer_of_the_cabinet")}
+                           "open_the_middle_drawer_of_the_cabinet", "open_the_top_drawer_and_put_the_bowl_inside")}
 
 
 def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail: int | None = DEMO_TAIL_STEPS,

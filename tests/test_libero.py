@@ -224,10 +224,15 @@ def test_uncovered_tasks_are_a_clear_error():
         GOAL.generate_demos(1, seed=0, progress=False)  # the drawer tasks have none; raised before any sim
 
 
+def test_coverage_table():
+    from suites.libero_demos import COVERED
+
+    covered = COVERED["libero-goal"]
+    assert len(covered) >= 8 and set(covered) <= set(GOAL.task_ids)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("task_id", ["put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
-                                     "put_the_bowl_on_top_of_the_cabinet",
-                                     "put_the_wine_bottle_on_top_of_the_cabinet"])
+@pytest.mark.parametrize("task_id", __import__("suites.libero_demos", fromlist=["COVERED"]).COVERED["libero-goal"])
 def test_demonstrator_on_two_init_states(libero, task_id):
     from suites.libero_demos import COVERED, rollout
 
@@ -238,3 +243,213 @@ def test_demonstrator_on_two_init_states(libero, task_id):
         ep = rollout(env, task_id, seed, k, GOAL.max_steps)
         assert ep["success_step"] is not None and ep["achieved"] == {task_id}, (task_id, i)
         assert ep["obs"].shape == (ep["steps"], GOAL.obs_dim) and ep["actions"].shape == (ep["steps"], 7)
+
+
+# ---- recorded demonstrations (suites/libero_data.py) ---------------------------------------------------
+h5py = pytest.importorskip("h5py")  # noqa: E402 - the loaders' own dependencies
+pa = pytest.importorskip("pyarrow")
+import pyarrow.parquet as pq  # noqa: E402
+
+from suites.libero_data import (  # noqa: E402
+    DemoFileError,
+    Reconstructor,
+    iter_libero_hdf5,
+    iter_libero_hdf5_records,
+    iter_lerobot,
+    iter_lerobot_records,
+    upright,
+)
+
+STOVE_LANG = "put the bowl on the stove"
+
+
+def _write_hdf5(path, demos, language=STOVE_LANG, bddl=None, model_file=None):
+    """A LIBERO-layout file: data attrs problem_info / bddl_file_name, data/demo_N/{actions, states, obs/...}."""
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["problem_info"] = json.dumps({"problem_name": "libero_kitchen_tabletop_manipulation",
+                                                 "domain_name": "robosuite", "language_instruction": language})
+        data.attrs["env_name"] = "Libero_Kitchen_Tabletop_Manipulation"
+        if bddl:
+            data.attrs["bddl_file_name"] = bddl
+        for i, d in enumerate(demos):
+            g = data.create_group(f"demo_{i}")
+            for k, v in d.items():
+                g.create_dataset(k, data=v)
+            g.create_dataset("obs/gripper_states", data=np.zeros((len(d.get("actions", [0])), 2)))
+            g.attrs["num_samples"] = len(d.get("actions", []))
+            if model_file:
+                g.attrs["model_file"] = model_file
+        data.attrs["num_demos"] = len(demos)
+    return path
+
+
+def _write_lerobot(root, episodes, tasks=(STOVE_LANG,), action_dim=7, state_key="observation.environment_state",
+                   one_file=False):
+    """A LeRobot-layout folder (v2: one parquet per episode; ``one_file``: v3-style, all in one file)."""
+    (root / "meta").mkdir(parents=True)
+    (root / "meta" / "info.json").write_text(json.dumps({"codebase_version": "v2.1", "fps": 20,
+                                                         "total_episodes": len(episodes)}))
+    (root / "meta" / "tasks.jsonl").write_text("".join(json.dumps({"task_index": i, "task": t}) + "\n"
+                                                       for i, t in enumerate(tasks)))
+    (root / "data" / "chunk-000").mkdir(parents=True)
+    tables = []
+    for e, (task_index, actions, states) in enumerate(episodes):
+        n = len(actions)
+        cols = {"action": pa.array(list(np.asarray(actions, np.float32)), pa.list_(pa.float32(), action_dim)),
+                "observation.state": pa.array(list(np.zeros((n, 8), np.float32)), pa.list_(pa.float32(), 8)),
+                "episode_index": pa.array([e] * n, pa.int64()), "frame_index": pa.array(range(n), pa.int64()),
+                "task_index": pa.array([task_index] * n, pa.int64())}
+        if state_key and states is not None:
+            cols[state_key] = pa.array(list(np.asarray(states, np.float32)), pa.list_(pa.float32()))
+        tables.append(pa.table(cols))
+    if one_file:
+        pq.write_table(pa.concat_tables(tables), root / "data" / "chunk-000" / "file-000.parquet", row_group_size=7)
+    else:
+        for e, t in enumerate(tables):
+            pq.write_table(t, root / "data" / "chunk-000" / f"episode_{e:06d}.parquet")
+    return root
+
+
+def _rand_demo(T=6, D=79, adim=7, seed=0):
+    r = np.random.default_rng(seed)
+    return {"actions": r.uniform(-1, 1, (T, adim)), "states": r.normal(size=(T, D))}
+
+
+def test_hdf5_records_stream_and_find_the_task(tmp_path):
+    f = _write_hdf5(tmp_path / "whatever.hdf5", [_rand_demo(5), _rand_demo(7, seed=1)])
+    it = iter_libero_hdf5_records(f, GOAL)
+    first = next(it)  # a generator: one demo at a time
+    assert first.task_id == BOWL_STOVE and first.actions.shape == (5, 7) and first.states.shape == (5, 79)
+    assert [r.actions.shape[0] for r in it] == [7]
+    # the task from the file name or bddl_file_name when the language is the BDDL's own wording
+    g = _write_hdf5(tmp_path / "open_the_middle_drawer_of_the_cabinet_demo.hdf5", [_rand_demo()],
+                    language="open the middle layer of the drawer")
+    assert next(iter_libero_hdf5_records(g, GOAL)).task_id == "open_the_middle_drawer_of_the_cabinet"
+    h = _write_hdf5(tmp_path / "x.hdf5", [_rand_demo()], language="???",
+                    bddl="libero/bddl_files/libero_goal/turn_on_the_stove.bddl")
+    assert next(iter_libero_hdf5_records(h, GOAL)).task_id == "turn_on_the_stove"
+    assert [r.task_id for r in iter_libero_hdf5_records(tmp_path, GOAL, task_id=None)
+            if r.task_id == BOWL_STOVE] == [BOWL_STOVE] * 2  # a folder of files
+
+
+@pytest.mark.parametrize("case, match", [
+    ("garbage", "not a readable HDF5 file"),
+    ("action_dim", r"actions have shape \(6, 6\), libero-goal needs \(T, 7\)"),
+    ("no_actions", "missing 'data/demo_0/actions'"),
+    ("no_states", "missing 'data/demo_0/states'"),
+    ("wrong_task", "holds demos of 'put_the_bowl_on_the_stove', not of the requested 'put_the_bowl_on_the_plate'"),
+    ("unknown_task", "task not found in libero-goal"),
+    ("no_data", "missing group 'data'"),
+    ("nan", "non-finite actions"),
+])
+def test_hdf5_bad_files_are_one_line_errors(tmp_path, case, match):
+    f = tmp_path / f"{case}.hdf5"
+    demo = _rand_demo(6)
+    task = None
+    if case == "garbage":
+        f.write_bytes(b"this is not hdf5" * 100)
+    elif case == "no_data":
+        with h5py.File(f, "w") as h:
+            h.create_group("other")
+    else:
+        lang = STOVE_LANG
+        if case == "action_dim":
+            demo["actions"] = demo["actions"][:, :6]
+        elif case == "no_actions":
+            del demo["actions"]
+        elif case == "no_states":
+            del demo["states"]
+        elif case == "wrong_task":
+            task = BOWL_PLATE
+        elif case == "unknown_task":
+            lang = "juggle three oranges"
+        elif case == "nan":
+            demo["actions"][2, 3] = np.nan
+        _write_hdf5(f, [demo], language=lang)
+    with pytest.raises(DemoFileError, match=match) as exc:
+        list(iter_libero_hdf5_records(f, GOAL, task_id=task))
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith(str(f))
+
+
+def test_lerobot_records_stream_v2_and_v3(tmp_path):
+    eps = [(0, np.ones((4, 7)), np.zeros((4, 79))), (1, -np.ones((3, 7)), np.ones((3, 79)))]
+    tasks = (STOVE_LANG, "Put the bowl on the plate")  # matched case- and punctuation-insensitively
+    for one_file in (False, True):
+        root = _write_lerobot(tmp_path / f"ds{int(one_file)}", eps, tasks, one_file=one_file)
+        it = iter_lerobot_records(root, GOAL, batch_rows=2)  # episodes span row batches
+        recs = [next(it)] + list(it)
+        assert [(r.task_id, r.actions.shape, r.states.shape) for r in recs] == [
+            (BOWL_STOVE, (4, 7), (4, 79)), (BOWL_PLATE, (3, 7), (3, 79))]
+    native = list(iter_lerobot(tmp_path / "ds0", GOAL, obs="native"))
+    assert [e.obs.shape for e in native] == [(4, 8), (3, 8)] and native[1].task_id == BOWL_PLATE
+
+
+def test_lerobot_bad_folders_are_one_line_errors(tmp_path):
+    ok = [(0, np.ones((4, 7)), np.zeros((4, 79)))]
+
+    def err(root, match, **kw):
+        with pytest.raises(DemoFileError, match=match) as exc:
+            list(iter_lerobot_records(root, GOAL, **kw))
+        assert "\n" not in str(exc.value)
+        return str(exc.value)
+
+    msg = err(_write_lerobot(tmp_path / "a", [(0, np.ones((4, 6)), np.zeros((4, 79)))], action_dim=6),
+              "column 'action' has 6 values, libero-goal needs 7")
+    assert "episode_000000.parquet" in msg
+    err(_write_lerobot(tmp_path / "b", ok, tasks=("juggle three oranges",)), "is not a task of libero-goal")
+    err(_write_lerobot(tmp_path / "c", ok), "not the requested", task_id=BOWL_PLATE)
+    err(_write_lerobot(tmp_path / "d", ok, state_key=None), "no MuJoCo-state column")
+    bad = _write_lerobot(tmp_path / "e", ok)
+    (bad / "data" / "chunk-000" / "episode_000000.parquet").write_bytes(b"PAR1 corrupt" * 50)
+    err(bad, "not a readable parquet file")
+    err(tmp_path / "nothing", "no such folder")
+    (tmp_path / "f" / "meta").mkdir(parents=True)
+    err(tmp_path / "f", "info.json: missing")
+
+
+def test_upright_conventions():
+    img = np.arange(2 * 3).reshape(2, 3, 1).repeat(3, axis=2)
+    np.testing.assert_array_equal(upright(img, "hdf5"), img[::-1])
+    np.testing.assert_array_equal(upright(img, "lerobot"), img[:, ::-1])
+
+
+def _record_rollout(env, seed, k, steps=12):
+    env.reset(seed=seed, options={"init_index": k})
+    r = np.random.default_rng(3)
+    states, obs, acts = [], [], []
+    for _ in range(steps):
+        a = np.concatenate([r.uniform(-0.5, 0.5, 6), [-1.0]])
+        states.append(env.libero.get_sim_state().copy())
+        obs.append(env.state())
+        acts.append(a)
+        env.step(a)
+    return np.array(states), np.array(obs, np.float32), np.array(acts)
+
+
+def test_loaders_rebuild_the_suite_state(libero, tmp_path):
+    """A recorded rollout written in both layouts comes back as the same (obs, actions) the env produced:
+    objects and robot from the MuJoCo states, fixture poses from the HDF5 model file (the env is reset
+    with another seed in between, which moves the fixtures)."""
+    env = _env(libero, GOAL, BOWL_STOVE)
+    rc = Reconstructor(GOAL)
+    rc.envs[BOWL_STOVE] = env
+    seed, k = GOAL.eval_init(BOWL_STOVE, 2)
+    states, obs, acts = _record_rollout(env, seed, k)
+    xml = env.raw.sim.model.get_xml()
+    f = _write_hdf5(tmp_path / "demo.hdf5", [{"actions": acts, "states": states}], model_file=xml)
+    env.reset(seed=seed + 1, options={"init_index": 5})  # other fixture poses
+    (ep,) = list(iter_libero_hdf5(f, GOAL, reconstructor=rc))
+    assert ep.task_id == BOWL_STOVE and ep.obs.shape == (12, GOAL.obs_dim)
+    np.testing.assert_allclose(ep.obs, obs, atol=1e-5)
+    np.testing.assert_array_equal(ep.actions, acts.astype(np.float32))
+    # LeRobot with a MuJoCo-state column: no model file, so the fixtures are the env's own
+    states0, obs0, acts0 = _record_rollout(env, 0, 0, steps=5)
+    root = _write_lerobot(tmp_path / "lr", [(0, acts0, states0)])
+    (ep,) = list(iter_lerobot(root, GOAL, reconstructor=rc))
+    np.testing.assert_allclose(ep.obs, obs0, atol=1e-4)  # float32 states in the parquet file
+    # a state of another size (another LIBERO version / task) is a clear error
+    g = _write_hdf5(tmp_path / "bad.hdf5", [{"actions": acts, "states": np.zeros((12, 80))}])
+    with pytest.raises(DemoFileError, match="states have 80 values"):
+        list(iter_libero_hdf5(g, GOAL, reconstructor=rc))
