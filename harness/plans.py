@@ -45,6 +45,9 @@ DEFAULT_S_PER_STEP = {"vqactflow": 0.16, "discrete_policy": 0.17, "cfm": 0.55, "
 DEFAULT_TOKENIZER_S_PER_STEP = 0.06
 DEFAULT_CRITIC_S_PER_STEP = 0.12
 DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-mt10": 1.6}
+# image observations at the cpu preset (bench/vision_cost.py): a training step ~1.6x a state step, and
+# an episode renders a frame per step (~10-20 ms at 64² on llvmpipe, ~3x a state episode of metaworld)
+IMAGE_TRAIN_FACTOR, IMAGE_EPISODE_FACTOR = 1.6, 3.0
 
 
 def plan_names() -> list[str]:
@@ -189,15 +192,17 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
             tdir = store.tokenizer_dir(root, cfg)
             if not (tdir / "report.json").exists():
                 tokenizers[tdir] = cfg.tokenizer.steps * tp["tokenizer"]
+        images = cfg.obs.mode != "state"
         if not policy_done(run):
-            runs[run] = cfg.train.steps * tp["s_per_step"].get(cfg.method, max(tp["s_per_step"].values()))
+            runs[run] = cfg.train.steps * tp["s_per_step"].get(cfg.method, max(tp["s_per_step"].values())) * (
+                IMAGE_TRAIN_FACTOR if images else 1.0)
         if cfg.eval.critic_lambda > 0:
             cdir = critic_dir(cfg, run)
             if not (cdir / "summary.json").exists():
                 critics[cdir] = cfg.critic.steps * tp["critic"]
         if not (eval_dir_of(cfg, root) / "DONE").exists():
             episodes += cfg.eval.episodes * n_tasks[cfg.data.suite]
-            eval_s += cfg.eval.episodes * n_tasks[cfg.data.suite] * tp["episode"]
+            eval_s += cfg.eval.episodes * n_tasks[cfg.data.suite] * tp["episode"] * (IMAGE_EPISODE_FACTOR if images else 1.0)
     par = max(1, jobs)
     seconds = (sum(tokenizers.values()) / min(par, max(1, len(tokenizers)))
                + (sum(runs.values()) + sum(critics.values())) / min(par, max(1, len(runs))) + eval_s / par)

@@ -64,6 +64,7 @@ class Phase:
     rot: np.ndarray | None = None  # an explicit hand orientation (site frame in the world), overrides yaw
     track: bool = False  # re-evaluate ``target()`` every step (pushing), not once
     wmax: float = 1.0  # orientation action limit
+    until: Callable[[], bool] | None = None  # ends the phase when true (checked before each step)
 
 
 class Script:
@@ -89,7 +90,10 @@ class Script:
             elif ph.track:
                 self.goal = np.asarray(ph.target(), dtype=np.float64)
             err = self.goal - self.eef()
-            done = self.t >= ph.hold if ph.hold else (np.linalg.norm(err) <= ph.tol or self.t >= ph.steps)
+            if ph.until is not None:
+                done = self.t >= ph.steps or ph.until()
+            else:
+                done = self.t >= ph.hold if ph.hold else (np.linalg.norm(err) <= ph.tol or self.t >= ph.steps)
             if done:
                 self.i, self.goal = self.i + 1, None
                 continue
