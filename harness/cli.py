@@ -368,6 +368,13 @@ def main(argv=None) -> int:
 
     before = apply_no_rebuild(args)
     try:
+        import os
+
+        if int(os.environ.get("WORLD_SIZE", "1")) > 1 and args.fn is not cmd_train:
+            from harness.config import ConfigError
+
+            raise ConfigError(f"only `harness train` runs under torchrun (WORLD_SIZE={os.environ['WORLD_SIZE']}); "
+                              f"run `harness {args.command}` as one process")
         if getattr(args, "writes", False):
             from harness.store import check_writable
 

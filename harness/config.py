@@ -143,6 +143,9 @@ class TrainConfig:
     ckpt_every: int = _f(1000, "steps between resumable checkpoints", ge=1)
     keep_ckpt: bool = _f(False, "keep ckpt/last.pt (optimizer state, for resuming) after training finished; "
                                 "off: the final weights suffice")
+    device: str = _f("cpu", "torch device for training (cpu, cuda, cuda:1, ...); part of the training key unless cpu")
+    autocast: str = _f("none", "mixed precision for training: none (fp32) or bf16 (torch.autocast); part of the key "
+                               "unless none", ("none", "bf16"))
 
 
 @dataclass(frozen=True)
@@ -163,6 +166,10 @@ class EvalConfig:
     workers: int = _f(1, "env worker processes (results do not depend on it)", ge=1)
     threads: int = _f(1, "torch threads per worker; part of the evaluation key", ge=1)
     seed: int = _f(0, "seed of the policy's sampling noise", ge=0)
+    device: str = _f("cpu", "torch device for the policy at evaluation; part of the evaluation key unless cpu "
+                            "(the sampling noise is drawn on the CPU either way)")
+    autocast: str = _f("none", "mixed precision at evaluation: none or bf16; part of the key unless none",
+                       ("none", "bf16"))
 
 
 @dataclass(frozen=True)
@@ -344,6 +351,9 @@ def check(cfg: RunConfig) -> None:
         raise ConfigError(f"critic.d_model={cfg.critic.d_model} is not divisible by critic.heads={cfg.critic.heads}")
     if cfg.tokenizer.channels % 8:
         raise ConfigError(f"tokenizer.channels={cfg.tokenizer.channels} must be a multiple of 8 (GroupNorm(8, C))")
+    for key, dev in (("train.device", cfg.train.device), ("eval.device", cfg.eval.device)):
+        if not (dev == "cpu" or dev == "mps" or dev == "cuda" or (dev.startswith("cuda:") and dev[5:].isdigit())):
+            raise ConfigError(f"{key}={dev!r}: expected cpu, cuda, cuda:N or mps")
     side = int(round(cfg.obs.tokens ** 0.5))
     if side * side != cfg.obs.tokens:
         raise ConfigError(f"obs.tokens={cfg.obs.tokens} must be a square number (the pooled grid is sqrt x sqrt)")

@@ -88,12 +88,13 @@ class ChunkExecutor:
 _W: dict = {}
 
 
-def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: str | None) -> None:
+def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: str | None, device: str = "cpu",
+                 autocast: str = "none") -> None:
     from harness.pipeline import load_critic, load_policy
     from harness.registry import make_suite
 
     torch.set_num_threads(max(1, threads))
-    policy = load_policy(Path(run_dir))
+    policy = load_policy(Path(run_dir)).to(device, autocast)
     critic = load_critic(Path(critic_dir), policy) if critic_dir else None
     _W.update(policy=policy, suite=make_suite(policy.cfg.data.suite), envs={},
               guidance=Guidance(critic=critic, **guidance_args))
@@ -315,7 +316,8 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
     if n_todo:
         log(f"[eval] {policy.cfg.method} on {suite.name}: {'up to ' if ev.until_ci > 0 else ''}{n_todo} episodes "
             f"({len(have)} already done), w={ev.cfg_weight}, lambda={ev.critic_lambda}, {ev.workers} workers")
-    init = (str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None)
+    init = (str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None,
+            ev.device, ev.autocast)
     if rows or path.exists():  # rewrite what was read (a torn last row is gone) before appending
         _write_rows(path, rows)
     try:

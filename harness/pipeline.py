@@ -196,9 +196,18 @@ def _done(artefact: Path, marker: Path, load, what: str, need: bool = True):
     return store.load_artefact(artefact, load, what)
 
 
+def _rank() -> int:
+    """This process's rank under torchrun (0 otherwise): only rank 0 writes artefacts."""
+    import os
+
+    return int(os.environ.get("RANK", "0"))
+
+
 def _keep_or_drop_ckpt(folder: Path, keep: bool) -> None:
     """After a stage's final artefact is written, its resumable checkpoint is no longer needed."""
-    if not keep:
+    import os
+
+    if not keep and os.environ.get("RANK", "0") == "0":
         shutil.rmtree(folder / "ckpt", ignore_errors=True)
 
 
@@ -224,10 +233,13 @@ def ensure_tokenizer(cfg: RunConfig, root: Path, data: Data | None = None, progr
     store.write_json(folder / "manifest.json", store.manifest())
     t = cfg.tokenizer
     loop = LoopConfig(steps=t.steps, batch_size=t.batch_size, lr=t.lr, warmup=min(200, t.steps // 10),
-                      seed=t.seed, ckpt_every=max(1000, t.steps // 4), threads=cfg.train.threads)
+                      seed=t.seed, ckpt_every=max(1000, t.steps // 4), threads=cfg.train.threads,
+                      device=cfg.train.device, autocast=cfg.train.autocast)
     log(f"[tokenizer] training VQ-VAE K={t.codebook_size} S={t.stages} on {len(data.train)} chunks")
     summary = train(tok, len(data.train), data.train.action_batch, loop, folder, desc="tokenizer", progress=progress)
     tok.freeze()
+    if _rank() > 0:  # distributed: rank 0 writes the artefacts; this rank keeps the (identical) tokenizer
+        return tok, {}
     report = {"train": tok.report(data.train.actions), "train_s": summary["train_s"]}
     if data.val is not None:
         report["val"] = tok.report(data.val.actions)
@@ -280,11 +292,13 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
     tr = cfg.train
     loop = LoopConfig(steps=tr.steps, batch_size=tr.batch_size, lr=tr.lr, weight_decay=tr.weight_decay,
                       warmup=tr.warmup, grad_clip=tr.grad_clip, seed=tr.seed, threads=tr.threads,
-                      log_every=tr.log_every, ckpt_every=tr.ckpt_every)
+                      log_every=tr.log_every, ckpt_every=tr.ckpt_every, device=tr.device, autocast=tr.autocast)
     n_params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     log(f"[train] {cfg.method} on {cfg.data.suite}: {n_params / 1e6:.2f} M trainable parameters, "
         f"{len(data.train)} samples, {tr.steps} steps, seed {tr.seed}")
     summary = train(model, len(data.train), data.make_batch, loop, run, desc=f"train {cfg.method}", progress=progress)
+    if _rank() > 0:  # distributed: rank 0 saves
+        return run
     save_policy(model, cfg, data, summary, run)
     _keep_or_drop_ckpt(run, tr.keep_ckpt)
     log(f"[train] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}")
@@ -315,6 +329,15 @@ class LoadedPolicy:
     step: int
     run_dir: Path
     digests: dict
+    device: str = "cpu"
+    autocast: str = "none"
+
+    def to(self, device: str = "cpu", autocast: str = "none") -> "LoadedPolicy":
+        """Run the policy on ``device`` (eval.device), optionally under bf16 autocast (eval.autocast)."""
+        self.method.to(torch.device(device))
+        self.text = self.text.to(torch.device(device))
+        self.device, self.autocast = device, autocast
+        return self
 
     def obs_batch(self, obs):
         """Raw env observations, batched: (B, D), or {"state": (B, D), <camera>: (B, s, s, 3)} → the
@@ -328,14 +351,20 @@ class LoadedPolicy:
     def act(self, obs, task_ids: list[str], guidance, generators, trace: bool = False):
         """(B, D) raw observations (or the dict of state and images) → (B, H, A) actions in env units;
         with ``trace``, (actions, the method's trace: ``Method.trace_chunk``, bit-identical actions)."""
+        import contextlib
+
+        dev = torch.device(self.device)
         o = self.obs_batch(obs)
+        if dev.type != "cpu":
+            o = {k: v.to(dev) for k, v in o.items()} if isinstance(o, dict) else o.to(dev)
         txt = self.text[[self.task_ids.index(t) for t in task_ids]]
-        with torch.no_grad():
+        amp = torch.autocast(dev.type, dtype=torch.bfloat16) if self.autocast == "bf16" else contextlib.nullcontext()
+        with torch.no_grad(), amp:
             if trace:
                 a, tr = self.method.trace_chunk(o, txt, guidance, generators)
-                return self.norm.unact(a.numpy()), {k: v.detach().numpy() for k, v in tr.items()}
+                return self.norm.unact(a.float().cpu().numpy()), {k: v.detach().float().cpu().numpy() for k, v in tr.items()}
             a = self.method.predict_chunk(o, txt, guidance, generators)
-        return self.norm.unact(a.numpy())
+        return self.norm.unact(a.float().cpu().numpy())
 
 
 def load_policy_state(path: Path) -> dict:
@@ -366,8 +395,9 @@ def load_policy(run: Path) -> LoadedPolicy:
 
 # ---- stage 3: the codebook critic (after the policy; paper Sec. IV-D) ------------------------------------
 def critic_preimage(cfg: RunConfig, train_key: str) -> dict:
-    return {"stage": "critic", "version": CRITIC_VERSION, "train_key": train_key, "critic": to_dict(cfg.critic),
-            "threads": cfg.train.threads}
+    pre = {"stage": "critic", "version": CRITIC_VERSION, "train_key": train_key, "critic": to_dict(cfg.critic),
+           "threads": cfg.train.threads}
+    return pre | store._section({k: getattr(cfg.train, k) for k in ("device", "autocast")}, "train")
 
 
 def critic_dir(cfg: RunConfig, run: Path) -> Path:
@@ -420,11 +450,14 @@ def ensure_critic(cfg: RunConfig, root: Path, progress: bool = True, force: bool
     store.write_json(folder / "config.json", critic_preimage(cfg, run.name))
     store.write_json(folder / "manifest.json", store.manifest())
     loop = LoopConfig(steps=c.steps, batch_size=c.batch_size, lr=c.lr, warmup=min(200, c.steps // 10), seed=c.seed,
-                      threads=cfg.train.threads, ckpt_every=max(1000, c.steps // 4))
+                      threads=cfg.train.threads, ckpt_every=max(1000, c.steps // 4), device=cfg.train.device,
+                      autocast=cfg.train.autocast)
     n_params = sum(p.numel() for p in critic.parameters() if p.requires_grad)
     log(f"[critic] {n_params / 1e6:.2f} M trainable parameters, {len(train_data)} positives "
         f"× (1 + {len(crit.NEGATIVES)} negatives), {c.steps} steps")
     summary = train(critic, len(train_data), train_data.batch, loop, folder, desc="critic", progress=progress)
+    if _rank() > 0:  # distributed: rank 0 saves
+        return folder
     cpath = store.save_torch({"model": critic.state_dict(), "critic": to_dict(c), "train_key": run.name,
                               "step": summary["step"], "dims": {"obs_dim": data.spec.obs_dim, "text_dim": data.text.shape[1],
                                                                 "seq_len": tok.seq_len, "codebook_size": tok.codebook_size}},
@@ -454,6 +487,7 @@ def load_critic(folder: Path, policy: LoadedPolicy):
     crit = METHODS.critic_module(policy.cfg.method)
     critic = crit.Critic.for_method(policy.method, policy.text.shape[1], from_dict(CriticConfig, state["critic"], "critic"))
     critic.load_state_dict(state["model"])
+    critic.to(torch.device(policy.device))
     try:
         critic.check_encoder(policy.method)
     except ValueError as exc:

@@ -193,7 +193,8 @@ def record(run_dir: Path, cfg, eval_dir: Path, n_record: int, n_video: int, crit
     ev = cfg.eval
     guidance_args = dict(cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda, euler_steps=ev.euler_steps,
                          critic_step=ev.critic_step if ev.critic_lambda > 0 else "eq11")
-    _init_worker(str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None)
+    _init_worker(str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None,
+                 ev.device, ev.autocast)
     suite, method = evaluator._W["suite"], evaluator._W["policy"].cfg.method
     n = max(n_record, n_video)
     jobs = [(t, e) for t in suite.task_ids for e in range(n) if (t, e) in rows]

@@ -57,8 +57,11 @@ def atomic_write(path: Path, write) -> Path:
     """The one way the harness writes an artefact: ``write(tmp)`` writes a temporary file in the same
     folder, which is flushed to disk and renamed over ``path`` (a reader sees the old file or the whole
     new one, never a part). A failure leaves no temporary file; an OSError (no space, read-only,
-    permissions) becomes one ``ArtefactError`` line naming the path and the cause."""
+    permissions) becomes one ``ArtefactError`` line naming the path and the cause. Under torchrun only
+    rank 0 writes (the other ranks hold the same content)."""
     path = Path(path)
+    if os.environ.get("RANK", "0") != "0":
+        return path
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -179,12 +182,22 @@ def check_writable(root: Path) -> Path:
 
 # ---- preimages -----------------------------------------------------------------------------------
 SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)}  # what varies across seeds of a cell
+# Fields added after protocol 2's results were made: part of a key only when they differ from these
+# values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
+LATER_DEFAULTS = {"train": {"device": "cpu", "autocast": "none"},
+                  "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1}}
+
+
+def _section(d: dict, name: str, drop: tuple = ()) -> dict:
+    later = LATER_DEFAULTS.get(name, {})
+    return {k: v for k, v in d.items() if k not in drop and not (k in later and v == later[k])}
 
 
 def tokenizer_preimage(cfg: RunConfig) -> dict:
     d = to_dict(cfg)
-    return {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": d["data"], "tokenizer": d["tokenizer"],
-            "threads": cfg.train.threads}
+    pre = {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": d["data"], "tokenizer": d["tokenizer"],
+           "threads": cfg.train.threads}
+    return pre | _section({k: d["train"][k] for k in ("device", "autocast")}, "train")
 
 
 def train_preimage(cfg: RunConfig, method_cls) -> dict:
@@ -196,7 +209,7 @@ def train_preimage(cfg: RunConfig, method_cls) -> dict:
     pre = {
         "protocol": PROTOCOL_VERSION, "stage": "policy", "method": cfg.method,
         "options": dataclasses.asdict(options) if options is not None else {}, "data": d["data"], "text": d["text"],
-        "model": d["model"], "train": {k: v for k, v in d["train"].items() if k not in ("log_every", "keep_ckpt")},
+        "model": d["model"], "train": _section(d["train"], "train", ("log_every", "keep_ckpt")),
     }
     if method_cls.uses_tokenizer:
         pre["tokenizer"] = d["tokenizer"]
@@ -207,7 +220,7 @@ def train_preimage(cfg: RunConfig, method_cls) -> dict:
 
 def eval_preimage(cfg: RunConfig, train_key: str, suite_version: str, step: int) -> dict:
     """The evaluation key's preimage: every eval setting but the worker count (rows do not depend on it)."""
-    ev = {k: v for k, v in to_dict(cfg)["eval"].items() if k != "workers"}
+    ev = _section(to_dict(cfg)["eval"], "eval", ("workers",))
     return {"protocol": PROTOCOL_VERSION, "train_key": train_key, "step": step,
             "suite": cfg.data.suite, "suite_version": suite_version, "eval": ev}
 

@@ -141,17 +141,20 @@ def _wrap_half_pi(a: float) -> float:
 
 def pick_place_phases(env, ref: list, obj: str, place: Callable[[], np.ndarray], offset=(0.0, 0.0, 0.0),
                       lift_z: float = 1.15, release_z: float = 0.95, yaw: float = 0.0,
-                      place_offset=None, rot: np.ndarray | None = None, descend_steps: int = 60) -> list[Phase]:
+                      place_offset=None, rot: np.ndarray | None = None, descend_steps: int = 60,
+                      approach_z: float | None = None) -> list[Phase]:
     """Grasp ``obj`` at its position + ``offset``, lift to ``lift_z``, carry over ``place()`` (+ the same
     xy offset, or ``place_offset``), lower the hand to ``release_z``, open, retreat (``ref[0]``: the script).
-    The hand points down turned by ``yaw``, or holds ``rot``."""
+    The hand points down turned by ``yaw``, or holds ``rot``; ``approach_z``: come down from that height
+    (straight down onto the grasp) instead of from 10 cm above it."""
     offset = np.asarray(offset, dtype=np.float64)
     at = offset if place_offset is None else np.asarray(place_offset, dtype=np.float64)
     pos = lambda: env._place(obj)
     up = lambda p, z: np.array([p[0], p[1], z])
     eef = lambda: ref[0].eef()
     return [
-        Phase("above", lambda: pos() + offset + [0, 0, 0.10], -1, tol=0.01, steps=100, yaw=yaw, rot=rot),
+        Phase("above", lambda: (pos() + offset + [0, 0, 0.10]) if approach_z is None else
+              up(pos() + offset, approach_z), -1, tol=0.01, steps=100, yaw=yaw, rot=rot),
         Phase("descend", lambda: pos() + offset, -1, tol=0.006, steps=descend_steps, vmax=0.5, yaw=yaw, rot=rot),
         Phase("close", lambda: eef(), 1, hold=12, yaw=yaw, rot=rot),
         Phase("lift", lambda: up(eef(), lift_z), 1, tol=0.02, steps=80, yaw=yaw, rot=rot),
@@ -165,6 +168,14 @@ def pick_place_phases(env, ref: list, obj: str, place: Callable[[], np.ndarray],
 def _rx(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rot(axis, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` about the unit vector ``axis`` (Rodrigues)."""
+    u = np.asarray(axis, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    k = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
 
 
 def _script(env, phases_fn, **kw) -> Script:
@@ -245,23 +256,28 @@ def open_drawer(env, level: str = "middle") -> Script:
     return _script(env, lambda ref: drawer_phases(env, level, ref))
 
 
-BOWL_RIM_X = np.array([0.034, 0.0, 0.02])  # the rim grasp with the fingers along x (yaw 90 degrees)
+BOWL_RIM_X = np.array([0.034, 0.0, 0.02])  # the rim grasp on the bowl's +x side, fingers along x (yaw 90 deg)
 
 
 def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "wooden_cabinet_1_top_region",
-                        pull: float = 0.15, tilt: float = 0.5) -> Script:
-    """Open the top drawer to q ~ -0.14 (not all the way: fully open, its front stands over the bowl's
-    usual place and the hand hits it), raise the hand turning it back to pointing down (fingers along x),
-    rim-grasp the bowl on its +x side with the hand tilted ``tilt`` rad about x (the bowl sits just in front
-    of the drawer: an upright palm hits the drawer's front) and lower it into the drawer, centred in y between the cabinet's
-    front edge and the drawer's front (read after the drawer opened), at the region site's x."""
+                        pull: float = 0.15, tilt: float = 0.5, phi: float = 0.0) -> Script:
+    """Open the top drawer to q ~ -0.145 (not all the way: fully open, its front stands over the bowl's
+    usual place), raise the hand turning it back to pointing down (fingers along x),
+    rim-grasp the bowl at ``phi`` rad round its rim from +x toward +y with the hand tilted ``tilt`` rad
+    about the fingers' axis (the bowl sits just in front of the drawer: an upright palm hits the
+    drawer's front), lower it into the drawer, centred in y between the cabinet's front edge and the
+    drawer's front (read after the drawer opened), at the region site's x. Fails where the bowl stands
+    so close to the cabinet that the open outer finger lands on the open drawer's handle (phi = 0.6
+    avoids the handle, but the bowl then slips out when lifted)."""
     m, d = env.raw.sim.model, env.raw.sim.data
     base = m.body_name2id("wooden_cabinet_1_base")
     drawer = m.body_name2id("wooden_cabinet_1_cabinet_top")
     front0 = float(d.xpos[drawer][1])  # the drawer body at q = 0 sits at the cabinet's origin
     cab_front = float(d.xpos[base][1]) + 0.078  # the cabinet's front edge (top board ends at y = -0.17)
-    yaw = math.pi / 2
-    rot = _rx(-tilt) @ _rz(yaw) @ R_HOME  # fingertips toward -y: the palm leans away from the open drawer
+    u = np.array([math.cos(phi), math.sin(phi), 0.0])  # the fingers' axis: radial at the grasp point
+    grasp = np.array([0.034 * u[0], 0.034 * u[1], 0.02])  # a rim grasp at angle phi round the bowl
+    yaw = phi + math.pi / 2
+    rot = _rot(u, -tilt) @ _rz(yaw) @ R_HOME  # tilted about the fingers' axis: the palm leans to +y
 
     def place():
         drawer_front = float(d.xpos[drawer][1]) - front0 + cab_front - 0.005
@@ -272,8 +288,97 @@ def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "woo
         eef = lambda: ref[0].eef()
         return [*drawer_phases(env, "top", ref, pull=pull, back=False),
                 Phase("rise", lambda: eef() + [0, 0.04, 0.12], -1, tol=0.02, steps=40, rot=rot, wmax=0.6),
-                *pick_place_phases(env, ref, obj, place, BOWL_RIM_X, 1.20, 1.105, yaw, rot=rot, descend_steps=30)]
+                *pick_place_phases(env, ref, obj, place, grasp, 1.20, 1.105, yaw, rot=rot, descend_steps=30)]
     return _script(env, phases, yaw=yaw)
+
+
+def drag_phases(env, ref: list, obj: str, goals: list[Callable[[], np.ndarray]], z: float = 0.912,
+                lead: float = 0.045, reach: float = 0.01, via_reach: float = 0.02, yaw: float = 0.0,
+                steps: int = 120) -> list[Phase]:
+    """Slide a dish (the plate) over the table through the points ``goals`` (callables, read every step):
+    the closed fingers go down inside its rim, pressing on its floor, and the hand moves ``lead`` m ahead
+    of the dish's centre toward the current point, so the fingers push the rim's inner face and friction
+    keeps the dish flat (pushing its outer rim from behind is blocked near the cabinet, and a finger on
+    the sloped rim tips the plate up). A point is passed within ``via_reach`` (the last: ``reach``);
+    then the hand lifts. Objects in the way are shoved."""
+    pos = lambda: env._place(obj)
+    eef = lambda: ref[0].eef()
+
+    def ahead(goal):
+        p = pos()
+        dv = (goal() - p)[:2]
+        n = float(np.linalg.norm(dv))
+        q = p[:2] + dv / max(n, 1e-6) * min(lead + n, lead + 0.03)
+        return np.array([q[0], q[1], z])
+
+    out = [Phase("above", lambda: pos() * [1, 1, 0] + [0, 0, 1.0], 1, tol=0.01, steps=80, yaw=yaw),
+           Phase("down", lambda: pos() * [1, 1, 0] + [0, 0, z], 1, tol=0.006, steps=40, vmax=0.5, yaw=yaw)]
+    for k, g in enumerate(goals):
+        r = reach if k == len(goals) - 1 else via_reach
+        if k:  # back to the dish's centre first: turning on the rim, the fingers ride up it and tip the dish
+            out.append(Phase(f"centre{k}", lambda: pos() * [1, 1, 0] + [0, 0, z], 1, tol=0.008, steps=20,
+                             vmax=0.3, yaw=yaw, track=True))
+        out.append(Phase(f"drag{k}", lambda g=g: ahead(g), 1, steps=steps, vmax=0.4, yaw=yaw, track=True,
+                         until=lambda g=g, r=r: float(np.linalg.norm((pos() - g())[:2])) < r))
+    out.append(Phase("lift", lambda: eef() + [0, 0, 0.08], 1, tol=0.02, steps=20, yaw=yaw))
+    return out
+
+
+def push_plate(env, plate: str = "plate_1", region: str = "main_table_stove_front_region",
+               avoid: str = "cream_cheese_1", plate_r: float = 0.069, avoid_half: float = 0.045) -> Script:
+    """The plate to the region in two legs: along +y to the region's y, passing on the +x side of the
+    cream cheese (which sits between the plate and the region; shoved straight ahead, it ends up under
+    the plate's rim and the plate climbs onto it), then along -x into the region, at a y where the
+    plate's rim clears the cheese (up to 3 cm past the region's centre)."""
+    region_c = lambda: env._place(region)
+    x0 = float(env._place(plate)[0])
+
+    def y_leg():  # the plate's -y rim passes the cheese's +y side; still inside the 4 cm region
+        g = float(region_c()[1])
+        return min(max(g, float(env._place(avoid)[1]) + 0.10), g + 0.03)
+
+    def via():
+        side = float(env._place(avoid)[0]) + avoid_half + plate_r + 0.01
+        return np.array([max(x0, side), y_leg(), 0.0])
+
+    def goal():
+        return np.array([float(region_c()[0]), y_leg(), 0.0])
+    return _script(env, lambda ref: drag_phases(env, ref, plate, [via, goal], lead=0.035, via_reach=0.008))
+
+
+def bottle_to_rack(env, bottle: str = "wine_bottle_1", rack: str = "wine_rack_1", theta: float = 1.03,
+                   slot: float = 0.07, base_at=(0.065, 0.24), grasp_h: float = 0.12) -> Script:
+    """Lay the bottle in the wine rack. The rack is a board sloping up toward -y (about 31 degrees) with a
+    lip at its front edge and a post in the middle that splits it into two 12.5 cm slots: the bottle (16
+    cm) lies along the slope, base down against the lip, neck up the board; LIBERO's region check wants
+    the base within a 2.2 cm thick slab along the board. Neck grasp from above (fingers along x, 12 cm up
+    the bottle), lift, tilt the hand ``theta`` about x (the bottle now points down the slope), come down
+    onto the slot at ``slot`` m from the post along x, with the base at ``base_at`` (y, z) from the rack's
+    origin, 8 cm off the board, then 1.5 cm off it, open, back off."""
+    m, d = env.raw.sim.model, env.raw.sim.data
+    rk = np.array(d.xpos[env.raw.obj_body_id[rack]])
+    a = np.array([0.0, math.sin(theta), -math.cos(theta)])  # the bottle's axis, neck -> base
+    n = np.array([0.0, math.cos(theta), math.sin(theta)])  # the board's normal
+    grip = rk + [slot, base_at[0], base_at[1]] - grasp_h * a
+    yaw = math.pi / 2
+    r = _rx(theta) @ _rz(yaw) @ R_HOME
+    pos = lambda: env._place(bottle)
+    off = np.array([0.0, 0.0, grasp_h])
+
+    def phases(ref):
+        eef = lambda: ref[0].eef()
+        return [
+            Phase("above", lambda: pos() + off + [0, 0, 0.08], -1, tol=0.01, steps=100, yaw=yaw),
+            Phase("descend", lambda: pos() + off, -1, tol=0.006, steps=40, vmax=0.5, yaw=yaw),
+            Phase("close", lambda: eef(), 1, hold=12, yaw=yaw),
+            Phase("lift", lambda: eef() * [1, 1, 0] + [0, 0, 1.35], 1, tol=0.02, steps=60, yaw=yaw),
+            Phase("tilt", lambda: eef(), 1, hold=30, rot=r, wmax=0.5),
+            Phase("pre", lambda: grip + 0.08 * n, 1, tol=0.01, steps=80, rot=r),
+            Phase("lower", lambda: grip + 0.015 * n, 1, tol=0.008, steps=40, vmax=0.4, rot=r),
+            Phase("open", lambda: eef(), -1, hold=10, rot=r),
+            Phase("back", lambda: eef() + 0.08 * n - 0.05 * a, -1, tol=0.02, steps=30, rot=r),
+        ]
+    return _script(env, phases)
 
 
 def _site(env, name: str) -> Callable[[], np.ndarray]:
@@ -304,6 +409,10 @@ def goal_script(env, task_id: str) -> Script:
         return turn_on_stove(env)
     if task_id == "open_the_middle_drawer_of_the_cabinet":
         return open_drawer(env, "middle")
+    if task_id == "put_the_wine_bottle_on_the_rack":
+        return bottle_to_rack(env)
+    if task_id == "push_the_plate_to_the_front_of_the_stove":
+        return push_plate(env)
     if task_id == "open_the_top_drawer_and_put_the_bowl_inside":
         return top_drawer_and_bowl(env)
     raise NoDemonstrator(f"libero-goal task {task_id!r} has no scripted demonstrator yet; supply recorded demos")
@@ -319,7 +428,8 @@ def has_demonstrator(suite, task_id: str) -> bool:
 COVERED = {"libero-goal": ("put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
                            "put_the_bowl_on_top_of_the_cabinet", "put_the_wine_bottle_on_top_of_the_cabinet",
                            "put_the_cream_cheese_in_the_bowl", "turn_on_the_stove",
-                           "open_the_middle_drawer_of_the_cabinet", "open_the_top_drawer_and_put_the_bowl_inside")}
+                           "open_the_middle_drawer_of_the_cabinet", "open_the_top_drawer_and_put_the_bowl_inside",
+                           "push_the_plate_to_the_front_of_the_stove", "put_the_wine_bottle_on_the_rack")}
 
 
 def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail: int | None = DEMO_TAIL_STEPS,

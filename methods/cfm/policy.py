@@ -48,7 +48,7 @@ class CFM(Method):
     def loss(self, batch):
         x1 = batch["actions"]  # (B, H, A)
         B = x1.shape[0]
-        ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop))
+        ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop, batch["text"].device))
         return velocity_loss(self.net, x1, ctx)
 
     # ---- inference: Eq. 4 -----------------------------------------------------------------------
@@ -56,5 +56,5 @@ class CFM(Method):
     def predict_chunk(self, obs, text, guidance: Guidance, generators):
         ctx = self.context(obs, text)
         ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
-        x0 = randn_rows(generators, (self.spec.horizon, self.spec.action_dim))  # (B, H, A)
+        x0 = randn_rows(generators, (self.spec.horizon, self.spec.action_dim), text.device)  # (B, H, A)
         return sample_velocity(self.net, ctx, ctx_null, x0, guidance)  # (B, H, A)

@@ -54,7 +54,7 @@ class DiscretePolicy(Method):
         with torch.no_grad():
             x1, _ = self.tokenizer.codes(batch["actions"])  # z_q (B, L, d_e)
         B = x1.shape[0]
-        ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop))
+        ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop, batch["text"].device))
         return fm_loss(self.target, self.net, x1, ctx)
 
     # ---- inference: Euler with CFG (Eq. 4), then nearest code (Eq. 1) and decode ---------------
@@ -63,7 +63,7 @@ class DiscretePolicy(Method):
         tok = self.tokenizer
         ctx = self.context(obs, text)
         ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
-        x0 = randn_rows(generators, (tok.seq_len, tok.embed_dim))  # (B, L, d_e)
+        x0 = randn_rows(generators, (tok.seq_len, tok.embed_dim), text.device)  # (B, L, d_e)
         x1 = fm_sample(self.target, self.net, ctx, ctx_null, x0, guidance)  # (B, L, d_e), continuous
         codes = tok.nearest(x1)  # (B, L): the only discrete step
         return tok.decode(tok.embed(codes))  # (B, H, A)

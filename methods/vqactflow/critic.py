@@ -98,7 +98,7 @@ class Critic(nn.Module):
         obs, text, codes, valid = candidates(batch, self.K, self.cfg.replace_frac)  # (B, 8, ·)
         B, M = valid.shape
         if t is None:
-            t = self.cfg.t_min + (self.cfg.t_max - self.cfg.t_min) * torch.rand(B)
+            t = self.cfg.t_min + (self.cfg.t_max - self.cfg.t_min) * torch.rand(B, device=valid.device)
         tt = t[:, None].expand(B, M)  # one t per positive and its negatives
         s = self(obs_map(lambda v: v.flatten(0, 1), obs), text.flatten(0, 1), self.noised(codes, tt).flatten(0, 1),
                  tt.flatten())
@@ -107,7 +107,7 @@ class Critic(nn.Module):
     def loss(self, batch):
         s, valid = self.scores(batch)
         logits = (s / self.cfg.temperature).masked_fill(~valid, float("-inf"))
-        loss = F.cross_entropy(logits, torch.zeros(len(s), dtype=torch.long))
+        loss = F.cross_entropy(logits, torch.zeros(len(s), dtype=torch.long, device=s.device))
         with torch.no_grad():
             beats = (s[:, :1] > s[:, 1:]) | ~valid[:, 1:]  # (B, 7)
             metrics = {"loss": loss.item(), "top1": beats.all(1).float().mean().item()}
@@ -127,7 +127,7 @@ class Critic(nn.Module):
             return p
         x = p.detach().float().requires_grad_(True)
         with torch.enable_grad():
-            score = self(obs, text, x, torch.full((p.shape[0],), float(t)))
+            score = self(obs, text, x, torch.full((p.shape[0],), float(t), device=p.device))
             (g,) = torch.autograd.grad(score.sum(), x)  # rows are independent: sum gives per-row grads
         lam = entropy_weight(x.detach(), lambda_max)  # (B, L, 1)
         d = tangent(g)  # (B, L, K)
@@ -139,10 +139,10 @@ class Critic(nn.Module):
 
 
 # ---- negatives -------------------------------------------------------------------------------------
-def _partner(B: int) -> torch.Tensor:
+def _partner(B: int, device=None) -> torch.Tensor:
     """A random derangement of 0..B-1 (row i is paired with another row); identity when B = 1."""
-    perm = torch.randperm(B)
-    out = torch.empty(B, dtype=torch.long)
+    perm = torch.randperm(B, device=device)
+    out = torch.empty(B, dtype=torch.long, device=device)
     out[perm] = perm.roll(-1)
     return out
 
@@ -162,11 +162,12 @@ def candidates(batch: dict, K: int, replace_frac: float):
     obs, text, task, codes = batch["obs"], batch["text"], batch["task"], batch["codes"]
     state = obs["state"] if isinstance(obs, dict) else obs  # what "differs" compares
     B, L = codes.shape
-    rows = torch.arange(B)
-    yes = torch.ones(B, dtype=torch.bool)
+    dev = codes.device
+    rows = torch.arange(B, device=dev)
+    yes = torch.ones(B, dtype=torch.bool, device=dev)
     # temporal shuffle: a random permutation of the L positions, forced to differ (swap two distinct
     # codes) unless the sequence is constant, where no permutation is a violation
-    shuf = codes.gather(1, torch.rand(B, L).argsort(1))
+    shuf = codes.gather(1, torch.rand(B, L, device=dev).argsort(1))
     const = (codes == codes[:, :1]).all(1)
     fix = ~_differs(shuf, codes) & ~const
     if fix.any():
@@ -176,13 +177,13 @@ def candidates(batch: dict, K: int, replace_frac: float):
         shuf = torch.where(fix[:, None], swapped, shuf)
     # random code replacement: round(replace_frac L) >= 1 positions get a uniformly drawn *other* code
     n = max(1, round(replace_frac * L))
-    where = torch.rand(B, L).argsort(1)[:, :n]
-    repl = codes.scatter(1, where, (codes.gather(1, where) + torch.randint(1, K, (B, n))) % K)
+    where = torch.rand(B, L, device=dev).argsort(1)[:, :n]
+    repl = codes.scatter(1, where, (codes.gather(1, where) + torch.randint(1, K, (B, n), device=dev)) % K)
     # wrong observation: the observation of another row of the batch
-    j_obs = _partner(B)
+    j_obs = _partner(B, dev)
     # wrong language, correct vision: the text of a row of another task when the batch has one
     other_task = task[None, :] != task[:, None]  # (B, B)
-    j_txt = torch.where(other_task, torch.rand(B, B), torch.full((B, B), -1.0)).argmax(1)
+    j_txt = torch.where(other_task, torch.rand(B, B, device=dev), torch.full((B, B), -1.0, device=dev)).argmax(1)
     txt_wrong = text[j_txt]
 
     vis = batch["obs_vision"]

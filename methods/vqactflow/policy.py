@@ -55,9 +55,9 @@ class VQActFlow(Method):
             x1, k_star = self.tokenizer.codes(batch["actions"])  # (B, L, d_e), (B, L)
         B = x1.shape[0]
         x0 = torch.randn_like(x1)
-        t = torch.rand(B)
+        t = torch.rand(B, device=x1.device)
         xt = ot_path(x0, x1, t)
-        ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop))
+        ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop, x1.device))
         logits = self.net(xt, t, ctx)  # (B, L, K)
         ce = F.cross_entropy(logits.transpose(1, 2), k_star, reduction="none")  # (B, L)
         loss = ce.sum(1).mean()
@@ -75,10 +75,10 @@ class VQActFlow(Method):
         B, N = text.shape[0], guidance.euler_steps
         ctx = self.context(obs, text)
         ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
-        x = randn_rows(generators, (tok.seq_len, tok.embed_dim))  # x_0 (B, L, d_e)
+        x = randn_rows(generators, (tok.seq_len, tok.embed_dim), text.device)  # x_0 (B, L, d_e), CPU-drawn noise
         probs, extra = [], {"cond": [], "cfg": [], "entropy": [], "lambda": [], "critic_score": []}
         for t in time_grid(N):
-            tb = torch.full((B,), t)
+            tb = torch.full((B,), t, device=text.device)
             h, h_c = guided_parts(self.net, x, tb, ctx, ctx_null, guidance.cfg_weight)  # (B, L, K), Eq. 9
             p = h.softmax(-1)  # Eq. 10
             if trace:

@@ -178,5 +178,7 @@ class VQBeT(Method):
         logits, offsets = self.heads(obs, text)  # (B, G, C), (B, G, C, H*A)
         probs = (logits / self.opts.temperature).softmax(-1)
         # row b: one code per RVQ layer (the G rows of probs[b]) from the episode's own generator
-        codes = torch.stack([torch.multinomial(probs[b], 1, generator=g)[:, 0] for b, g in enumerate(generators)])
+        # on the CPU, with the episode's CPU generator, wherever the model runs
+        codes = torch.stack([torch.multinomial(probs[b].float().cpu(), 1, generator=g)[:, 0]
+                             for b, g in enumerate(generators)]).to(probs.device)
         return self.chunk(codes, offsets)  # (B, H, A)
