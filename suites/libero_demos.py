@@ -294,13 +294,14 @@ def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "woo
 
 def drag_phases(env, ref: list, obj: str, goals: list[Callable[[], np.ndarray]], z: float = 0.912,
                 lead: float = 0.045, reach: float = 0.01, via_reach: float = 0.02, yaw: float = 0.0,
-                steps: int = 120) -> list[Phase]:
+                steps: int = 120, yaws: list[float] | None = None) -> list[Phase]:
     """Slide a dish (the plate) over the table through the points ``goals`` (callables, read every step):
     the closed fingers go down inside its rim, pressing on its floor, and the hand moves ``lead`` m ahead
     of the dish's centre toward the current point, so the fingers push the rim's inner face and friction
     keeps the dish flat (pushing its outer rim from behind is blocked near the cabinet, and a finger on
     the sloped rim tips the plate up). A point is passed within ``via_reach`` (the last: ``reach``);
-    then the hand lifts. Objects in the way are shoved."""
+    then the hand lifts. Objects in the way are shoved. ``yaws``: the hand's yaw on each leg (the
+    fingers' closing axis along the push works; pushing with the fingers' narrow side tips the dish)."""
     pos = lambda: env._place(obj)
     eef = lambda: ref[0].eef()
 
@@ -315,12 +316,13 @@ def drag_phases(env, ref: list, obj: str, goals: list[Callable[[], np.ndarray]],
            Phase("down", lambda: pos() * [1, 1, 0] + [0, 0, z], 1, tol=0.006, steps=40, vmax=0.5, yaw=yaw)]
     for k, g in enumerate(goals):
         r = reach if k == len(goals) - 1 else via_reach
-        if k:  # back to the dish's centre first: turning on the rim, the fingers ride up it and tip the dish
+        w = yaws[k] if yaws else yaw
+        if k:  # back to the dish's centre first (and turn): on the rim, the fingers ride up it
             out.append(Phase(f"centre{k}", lambda: pos() * [1, 1, 0] + [0, 0, z], 1, tol=0.008, steps=20,
-                             vmax=0.3, yaw=yaw, track=True))
-        out.append(Phase(f"drag{k}", lambda g=g: ahead(g), 1, steps=steps, vmax=0.4, yaw=yaw, track=True,
+                             vmax=0.3, yaw=w, track=True))
+        out.append(Phase(f"drag{k}", lambda g=g: ahead(g), 1, steps=steps, vmax=0.4, yaw=w, track=True,
                          until=lambda g=g, r=r: float(np.linalg.norm((pos() - g())[:2])) < r))
-    out.append(Phase("lift", lambda: eef() + [0, 0, 0.08], 1, tol=0.02, steps=20, yaw=yaw))
+    out.append(Phase("lift", lambda: eef() + [0, 0, 0.08], 1, tol=0.02, steps=20, yaw=w))
     return out
 
 
@@ -343,7 +345,8 @@ def push_plate(env, plate: str = "plate_1", region: str = "main_table_stove_fron
 
     def goal():
         return np.array([float(region_c()[0]), y_leg(), 0.0])
-    return _script(env, lambda ref: drag_phases(env, ref, plate, [via, goal], lead=0.035, via_reach=0.008))
+    return _script(env, lambda ref: drag_phases(env, ref, plate, [via, goal], lead=0.035, via_reach=0.008,
+                                                    yaws=[0.0, math.pi / 2]))
 
 
 def bottle_to_rack(env, bottle: str = "wine_bottle_1", rack: str = "wine_rack_1", theta: float = 1.03,
