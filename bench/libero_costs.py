@@ -3,7 +3,8 @@ with one camera and with two cameras (128x128, the suite's render flags), plus o
 
     MUJOCO_GL=egl python bench/libero_costs.py [--suite libero-goal] [--task ID] [--steps 30] [--json out.json]
 
-One env is built per suite (with both cameras) and kept, as the evaluator does; the three observation
+One env is built per suite (with both cameras) and kept, as the evaluator does (its memory, the
+process's resident-set growth over the build, is printed too: several GB for a few envs in one process); the three observation
 settings are timed on that env by switching ``env.cameras`` (state-only is exactly the default env's
 step: LIBERO step + info + state vector, no rendering). Steps are random actions in [-0.3, 0.3] with
 the gripper open, from eval init state 0, and the env is reset before each setting. Times are wall
@@ -22,10 +23,18 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 SETTINGS = (("state only", ()), ("1 camera (agentview)", ("agentview",)), ("2 cameras (agentview + wrist)",
                                                                             ("agentview", "wrist")))
+
+
+def _rss_gb() -> float:
+    """Resident memory of this process (Linux), GB."""
+    try:
+        return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e9
+    except (OSError, ValueError, IndexError):
+        return float("nan")
 
 
 def _ms(xs):
@@ -43,9 +52,11 @@ def measure(suite_name: str, task: str | None, steps: int, resets: int) -> dict:
 
     _import_libero()
     out["import_s"] = time.perf_counter() - t
+    rss0 = _rss_gb()
     t = time.perf_counter()
     env = suite.make_env(tid, cameras=("agentview", "wrist"))
     out["build_s"] = time.perf_counter() - t
+    out["env_rss_gb"] = _rss_gb() - rss0
     seed, k = suite.eval_init(tid, 0)
     rs = []
     for i in range(resets):
@@ -105,6 +116,7 @@ def main(argv=None) -> None:
     print(f"{'what':40s} {'median':>10s} {'mean':>10s}")
     print(f"{'import LIBERO (first)':40s} {r['import_s']:9.1f}s")
     print(f"{'build env (2 cameras)':40s} {r['build_s']:9.1f}s")
+    print(f"{'memory of one env (RSS growth)':40s} {r['env_rss_gb']:8.2f}GB")
     print(f"{'harness reset (soft + init + 10 settle)':40s} {r['reset_ms'][0]:8.0f}ms {r['reset_ms'][1]:8.0f}ms")
     print(f"{'set_init_state alone':40s} {r['set_init_state_ms']:8.1f}ms")
     for label, (med, mean) in r["step_ms"].items():

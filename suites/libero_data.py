@@ -36,7 +36,7 @@ import os
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -74,8 +74,8 @@ def match_task(suite, *, name: str | None = None, language: str | None = None) -
     if name:
         stem = Path(str(name)).name
         for suffix in (".hdf5", ".bddl"):
-            stem = stem[: -len(suffix)] if stem.endswith(suffix) else stem
-        stem = stem[:-5] if stem.endswith("_demo") else stem
+            stem = stem.removesuffix(suffix)
+        stem = stem.removesuffix("_demo")
         if stem in suite.task_ids:
             return stem
     if language:
@@ -125,7 +125,7 @@ class DemoRecord:
     actions: np.ndarray
     states: np.ndarray | None
     source: str  # "file::demo_N" or "folder::episode N"
-    fixtures: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # body -> (pos, quat)
+    model_xml: str | None = None  # the demo's MJCF (HDF5 ``model_file``): where its fixtures stood
     native_obs: np.ndarray | None = None  # the file's own low-dim state (LeRobot observation.state)
 
 
@@ -158,8 +158,7 @@ def fixture_poses_from_xml(xml: str, bodies: Iterable[str]) -> dict[str, tuple[n
     return out
 
 
-def iter_libero_hdf5_records(paths, suite, task_id: str | None = None, fixture_bodies: Iterable[str] = ()
-                             ) -> Iterator[DemoRecord]:
+def iter_libero_hdf5_records(paths, suite, task_id: str | None = None) -> Iterator[DemoRecord]:
     """Stream ``DemoRecord``s from LIBERO HDF5 files (one path, a folder of ``*.hdf5`` or a list), one demo
     in memory at a time. The task comes from the file (``bddl_file_name``, the file name, or
     ``problem_info``'s language); ``task_id`` (optional) must agree with it."""
@@ -190,7 +189,7 @@ def iter_libero_hdf5_records(paths, suite, task_id: str | None = None, fixture_b
                                           f"language={lang!r})")
             if task_id is not None and found != task_id:
                 raise DemoFileError(path, f"holds demos of {found!r}, not of the requested {task_id!r}")
-            demos = sorted((k for k in data.keys() if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
+            demos = sorted((k for k in data if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
             if not demos:
                 raise DemoFileError(path, "no 'data/demo_N' groups")
             for k in demos:
@@ -207,10 +206,8 @@ def iter_libero_hdf5_records(paths, suite, task_id: str | None = None, fixture_b
                     raise DemoFileError(path, f"{where}: states {states.shape} do not match actions {actions.shape}")
                 if not np.all(np.isfinite(states)):
                     raise DemoFileError(path, f"{where}: non-finite states")
-                fixtures = {}
-                if fixture_bodies and "model_file" in g.attrs:
-                    fixtures = fixture_poses_from_xml(_str(g.attrs["model_file"]), fixture_bodies)
-                yield DemoRecord(found, actions, states, f"{path}::{k}", fixtures)
+                xml = _str(g.attrs["model_file"]) if "model_file" in g.attrs else None
+                yield DemoRecord(found, actions, states, f"{path}::{k}", model_xml=xml)
 
 
 def _str(x) -> str:
@@ -281,13 +278,15 @@ def iter_lerobot_records(folder, suite, task_id: str | None = None, state_key: s
     needs a MuJoCo-state column (``state_key`` or the first of ``STATE_COLUMNS``); ``obs="native"`` keeps
     the dataset's ``observation.state`` instead."""
     try:
+        import pyarrow as pa
         import pyarrow.parquet as papq
     except ImportError as e:
         raise ImportError("reading LeRobot folders needs pyarrow: pip install pyarrow") from e
+    bad = (pa.ArrowException, OSError, ValueError)  # what pyarrow raises for a corrupt or truncated file
     root = Path(folder)
     if not root.is_dir():
         raise DemoFileError(root, "no such folder")
-    info, tasks = _lerobot_meta(root)
+    _info, tasks = _lerobot_meta(root)
     files = sorted((root / "data").glob("**/*.parquet"))
     if not files:
         raise DemoFileError(root / "data", "no parquet files")
@@ -296,7 +295,7 @@ def iter_lerobot_records(folder, suite, task_id: str | None = None, state_key: s
     for path in files:
         try:
             pf = papq.ParquetFile(path)
-        except Exception as e:  # pyarrow raises ArrowInvalid / OSError for a corrupt file
+        except bad as e:
             raise DemoFileError(path, f"not a readable parquet file ({type(e).__name__}: {e})") from None
         names = pf.schema_arrow.names
         missing = [c for c in LEROBOT_REQUIRED if c not in names]
@@ -333,7 +332,7 @@ def iter_lerobot_records(folder, suite, task_id: str | None = None, state_key: s
                     cur["s"].append(st)
         except DemoFileError:
             raise
-        except Exception as e:  # a truncated or corrupt row group
+        except bad as e:  # a truncated or corrupt row group
             raise DemoFileError(path, f"cannot read rows ({type(e).__name__}: {e})") from None
         if cur is not None:
             yield _lerobot_record(path, cur, suite, tasks, task_id, obs)
@@ -371,10 +370,17 @@ def _lerobot_record(path, cur: dict, suite, tasks: dict[int, str], task_id, obs:
 
 # ---- the suite's observation --------------------------------------------------------------------------
 class Reconstructor:
-    """Rebuilds ``LiberoEnv.state()`` from recorded MuJoCo states; keeps one env per task (never rebuilt)."""
+    """Rebuilds ``LiberoEnv.state()`` from recorded MuJoCo states; keeps one env per task (never rebuilt).
 
-    def __init__(self, suite):
-        self.suite = suite
+    ``lag`` (default): robosuite does not recompute positions after its physics steps, so a live env's
+    body and site poses (eef, objects, fixtures) are those of one 2 ms physics step before the joint
+    positions it reports. The reconstruction does the same: poses from the state's joint positions
+    stepped back by one physics step (``mj_integratePos`` with -dt, exact for MuJoCo's Euler and implicit
+    integrators), joint entries from the state itself. With ``lag=False`` the poses are the state's own
+    forward kinematics (they differ from a live observation by up to ~2 mm where things move)."""
+
+    def __init__(self, suite, lag: bool = True):
+        self.suite, self.lag = suite, lag
         self.envs: dict[str, object] = {}
 
     def env(self, task_id: str):
@@ -399,15 +405,24 @@ class Reconstructor:
                                 f"{rec.states.shape[1]} values, {rec.task_id}'s MuJoCo state has {size} "
                                 f"(another LIBERO version or task?)")
         saved = {}
-        for name, (pos, quat) in rec.fixtures.items():
+        fixtures = fixture_poses_from_xml(rec.model_xml, self.fixture_bodies(rec.task_id)) if rec.model_xml else {}
+        for name, (pos, quat) in fixtures.items():
             b = m.body_name2id(name)
             saved[b] = (m.body_pos[b].copy(), m.body_quat[b].copy())
             m.body_pos[b], m.body_quat[b] = pos, quat
         try:
+            import mujoco
+
+            mm, dd = m._model, sim.data._data
+            dt = float(mm.opt.timestep)
             out = np.empty((len(rec.states), self.suite.obs_dim), np.float32)
             for t, s in enumerate(rec.states):
                 sim.set_state_from_flattened(s)
-                sim.forward()
+                q = dd.qpos.copy()
+                if self.lag:  # the positions of one physics step earlier, as a live env reports them
+                    mujoco.mj_integratePos(mm, dd.qpos, dd.qvel, -dt)
+                mujoco.mj_kinematics(mm, dd)
+                dd.qpos[:] = q
                 out[t] = e.state()
         finally:
             for b, (pos, quat) in saved.items():
@@ -434,29 +449,7 @@ def iter_libero_hdf5(paths, suite, task_id: str | None = None, per_task: int | N
                      reconstructor: Reconstructor | None = None) -> Iterator[Episode]:
     """Episodes with the suite's state observation from LIBERO HDF5 files (streamed; needs LIBERO)."""
     rc = reconstructor or Reconstructor(suite)
-    bodies_of: dict[str, list[str]] = {}
-
-    def bodies():  # fixture root bodies of the suite's first matching task: the same names in a scene
-        tid = task_id or suite.task_ids[0]
-        if tid not in bodies_of:
-            bodies_of[tid] = rc.fixture_bodies(tid)
-        return bodies_of[tid]
-
-    recs = iter_libero_hdf5_records(paths, suite, task_id, fixture_bodies=_LazyNames(bodies))
-    yield from _episodes(recs, suite, rc, per_task)
-
-
-class _LazyNames:
-    """An iterable of names computed on first use (the env is built only when a demo has a model file)."""
-
-    def __init__(self, fn):
-        self.fn = fn
-
-    def __iter__(self):
-        return iter(self.fn())
-
-    def __bool__(self):
-        return True
+    yield from _episodes(iter_libero_hdf5_records(paths, suite, task_id), suite, rc, per_task)
 
 
 def iter_lerobot(folder, suite, task_id: str | None = None, per_task: int | None = None, state_key: str | None = None,

@@ -1,15 +1,19 @@
-"""Scripted demonstrators for LIBERO-Goal (docs/suites-libero.md, "Demonstrations").
+"""Scripted demonstrators for LIBERO-Goal and LIBERO-90 (docs/suites-libero.md, "Demonstrations").
 
 Waypoint scripts on LIBERO's OSC_POSE controller, reading object poses from the simulator (the
 policy sees only the state vector). Position: ``a[:3] = clip(10 (target - eef), +-vmax)``;
-orientation: ``a[3:6] = clip(3 rotvec(R_des R^T))`` toward the gripper pointing down with the fingers
-opening along world y (the Panda's pose after LIBERO's reset), turned by a yaw; gripper -1 open,
-+1 closed. Each phase ends when the hand is within its tolerance or after its step budget.
+orientation: ``a[3:6] = clip(3 rotvec(R_des R^T), +-wmax)`` toward the gripper pointing down with the
+fingers opening along world y (the Panda's pose after LIBERO's reset) turned by a yaw, or toward an
+explicit orientation (the drawers, the rack); gripper -1 open, +1 closed. Each phase ends when the
+hand is within its tolerance, after its step budget, or when its ``until`` condition holds.
 
-Covered (``COVERED``; measured rates in the docs): the three bowl tasks (stove, plate, top of the
-cabinet) with a rim grasp and the wine bottle onto the cabinet. Scripts that do not succeed yet: the
-cream cheese into the bowl, the stove knob. No script: the two drawer tasks, pushing the plate, the
-wine rack. ``generate_demos`` raises ``NoDemonstrator`` for a task that is not covered.
+LIBERO-Goal: all ten tasks (``goal_script``): rim-grasped bowl to the stove / plate / cabinet top and
+into the opened top drawer, the cream cheese into the bowl, the wine bottle onto the cabinet and into
+the rack, the knob turned by a wrist twist, the middle drawer pulled with the hand pointing at the
+cabinet, the plate slid with the fingers inside its rim. LIBERO-90: ``generic_pick_place`` reads a
+single On/In goal off the BDDL file (``COVERED["libero-90"]``: the tasks it was measured on).
+``generate_demos`` raises ``NoDemonstrator`` for a task that is not covered; ``python -m
+suites.libero_demos`` prints each task's measured success.
 """
 from __future__ import annotations
 
@@ -326,27 +330,14 @@ def drag_phases(env, ref: list, obj: str, goals: list[Callable[[], np.ndarray]],
     return out
 
 
-def push_plate(env, plate: str = "plate_1", region: str = "main_table_stove_front_region",
-               avoid: str = "cream_cheese_1", plate_r: float = 0.069, avoid_half: float = 0.045) -> Script:
-    """The plate to the region in two legs: along +y to the region's y, passing on the +x side of the
-    cream cheese (which sits between the plate and the region; shoved straight ahead, it ends up under
-    the plate's rim and the plate climbs onto it), then along -x into the region, at a y where the
-    plate's rim clears the cheese (up to 3 cm past the region's centre)."""
-    region_c = lambda: env._place(region)
-    x0 = float(env._place(plate)[0])
-
-    def y_leg():  # the plate's -y rim passes the cheese's +y side; still inside the 4 cm region
-        g = float(region_c()[1])
-        return min(max(g, float(env._place(avoid)[1]) + 0.10), g + 0.03)
-
-    def via():
-        side = float(env._place(avoid)[0]) + avoid_half + plate_r + 0.01
-        return np.array([max(x0, side), y_leg(), 0.0])
-
-    def goal():
-        return np.array([float(region_c()[0]), y_leg(), 0.0])
-    return _script(env, lambda ref: drag_phases(env, ref, plate, [via, goal], lead=0.035, via_reach=0.008,
-                                                    yaws=[0.0, math.pi / 2]))
+def push_plate(env, plate: str = "plate_1", region: str = "main_table_stove_front_region", aim=(0.025, 0.025)
+               ) -> Script:
+    """Slide the plate (``drag_phases``) toward the region's centre + ``aim`` (still inside its 4 cm half
+    size): the cream cheese sits on the way and is shoved ahead; aimed at the centre, the cheese ends up
+    at the plate's -x rim and the plate climbs onto it (4 of 10 starts failed so). Pushing in two legs
+    (+y past the cheese, then -x) tipped the plate on the -x leg."""
+    return _script(env, lambda ref: drag_phases(env, ref, plate, [lambda: env._place(region) + [aim[0], aim[1], 0.0]],
+                                                lead=0.035))
 
 
 def bottle_to_rack(env, bottle: str = "wine_bottle_1", rack: str = "wine_rack_1", theta: float = 1.03,
@@ -358,7 +349,7 @@ def bottle_to_rack(env, bottle: str = "wine_bottle_1", rack: str = "wine_rack_1"
     the bottle), lift, tilt the hand ``theta`` about x (the bottle now points down the slope), come down
     onto the slot at ``slot`` m from the post along x, with the base at ``base_at`` (y, z) from the rack's
     origin, 8 cm off the board, then 1.5 cm off it, open, back off."""
-    m, d = env.raw.sim.model, env.raw.sim.data
+    d = env.raw.sim.data
     rk = np.array(d.xpos[env.raw.obj_body_id[rack]])
     a = np.array([0.0, math.sin(theta), -math.cos(theta)])  # the bottle's axis, neck -> base
     n = np.array([0.0, math.cos(theta), math.sin(theta)])  # the board's normal
@@ -421,7 +412,100 @@ def goal_script(env, task_id: str) -> Script:
     raise NoDemonstrator(f"libero-goal task {task_id!r} has no scripted demonstrator yet; supply recorded demos")
 
 
-SCRIPTS = {"libero-goal": goal_script}
+# ---- LIBERO-90: one generic pick-and-place from the BDDL goal --------------------------------------------
+def _aabb(env, body: str, collision_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """World bounding box (lo, hi) of an object's or fixture's geoms (collision geoms by default)."""
+    m, d = env.raw.sim.model, env.raw.sim.data
+    bid = env.raw.obj_body_id[body]
+    pts = []
+    for g in range(m.ngeom):
+        if collision_only and not (m.geom_contype[g] or m.geom_conaffinity[g]):
+            continue
+        b = m.geom_bodyid[g]
+        while b not in (0, bid):
+            b = m.body_parentid[b]
+        if b != bid:
+            continue
+        c, h = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
+        r = d.geom_xmat[g].reshape(3, 3)
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                for sz in (-1, 1):
+                    pts.append(d.geom_xpos[g] + r @ (c + h * [sx, sy, sz]))
+    p = np.asarray(pts)
+    return p.min(0), p.max(0)
+
+
+PICK_PLACE_PREDICATES = ("on", "in")
+MAX_GRASP_WIDTH = 0.075  # m: the Panda's fingers open 8 cm
+
+
+def generic_pick_place(env, task_id: str) -> Script:
+    """A pick-and-place read off the task's BDDL goal: one ``(On|In object target)`` whose object is a
+    movable object and whose target is an object (a plate, a bowl) or a region on the table or on a
+    fixture's top (a basket's or tray's inside, a cabinet's top) -- not inside a drawer or a shelf.
+    Bowls: the rim grasp (fingers across the wall, radius from the bounding box). Other objects: fingers
+    across the short horizontal side (yaw from the long axis), at half height (0.8-5 cm up); objects
+    wider than 7.5 cm both ways are not handled. The hand carries the object above every object's top,
+    lowers it until its bottom is 2.5 cm above the target's top (a bounding-box top for objects and
+    containers, the site for table regions) and opens. NoDemonstrator for any other goal."""
+    goals = env._goals[task_id]
+    if len(goals) != 1 or len(goals[0]) != 3 or str(goals[0][0]).lower() not in PICK_PLACE_PREDICATES:
+        raise NoDemonstrator(f"{task_id}: goal {goals} is not one On/In of an object")
+    _, obj, target = goals[0]
+    raw = env.raw
+    if obj not in raw.objects_dict:
+        raise NoDemonstrator(f"{task_id}: {obj!r} is not a movable object")
+    lo, hi = _aabb(env, obj)
+    size = hi - lo
+    origin = env._place(obj)
+    if target in raw.object_sites_dict:
+        site = raw.object_sites_dict[target]
+        parent = getattr(site, "parent_name", None)
+        if any(k in target for k in ("drawer", "_top_region", "_middle_region", "_bottom_region")) and \
+                "contain" not in target:
+            raise NoDemonstrator(f"{task_id}: {target!r} is inside a fixture (a drawer or a shelf)")
+        if parent in raw.objects_dict or (parent in raw.fixtures_dict and "table" not in parent):
+            top = lambda: max(float(env._place(target)[2]), float(_aabb(env, parent)[1][2]))
+        else:
+            top = lambda: float(env._place(target)[2])
+    elif target in raw.objects_dict or target in raw.fixtures_dict:
+        top = lambda: float(_aabb(env, target)[1][2])
+    else:
+        raise NoDemonstrator(f"{task_id}: unknown target {target!r}")
+    yaw = 0.0
+    if "bowl" in obj:  # rim grasp: BOWL_RIM for the akita bowl (radius 5.35 cm -> 3.35 cm out, 2 cm up)
+        grasp_h = 0.02
+        r = 0.5 * float(max(size[0], size[1]))
+        offset = np.concatenate([(0.5 * (lo + hi) - origin)[:2] + [0.0, r - 0.02], [lo[2] - origin[2] + grasp_h]])
+    else:
+        w = sorted(size[:2])
+        if w[0] > MAX_GRASP_WIDTH:
+            raise NoDemonstrator(f"{task_id}: {obj!r} is {w[0]:.3f} m wide at its narrowest")
+        yaw = _wrap_half_pi(_long_axis_yaw(env, obj)) if w[1] > 1.25 * w[0] else 0.0
+        grasp_h = float(np.clip(0.5 * size[2], 0.008, 0.05))
+        offset = np.concatenate([(0.5 * (lo + hi) - origin)[:2], [lo[2] - origin[2] + grasp_h]])
+    others = [n for n in raw.objects_dict if n != obj]
+    clear = max([float(_aabb(env, n)[1][2]) for n in others] + [float(hi[2]), top()])
+    lift_z = min(clear + 0.04 + grasp_h, 1.40)
+    lift_z = max(lift_z, float(origin[2] + offset[2]) + 0.10)
+    release = lambda: top() + 0.025 + grasp_h
+    place = lambda: env._place(target)
+    hand = np.concatenate([offset[:2], [0.0]])
+
+    def phases(ref):
+        ph = pick_place_phases(env, ref, obj, place, offset, lift_z, 0.0, yaw, place_offset=hand)
+        ph[5] = Phase("lower", lambda: np.concatenate([(place() + hand)[:2], [release()]]), 1, tol=0.01, steps=60,
+                      vmax=0.5, yaw=yaw)
+        return ph
+    return _script(env, phases, yaw=yaw)
+
+
+def libero90_script(env, task_id: str) -> Script:
+    return generic_pick_place(env, task_id)
+
+
+SCRIPTS = {"libero-goal": goal_script, "libero-90": libero90_script}
 
 
 def has_demonstrator(suite, task_id: str) -> bool:
@@ -521,24 +605,25 @@ def measure(suite, tasks=None, n_demo: int = 5, n_eval: int = 5, seed: int = 0, 
 
 
 def main(argv=None) -> None:
-    """``python -m suites.libero_demos [--tasks a,b] [--demo 5] [--eval 5] [--json out.json]``: print each
-    LIBERO-Goal task's demonstrator success (tasks without a script are reported as such)."""
+    """``python -m suites.libero_demos [--suite libero-goal|libero-90] [--tasks a,b] [--demo 5] [--eval 5]
+    [--json out.json]``: print each task's demonstrator success (tasks without a script are listed as such)."""
     import argparse
     import json
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from .libero import LiberoGoal
+    from .libero import SUITES
 
     p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("--suite", default="libero-goal", choices=[c.name for c in SUITES])
     p.add_argument("--tasks", default="", help="comma-separated task ids (default: every covered task)")
     p.add_argument("--demo", type=int, default=5, help="training starts per task")
     p.add_argument("--eval", type=int, default=5, help="evaluation init states per task (0..n-1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default="")
     a = p.parse_args(argv)
-    suite = LiberoGoal()
-    tasks = [t for t in a.tasks.split(",") if t] or list(COVERED[suite.name])
+    suite = next(c for c in SUITES if c.name == a.suite)()
+    tasks = [t for t in a.tasks.split(",") if t] or list(COVERED.get(suite.name, ()))
     res = measure(suite, tasks, a.demo, a.eval, a.seed)
     print("\ntask | success | first success (steps)")
     for tid in suite.task_ids:
@@ -547,7 +632,7 @@ def main(argv=None) -> None:
             firsts = [x["first"] for x in r["rows"] if x["first"] is not None]
             span = f"{min(firsts)}-{max(firsts)}" if firsts else "-"
             print(f"{tid} | {r['ok']}/{r['n']} | {span}")
-        elif tid not in COVERED[suite.name]:
+        elif tid not in COVERED.get(suite.name, ()):
             print(f"{tid} | no demonstrator | -")
     if a.json:
         with open(a.json, "w") as f:

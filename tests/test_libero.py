@@ -220,8 +220,11 @@ def test_settle_and_protocol(libero):
 def test_uncovered_tasks_are_a_clear_error():
     from suites.libero_demos import NoDemonstrator
 
-    with pytest.raises(NoDemonstrator, match="no scripted demonstrator"):
-        GOAL.generate_demos(1, seed=0, progress=False)  # the drawer tasks have none; raised before any sim
+    from suites.libero import Libero10
+
+    with pytest.raises(NoDemonstrator, match="no scripted demonstrator") as exc:
+        Libero10().generate_demos(1, seed=0, progress=False)  # no LIBERO-10 scripts; raised before any sim
+    assert "\n" not in str(exc.value) and "supply recorded demonstrations" in str(exc.value)
 
 
 def test_coverage_table():
@@ -246,17 +249,25 @@ def test_demonstrator_on_two_init_states(libero, task_id):
 
 
 # ---- recorded demonstrations (suites/libero_data.py) ---------------------------------------------------
-h5py = pytest.importorskip("h5py")  # noqa: E402 - the loaders' own dependencies
-pa = pytest.importorskip("pyarrow")
-import pyarrow.parquet as pq  # noqa: E402
+try:  # the loaders' own dependencies (the libero extra): only the tests that need one skip without it
+    import h5py
+except ImportError:  # pragma: no cover
+    h5py = None
+try:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+except ImportError:  # pragma: no cover
+    pa = pq = None
+needs_h5py = pytest.mark.skipif(h5py is None, reason="h5py is not installed")
+needs_pyarrow = pytest.mark.skipif(pa is None, reason="pyarrow is not installed")
 
-from suites.libero_data import (  # noqa: E402
+from suites.libero_data import (
     DemoFileError,
     Reconstructor,
-    iter_libero_hdf5,
-    iter_libero_hdf5_records,
     iter_lerobot,
     iter_lerobot_records,
+    iter_libero_hdf5,
+    iter_libero_hdf5_records,
     upright,
 )
 
@@ -316,6 +327,7 @@ def _rand_demo(T=6, D=79, adim=7, seed=0):
     return {"actions": r.uniform(-1, 1, (T, adim)), "states": r.normal(size=(T, D))}
 
 
+@needs_h5py
 def test_hdf5_records_stream_and_find_the_task(tmp_path):
     f = _write_hdf5(tmp_path / "whatever.hdf5", [_rand_demo(5), _rand_demo(7, seed=1)])
     it = iter_libero_hdf5_records(f, GOAL)
@@ -333,6 +345,7 @@ def test_hdf5_records_stream_and_find_the_task(tmp_path):
             if r.task_id == BOWL_STOVE] == [BOWL_STOVE] * 2  # a folder of files
 
 
+@needs_h5py
 @pytest.mark.parametrize("case, match", [
     ("garbage", "not a readable HDF5 file"),
     ("action_dim", r"actions have shape \(6, 6\), libero-goal needs \(T, 7\)"),
@@ -373,6 +386,7 @@ def test_hdf5_bad_files_are_one_line_errors(tmp_path, case, match):
     assert "\n" not in msg and msg.startswith(str(f))
 
 
+@needs_pyarrow
 def test_lerobot_records_stream_v2_and_v3(tmp_path):
     eps = [(0, np.ones((4, 7)), np.zeros((4, 79))), (1, -np.ones((3, 7)), np.ones((3, 79)))]
     tasks = (STOVE_LANG, "Put the bowl on the plate")  # matched case- and punctuation-insensitively
@@ -386,6 +400,7 @@ def test_lerobot_records_stream_v2_and_v3(tmp_path):
     assert [e.obs.shape for e in native] == [(4, 8), (3, 8)] and native[1].task_id == BOWL_PLATE
 
 
+@needs_pyarrow
 def test_lerobot_bad_folders_are_one_line_errors(tmp_path):
     ok = [(0, np.ones((4, 7)), np.zeros((4, 79)))]
 
@@ -428,6 +443,8 @@ def _record_rollout(env, seed, k, steps=12):
     return np.array(states), np.array(obs, np.float32), np.array(acts)
 
 
+@needs_h5py
+@needs_pyarrow
 def test_loaders_rebuild_the_suite_state(libero, tmp_path):
     """A recorded rollout written in both layouts comes back as the same (obs, actions) the env produced:
     objects and robot from the MuJoCo states, fixture poses from the HDF5 model file (the env is reset
@@ -444,6 +461,11 @@ def test_loaders_rebuild_the_suite_state(libero, tmp_path):
     assert ep.task_id == BOWL_STOVE and ep.obs.shape == (12, GOAL.obs_dim)
     np.testing.assert_allclose(ep.obs, obs, atol=1e-5)
     np.testing.assert_array_equal(ep.actions, acts.astype(np.float32))
+    nomodel = _write_hdf5(tmp_path / "nomodel.hdf5", [{"actions": acts, "states": states}])
+    (ep2,) = list(iter_libero_hdf5(nomodel, GOAL, reconstructor=rc))  # fixtures from the env: they moved
+    fix = slice(18 + 4 * 9, 18 + 7 * 9)  # the three fixture poses of libero-goal's layout (4, 3, 4)
+    assert not np.allclose(ep2.obs[:, fix], obs[:, fix], atol=1e-4)
+    np.testing.assert_allclose(ep2.obs[:, :fix.start], obs[:, :fix.start], atol=1e-5)
     # LeRobot with a MuJoCo-state column: no model file, so the fixtures are the env's own
     states0, obs0, acts0 = _record_rollout(env, 0, 0, steps=5)
     root = _write_lerobot(tmp_path / "lr", [(0, acts0, states0)])
