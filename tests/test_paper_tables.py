@@ -138,12 +138,17 @@ def test_g1_outcomes_count_failed_as_missed_grasp(tmp_path):
 
 
 def test_paper_column_is_plain_paper_on_the_papers_own_suite(tmp_path):
-    tasks = ("KITCHEN_SCENE1_open_the_top_drawer", "LIVING_ROOM_SCENE2_pick_up_the_ketchup")
-    write_eval(tmp_path, "libero-90", "vqactflow", tasks, K=512, episodes=2)
-    md, md_path, _ = pt.render("libero90", tmp_path, suite="libero-90")
+    tasks = make_suite("libero-90").task_ids  # the task list is embedded: LIBERO itself is not imported
+    assert len(tasks) == 90
+    write_eval(tmp_path / "all", "libero-90", "vqactflow", tasks, K=512, episodes=2)
+    md, md_path, _ = pt.render("libero90", tmp_path / "all", suite="libero-90")
     assert md_path.name == "libero90-libero-90.md"
     assert "| paper |" in md and "paper (LIBERO-90)" not in md and "same suite" in md
     assert _row(md, "VQActFlow", "VQ-based", "1.0", "0.0")[4] == "50.0 ± 0.0"
+    # two of the suite's 90 tasks are a partial cell, never a mean over what is there
+    write_eval(tmp_path / "two", "libero-90", "vqactflow", tasks[:2], K=512, episodes=2)
+    md, _, _ = pt.render("libero90", tmp_path / "two", suite="libero-90")
+    assert _row(md, "VQActFlow", "VQ-based", "1.0", "0.0")[4] == "partial (4/180)"
 
 
 def test_unknown_table_name_is_one_line_listing_the_tables(tmp_path):
