@@ -164,6 +164,9 @@ class EvalConfig:
     euler_steps: int = _f(10, "Euler steps of the flow integration", ge=1)
     temporal_ensemble: float = _f(0.0, "temporal ensembling coefficient k (0 = off; needs n_exec = 1)", ge=0.0)
     workers: int = _f(1, "env worker processes (results do not depend on it)", ge=1)
+    batch_envs: int = _f(1, "envs a worker steps in lockstep, one batched policy forward per plan (for GPUs); "
+                            "episodes, initial states and noise do not depend on it, the float sums of a batched "
+                            "forward can, so it is part of the evaluation key unless 1", ge=1)
     threads: int = _f(1, "torch threads per worker; part of the evaluation key", ge=1)
     seed: int = _f(0, "seed of the policy's sampling noise", ge=0)
     device: str = _f("cpu", "torch device for the policy at evaluation; part of the evaluation key unless cpu "

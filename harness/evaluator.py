@@ -23,6 +23,7 @@ import csv
 import dataclasses
 import multiprocessing as mp
 import os
+import shutil
 import time
 from collections import deque
 from pathlib import Path
@@ -43,6 +44,7 @@ COLUMNS = [
 ]
 TIMING_COLUMNS = ("policy_ms", "wall_s")  # the only columns that differ between identical runs
 INT_COLUMNS = ("episode", "init_index", "env_seed", "success", "steps")
+SHARDS = "shards"  # <eval dir>/shards/<first>-<last>.csv: rows of one shard of a sharded (Ray) evaluation
 
 
 class PolicyError(RuntimeError):
@@ -113,77 +115,153 @@ def _sim(fn, *args, **kwargs):
         raise SimError(f"{type(exc).__name__}: {exc}") from exc
 
 
+class _Episode:
+    """One episode of a lockstep group: its env, executor, generator and running summary."""
+
+    def __init__(self, job: tuple[str, int], env, eval_seed: int, n_exec: int, ensemble_k: float, observer):
+        suite = _W["suite"]
+        self.task, self.episode = job
+        self.env, self.observer = env, observer
+        self.env_seed, self.init_index = suite.eval_init(self.task, self.episode)
+        self.gen = torch.Generator().manual_seed(stable_seed(eval_seed, suite.name, self.task, self.episode))
+        self.executor = ChunkExecutor(n_exec, ensemble_k)
+        self.summary, self.ret, self.policy_s, self.n_plans, self.traj = EpisodeSummary(), 0.0, 0.0, 0, []
+        self.obs, self.live, self.error, self.t0, self.wall = None, True, None, time.perf_counter(), 0.0
+
+    def fail(self, exc: SimError) -> None:
+        self.summary.sim_error, self.error, self.live = True, f"{type(exc).__name__}: {exc}", False
+
+    def reset(self) -> None:
+        try:
+            self.obs, info = _sim(self.env.reset, seed=self.env_seed, options={"init_index": self.init_index})
+        except SimError as exc:
+            return self.fail(exc)
+        self.traj.append(info.get("qpos", info.get("ee_pos")))
+        if self.observer is not None:
+            self.observer.reset(self.env, self.obs, info)
+
+    def step(self) -> None:
+        env, summary = self.env, self.summary
+        action = np.clip(self.executor.next(), env.action_space.low, env.action_space.high)
+        try:
+            self.obs, reward, terminated, truncated, info = _sim(env.step, action)
+        except SimError as exc:
+            return self.fail(exc)
+        summary.steps += 1
+        if self.observer is not None:
+            self.observer.step(summary.steps, env, self.obs, action, info)
+        self.ret += float(reward)
+        self.traj.append(info.get("qpos", info.get("ee_pos")))
+        summary.achieved.update(info.get("achieved", ()))
+        summary.engaged |= bool(info.get("engaged", False))
+        if info.get("success"):
+            summary.success = True
+        self.live = not (summary.success or terminated or truncated)
+
+    def row(self, base_row: dict) -> dict:
+        suite = _W["suite"]
+        traj = [p for p in self.traj if p is not None]
+        peak, rms = jerk(np.asarray(traj), suite.control_dt) if traj else (float("nan"), float("nan"))
+        row = dict(base_row)
+        row.update(
+            task=self.task, instruction=suite.task(self.task).instruction, episode=self.episode,
+            init_index=self.init_index, env_seed=self.env_seed, success=int(self.summary.success),
+            outcome=suite.outcome(self.task, self.summary), steps=self.summary.steps,
+            **{"return": f"{self.ret:.4f}"}, peak_jerk=f"{peak:.6g}", rms_jerk=f"{rms:.6g}",
+            policy_ms=f"{1000 * self.policy_s / max(1, self.n_plans):.2f}", wall_s=f"{self.wall:.3f}",
+        )
+        return row
+
+
+def _plan(eps: list[_Episode]) -> None:
+    """One batched forward for the episodes that need a plan (one row of the batch per episode, each
+    with its own generator), pushed into their executors."""
+    policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
+    tp = time.perf_counter()
+    obs = [ep.obs for ep in eps]
+    if isinstance(obs[0], dict):
+        batch = {k: np.stack([np.asarray(o[k]) for o in obs]) for k in obs[0]}
+    else:
+        batch = np.stack([np.asarray(o) for o in obs])
+    tasks, gens = [ep.task for ep in eps], [ep.gen for ep in eps]
+    if all(ep.observer is None for ep in eps):
+        chunks, trace = policy.act(batch, tasks, guidance, gens), None
+    else:
+        chunks, trace = policy.act(batch, tasks, guidance, gens, trace=True)
+    dt = time.perf_counter() - tp
+    for i, ep in enumerate(eps):
+        chunk = chunks[i]
+        ep.policy_s += dt
+        ep.n_plans += 1
+        if not np.all(np.isfinite(chunk)):
+            raise PolicyError(
+                f"method {policy.cfg.method!r} produced a non-finite action chunk on {suite.name} task "
+                f"{ep.task!r}, episode {ep.episode}, step {ep.summary.steps} (w={guidance.cfg_weight:g}, "
+                f"lambda={guidance.critic_lambda:g}); the evaluation stopped, finished episodes are kept")
+        if ep.observer is not None:
+            ep.observer.plan(ep.summary.steps, chunk, {k: v[i] for k, v in trace.items()})
+        ep.executor.push(chunk)
+
+
+def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict,
+              observers: list | None = None) -> list[dict]:
+    """The episodes ``jobs`` stepped in lockstep, one batched policy forward per plan (``eval.batch_envs``);
+    one row per job, in order. Each episode has its own env, initial state and generator, exactly as when
+    it runs alone; only the batch the policy sees differs. ``observers`` (recordings, ``harness/record.py``)
+    are told what happens to their episode (reset, every plan with the method's trace, every step) and
+    change nothing of it."""
+    policy, suite = _W["policy"], _W["suite"]
+    observers = observers or [None] * len(jobs)
+    eps, used = [], {}
+    for job, observer in zip(jobs, observers):
+        slot = used[job[0]] = used.get(job[0], -1) + 1  # the slot-th env of this task in the group
+        key = (job[0], slot)
+        if key not in _W["envs"]:  # envs are kept per (task, slot) in a worker, reused across groups
+            spec = policy.method.spec  # image observations: the cameras the policy was trained on
+            _W["envs"][key] = suite.make_camera_env(job[0], spec.cameras, spec.image_size)
+        eps.append(_Episode(job, _W["envs"][key], eval_seed, n_exec, ensemble_k, observer))
+    policy.method.reset()
+    for ep in eps:
+        ep.t0 = time.perf_counter()
+        ep.reset()
+    for _ in range(suite.max_steps):
+        live = [ep for ep in eps if ep.live]
+        if not live:
+            break
+        need = [ep for ep in live if ep.executor.needs_plan()]
+        if need:
+            _plan(need)
+        for ep in live:
+            ep.step()
+            if not ep.live:
+                ep.wall = time.perf_counter() - ep.t0
+    for ep in eps:
+        if ep.live or ep.wall == 0.0:  # ran to max_steps, or failed at reset or step
+            ep.wall = time.perf_counter() - ep.t0
+    return [ep.row(base_row) for ep in eps]
+
+
 def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict,
                 observer=None) -> dict:
-    """One episode; ``observer`` (recordings, ``harness/record.py``) is told what happens (reset,
-    every plan with the method's trace, every step) and changes nothing of it."""
-    task_id, episode = job
-    policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
-    if task_id not in _W["envs"]:  # one env per task per worker, reused across its episodes
-        spec = policy.method.spec  # image observations: the cameras the policy was trained on
-        _W["envs"][task_id] = suite.make_camera_env(task_id, spec.cameras, spec.image_size)
-    env = _W["envs"][task_id]
-    env_seed, init_index = suite.eval_init(task_id, episode)
-    gen = torch.Generator().manual_seed(stable_seed(eval_seed, suite.name, task_id, episode))
-    policy.method.reset()
-    executor = ChunkExecutor(n_exec, ensemble_k)
-    summary, ret, policy_s, n_plans, traj = EpisodeSummary(), 0.0, 0.0, 0, []
-    t0 = time.perf_counter()
-    try:
-        obs, info = _sim(env.reset, seed=env_seed, options={"init_index": init_index})
-        traj.append(info.get("qpos", info.get("ee_pos")))
-        if observer is not None:
-            observer.reset(env, obs, info)
-        for _ in range(suite.max_steps):
-            if executor.needs_plan():
-                tp = time.perf_counter()
-                one = {k: np.asarray(v)[None] for k, v in obs.items()} if isinstance(obs, dict) else obs[None]
-                if observer is None:
-                    chunk = policy.act(one, [task_id], guidance, [gen])[0]
-                else:
-                    chunk, tr = policy.act(one, [task_id], guidance, [gen], trace=True)
-                    chunk = chunk[0]
-                    observer.plan(summary.steps, chunk, {k: v[0] for k, v in tr.items()})
-                policy_s += time.perf_counter() - tp
-                n_plans += 1
-                if not np.all(np.isfinite(chunk)):
-                    raise PolicyError(
-                        f"method {policy.cfg.method!r} produced a non-finite action chunk on {suite.name} task "
-                        f"{task_id!r}, episode {episode}, step {summary.steps} (w={guidance.cfg_weight:g}, "
-                        f"lambda={guidance.critic_lambda:g}); the evaluation stopped, finished episodes are kept")
-                executor.push(chunk)
-            action = np.clip(executor.next(), env.action_space.low, env.action_space.high)
-            obs, reward, terminated, truncated, info = _sim(env.step, action)
-            summary.steps += 1
-            if observer is not None:
-                observer.step(summary.steps, env, obs, action, info)
-            ret += float(reward)
-            traj.append(info.get("qpos", info.get("ee_pos")))
-            summary.achieved.update(info.get("achieved", ()))
-            summary.engaged |= bool(info.get("engaged", False))
-            if info.get("success"):
-                summary.success = True
-                break
-            if terminated or truncated:
-                break
-    except SimError as exc:  # a simulator failure is an outcome; a policy bug still raises
-        summary.sim_error = True
-        base_row = base_row | {"error": f"{type(exc).__name__}: {exc}"}
-    traj = [p for p in traj if p is not None]
-    peak, rms = jerk(np.asarray(traj), suite.control_dt) if traj else (float("nan"), float("nan"))
-    row = dict(base_row)
-    row.pop("error", None)
-    row.update(
-        task=task_id, instruction=suite.task(task_id).instruction, episode=episode, init_index=init_index,
-        env_seed=env_seed, success=int(summary.success), outcome=suite.outcome(task_id, summary),
-        steps=summary.steps, **{"return": f"{ret:.4f}"}, peak_jerk=f"{peak:.6g}", rms_jerk=f"{rms:.6g}",
-        policy_ms=f"{1000 * policy_s / max(1, n_plans):.2f}", wall_s=f"{time.perf_counter() - t0:.3f}",
-    )
-    return row
+    """One episode alone (a group of one)."""
+    return run_group([job], n_exec, ensemble_k, eval_seed, base_row, [observer])[0]
 
 
-def _run_job(args):
-    return run_episode(*args)
+def eval_rounds(task_ids, ev) -> list[list[list[tuple[str, int]]]]:
+    """The evaluation's episodes as rounds of groups of ``ev.batch_envs`` (task, episode) jobs. One round
+    of (episode, task) order, or with ``until_ci`` one round per episode index (DESIGN.md §4). The groups
+    are cut from the full job list and depend on B only, never on what is already done, so a resumed
+    evaluation (or a recording) batches every episode with the same companions as an uninterrupted one."""
+    def groups(jobs):
+        return [jobs[i:i + ev.batch_envs] for i in range(0, len(jobs), ev.batch_envs)]
+
+    if ev.until_ci > 0:
+        return [groups([(t, e) for t in task_ids]) for e in range(ev.episodes)]
+    return [groups([(t, e) for e in range(ev.episodes) for t in task_ids])]
+
+
+def _run_group(args):
+    return run_group(*args)
 
 
 # ---- a whole evaluation --------------------------------------------------------------------------
@@ -237,7 +315,7 @@ def sim_fingerprint(suite, root: Path) -> dict | None:
     make = getattr(suite, "sim_fingerprint", None)
     if make is None:
         return None
-    versions = getattr(suite, "protocol", lambda: {})() | {"stack": store.manifest()["versions"]}
+    versions = getattr(suite, "protocol", dict)() | {"stack": store.manifest()["versions"]}
     path = store.cache_dir(root) / "sim" / f"{suite.name}-{store.key_of(versions)}.json"
     cached = store.load_artefact(path, store.read_json, "simulator fingerprint")
     if cached is None:
@@ -251,13 +329,28 @@ def init_states_digest(suite, episodes: int) -> str:
     return store.key_of([[t, e, *suite.eval_init(t, e)] for t in suite.task_ids for e in range(episodes)])
 
 
-def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, critic_dir: Path | None = None) -> Path:
-    """Evaluate the policy in ``run_dir`` with the eval settings of ``cfg``; returns the eval dir."""
+@dataclasses.dataclass
+class EvalJob:
+    """An opened, unfinished evaluation: what any worker (this process, a pool, a Ray task) needs to
+    run some of its groups and append their rows. Small and picklable; the model is not in it."""
+    out: Path
+    ev: object  # EvalConfig (critic_step normalised)
+    task_ids: list
+    groups: list  # rounds of groups of (task, episode) still to run: each group has a row missing
+    base: dict  # the columns every row shares
+    init: tuple  # _init_worker's arguments
+    label: str
+    n_todo: int
+    done: frozenset = frozenset()  # (task, episode) already in episodes.csv when opened
+
+
+def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None = None) -> EvalJob | Path:
+    """Check and key an evaluation, write its ``eval.json``; the eval dir when it is already finished
+    (a cache hit, found reading small JSON files only: no model, no workers, no simulator), otherwise
+    the ``EvalJob`` of what is left (rows already in ``episodes.csv`` are kept)."""
     from harness.pipeline import load_policy, log
     from harness.registry import METHODS, make_suite
 
-    # Everything up to the cache check reads small JSON files only: a finished evaluation is found
-    # without loading the model, spawning workers or importing a simulator.
     run_dir = Path(run_dir)
     trained = store.read_json(run_dir / "config.json")["resolved"]
     suite = make_suite(trained["data"]["suite"])
@@ -285,6 +378,7 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
     if force and out.exists():
         for f in (done, path):
             f.unlink(missing_ok=True)
+        shutil.rmtree(out / SHARDS, ignore_errors=True)
     if done.exists():
         return out
     policy = load_policy(run_dir)
@@ -303,78 +397,139 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
                                                "cell_key": store.cell_key(train_pre, pre, critic_pre)})
     store.write_json(out / "manifest.json", store.manifest())
     rows = read_rows(path, strict=True)
+    rows += _shard_rows(out, {(r["task"], int(r["episode"])) for r in rows})
+    if rows or path.exists():  # rewrite what was read (a torn last row is gone) before appending
+        _write_rows(path, rows)
+    shutil.rmtree(out / SHARDS, ignore_errors=True)
     have = {(r["task"], int(r["episode"])) for r in rows}
-    if ev.until_ci > 0:  # sequential: rounds of one episode per task, in episode order (DESIGN.md §4)
-        rounds = [[(t, e) for t in suite.task_ids if (t, e) not in have] for e in range(ev.episodes)]
-    else:
-        rounds = [[(t, e) for e in range(ev.episodes) for t in suite.task_ids if (t, e) not in have]]
-    n_todo = sum(map(len, rounds))
+    # A group with any row missing runs again whole and only its missing rows are written.
+    groups = [[g for g in rnd if any(j not in have for j in g)] for rnd in eval_rounds(suite.task_ids, ev)]
+    n_todo = sum(j not in have for rnd in groups for g in rnd for j in g)
     base = dict(suite=suite.name, suite_version=suite.version, method=policy.cfg.method,
                 cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda,
                 K=policy.cfg.tokenizer.codebook_size if policy.method.uses_tokenizer else "",
                 train_seed=policy.cfg.train.seed, train_key=train_key, eval_key=out.name, fingerprint=fp)
     if n_todo:
         log(f"[eval] {policy.cfg.method} on {suite.name}: {'up to ' if ev.until_ci > 0 else ''}{n_todo} episodes "
-            f"({len(have)} already done), w={ev.cfg_weight}, lambda={ev.critic_lambda}, {ev.workers} workers")
+            f"({len(have)} already done), w={ev.cfg_weight}, lambda={ev.critic_lambda}, {ev.workers} workers"
+            + (f", {ev.batch_envs} envs per batch" if ev.batch_envs > 1 else ""))
     init = (str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None,
             ev.device, ev.autocast)
-    if rows or path.exists():  # rewrite what was read (a torn last row is gone) before appending
+    return EvalJob(out, ev, list(suite.task_ids), groups, base, init, f"eval {policy.cfg.method} w={ev.cfg_weight}",
+                   n_todo, frozenset(have))
+
+
+def _shard_rows(out: Path, have: set) -> list[dict]:
+    """Rows that shards of an interrupted sharded (Ray) evaluation wrote and ``episodes.csv`` lacks:
+    opening an evaluation folds them in (each episode once), so no backend recomputes them."""
+    rows = []
+    for p in sorted((out / SHARDS).glob("*.csv")) if (out / SHARDS).exists() else []:
+        for r in read_rows(p, strict=True):
+            key = (r["task"], int(r["episode"]))
+            if key not in have:
+                have.add(key)
+                rows.append(r)
+    return rows
+
+
+def run_rows(job: EvalJob, path: Path, groups: list, workers: int = 1, progress: bool = False,
+             skip: frozenset = frozenset()) -> list[dict]:
+    """Run ``groups`` (rounds of groups, as in ``EvalJob.groups``) of ``job`` and append their missing
+    rows to ``path`` as they finish (fsync'd; read back strictly on resume); returns every row of
+    ``path``. Episodes in ``skip`` (rows kept elsewhere) are never written. With ``eval.until_ci``,
+    stops between rounds by the sequential rule (``_sequential_check``). ``workers`` > 1: spawned
+    processes; otherwise this one."""
+    ev = job.ev
+    rows = read_rows(path, strict=True)
+    have = {(r["task"], int(r["episode"])) for r in rows} | set(skip)
+    if rows or path.exists():
         _write_rows(path, rows)
+    todo = [[g for g in rnd if any(j not in have for j in g)] for rnd in groups]
     try:
         f = path.open("a", newline="")
     except OSError as exc:
         raise store.ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    stop: dict = {}
     pool = None
     with f:
         writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         if f.tell() == 0:
             writer.writeheader()
             f.flush()
-        bar = tqdm(total=n_todo, desc=f"eval {policy.cfg.method} w={ev.cfg_weight}", disable=not progress, leave=False)
+        n_todo = sum(j not in have for rnd in todo for g in rnd for j in g)
+        bar = tqdm(total=n_todo, desc=job.label, disable=not progress, leave=False)
         try:
-            for k, jobs in enumerate(rounds):
-                if ev.until_ci > 0:
-                    stop = _sequential_check(rows, suite.task_ids, k, ev.until_ci)
-                    if stop.get("stopped"):
-                        break
-                if not jobs:
+            for k, rnd in enumerate(todo):
+                if ev.until_ci > 0 and _sequential_check(rows, job.task_ids, k, ev.until_ci).get("stopped"):
+                    break
+                if not rnd:
                     continue
-                args = [(job, ev.n_exec, ev.temporal_ensemble, ev.seed, base) for job in jobs]
-                if ev.workers <= 1 or n_todo <= 1:
+                args = [(g, ev.n_exec, ev.temporal_ensemble, ev.seed, job.base) for g in rnd]
+                if workers <= 1 or len(args) <= 1:
                     if not _W:
-                        _init_worker(*init)
-                    results = map(_run_job, args)
+                        _init_worker(*job.init)
+                    results = map(_run_group, args)
                 else:
                     if pool is None:
                         from harness.procs import init_worker
 
-                        pool = mp.get_context("spawn").Pool(min(ev.workers, n_todo), init_worker, (_init_worker, *init))
-                    results = pool.imap_unordered(_run_job, args)
-                for row in results:
-                    try:
-                        writer.writerow(row)
-                        f.flush()
-                        os.fsync(f.fileno())
-                    except OSError as exc:
-                        raise store.ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
-                    rows.append(row)
-                    bar.update(1)
-            if ev.until_ci > 0 and not stop.get("stopped"):
-                stop = _sequential_check(rows, suite.task_ids, ev.episodes, ev.until_ci) | {"stopped": "cap"}
+                        n_groups = sum(map(len, todo))
+                        pool = mp.get_context("spawn").Pool(min(workers, n_groups), init_worker, (_init_worker, *job.init))
+                    results = pool.imap_unordered(_run_group, args)
+                for group in results:
+                    for row in group:
+                        if (row["task"], row["episode"]) in have:  # written before an interruption: kept
+                            continue
+                        try:
+                            writer.writerow(row)
+                            f.flush()
+                            os.fsync(f.fileno())
+                        except OSError as exc:
+                            raise store.ArtefactError(f"cannot write {path}: {exc.strerror or exc}") from exc
+                        rows.append(row)
+                        bar.update(1)
         finally:
             bar.close()
             _W.clear()
             if pool is not None:
                 pool.terminate()
                 pool.join()
-    rows.sort(key=lambda r: (suite.task_ids.index(r["task"]), int(r["episode"])))
-    _write_rows(path, rows)
+    return rows
+
+
+def finish_eval(job: EvalJob, rows: list[dict]) -> Path:
+    """Rewrite ``episodes.csv`` atomically in (task, episode) order with ``rows`` and write the ``DONE``
+    marker last (which makes the evaluation a cache hit); returns the eval dir."""
+    ev = job.ev
+    rows = sorted(rows, key=lambda r: (job.task_ids.index(r["task"]), int(r["episode"])))
+    _write_rows(job.out / "episodes.csv", rows)
     marker = {"episodes": len(rows), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}
     if ev.until_ci > 0:
+        k = _sequential_stop_round(rows, job.task_ids, ev)
+        stop = _sequential_check(rows, job.task_ids, k, ev.until_ci)
+        if k == ev.episodes:
+            stop["stopped"] = "cap"
         marker |= {"episodes_per_task": stop["episodes_per_task"], "sequential": stop}
-    store.write_json(done, marker)
-    return out
+    store.write_json(job.out / "DONE", marker)
+    shutil.rmtree(job.out / SHARDS, ignore_errors=True)
+    return job.out
+
+
+def _sequential_stop_round(rows: list[dict], task_ids, ev) -> int:
+    """The number of rounds after which the sequential rule stopped: the first k < cap whose check
+    stops, else the cap (the same k the loop of ``run_rows`` stops at)."""
+    for k in range(1, ev.episodes):
+        if _sequential_check(rows, task_ids, k, ev.until_ci).get("stopped"):
+            return k
+    return ev.episodes
+
+
+def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, critic_dir: Path | None = None) -> Path:
+    """Evaluate the policy in ``run_dir`` with the eval settings of ``cfg``; returns the eval dir."""
+    job = open_eval(run_dir, cfg, force, critic_dir)
+    if isinstance(job, Path):
+        return job
+    rows = run_rows(job, job.out / "episodes.csv", job.groups, job.ev.workers, progress)
+    return finish_eval(job, rows)
 
 
 def _sequential_check(rows: list[dict], task_ids, k: int, half_width_pts: float) -> dict:

@@ -1,7 +1,8 @@
 """Recordings and videos of evaluation episodes (``harness eval --record N --video N``).
 
-For the first N episodes of each task, the episode is run again in this process with an observer
-(``evaluator.run_episode(observer=...)``) that changes nothing of it: its row must equal the row
+For the first N episodes of each task, the episode is run again in this process, in its evaluation
+group when ``eval.batch_envs`` > 1, with an observer (``evaluator.run_group(observers=...)``) that
+changes nothing of it: its row must equal the row
 already in ``episodes.csv`` (timing aside), which is checked, so a recording can never alter or
 misreport a result. Written under the evaluation's folder:
 
@@ -63,7 +64,7 @@ class Recorder:
                         rrb.TextDocumentView(origin="episode", name="episode row"),
                     ), collapse_panels=True))
 
-    # ---- the observer interface (evaluator.run_episode) ----------------------------------------------
+    # ---- the observer interface (evaluator.run_group) ----------------------------------------------
     def reset(self, env, obs, info) -> None:
         self._frame(env, 0)
         self._state(0, obs)
@@ -197,30 +198,44 @@ def record(run_dir: Path, cfg, eval_dir: Path, n_record: int, n_video: int, crit
                  ev.device, ev.autocast)
     suite, method = evaluator._W["suite"], evaluator._W["policy"].cfg.method
     n = max(n_record, n_video)
-    jobs = [(t, e) for t in suite.task_ids for e in range(n) if (t, e) in rows]
+    wanted = {(t, e) for t in suite.task_ids for e in range(n) if (t, e) in rows}
+    # With eval.batch_envs > 1 an episode is replayed in its evaluation group, so its row is reproduced.
+    groups = [g for rnd in evaluator.eval_rounds(suite.task_ids, ev) for g in rnd if wanted & set(g)]
     written, sheet = [], []
     try:
-        for task, e in tqdm(jobs, desc="recording", disable=not progress, leave=False):
-            want_rrd, want_video = e < n_record, e < n_video
-            stem = f"{task}-ep{e}-{rows[(task, e)]['outcome']}"
-            rrd, mp4 = eval_dir / "recordings" / f"{stem}.rrd", eval_dir / "videos" / f"{stem}.mp4"
-            if (not want_rrd or rrd.exists()) and (not want_video or mp4.exists()):
+        for group in tqdm(groups, desc="recording", disable=not progress, leave=False):
+            todo = {}
+            for task, e in group:
+                stem = f"{task}-ep{e}-{rows[(task, e)]['outcome']}" if (task, e) in rows else ""
+                rrd, mp4 = eval_dir / "recordings" / f"{stem}.rrd", eval_dir / "videos" / f"{stem}.mp4"
+                want_rrd, want_video = e < n_record, e < n_video
+                if (task, e) in wanted and ((want_rrd and not rrd.exists()) or (want_video and not mp4.exists())):
+                    todo[(task, e)] = (Recorder(rrd if want_rrd else None, want_video, task, e, method), rrd, mp4,
+                                       want_rrd, want_video)
+            if not todo:
                 continue
-            obs = Recorder(rrd if want_rrd else None, want_video, task, e, method)
-            base = {k: rows[(task, e)][k] for k in ("suite", "suite_version", "method", "cfg_weight", "critic_lambda",
-                                                    "K", "train_seed", "train_key", "eval_key", "fingerprint")}
-            row = evaluator.run_episode((task, e), ev.n_exec, ev.temporal_ensemble, ev.seed, base, observer=obs)
-            obs.finish(row)
-            want = {k: str(v) for k, v in rows[(task, e)].items() if k in EPISODE_COLUMNS}
-            got = {k: str(row.get(k, "")) for k in want}
-            if want != got:
-                diff = {k: (want[k], got[k]) for k in want if want[k] != got[k]}
-                raise RuntimeError(f"recording {task} episode {e} gave another row than {eval_dir / 'episodes.csv'}: {diff}")
-            if want_rrd:
-                written.append(rrd)
-            if want_video and obs.frames:
-                written.append(_write_video(mp4, obs.frames, fps=min(30.0, 1.0 / suite.control_dt)))
-                sheet.append((f"{task} ep{e}", obs.frames[0], obs.frames[-1], row["outcome"] == "success"))
+            first = rows[next(iter(todo))]
+            base = {k: first[k] for k in ("suite", "suite_version", "method", "cfg_weight", "critic_lambda",
+                                          "K", "train_seed", "train_key", "eval_key", "fingerprint")}
+            observers = [todo[j][0] if j in todo else None for j in group]
+            got_rows = evaluator.run_group(group, ev.n_exec, ev.temporal_ensemble, ev.seed, base, observers)
+            for job, row in zip(group, got_rows):
+                if job not in todo:
+                    continue
+                obs, rrd, mp4, want_rrd, want_video = todo[job]
+                task, e = job
+                obs.finish(row)
+                want = {k: str(v) for k, v in rows[job].items() if k in EPISODE_COLUMNS}
+                got = {k: str(row.get(k, "")) for k in want}
+                if want != got:
+                    diff = {k: (want[k], got[k]) for k in want if want[k] != got[k]}
+                    raise RuntimeError(f"recording {task} episode {e} gave another row than "
+                                       f"{eval_dir / 'episodes.csv'}: {diff}")
+                if want_rrd:
+                    written.append(rrd)
+                if want_video and obs.frames:
+                    written.append(_write_video(mp4, obs.frames, fps=min(30.0, 1.0 / suite.control_dt)))
+                    sheet.append((f"{task} ep{e}", obs.frames[0], obs.frames[-1], row["outcome"] == "success"))
     finally:
         for env in evaluator._W.get("envs", {}).values():
             env.close()

@@ -215,3 +215,48 @@ def test_a_finished_evaluation_is_found_without_loading_the_model(tiny_run, monk
 
     monkeypatch.setattr(pipeline, "load_policy", no_load)
     assert evaluate(tiny_run, cfg, progress=False) == out
+
+
+def test_batched_envs_keep_each_episodes_init_state_and_noise(tiny_run, monkeypatch):
+    """eval.batch_envs = B steps B envs in lockstep with one forward per plan; which initial state and
+    which noise generator an episode gets never depends on B, and B is part of the evaluation key
+    (a batched forward's float sums can differ in the last bits)."""
+    from harness import evaluator, store
+    from harness.pipeline import LoadedPolicy
+
+    seen: dict[int, dict] = {}
+    act = LoadedPolicy.act
+
+    def spy(self, obs, task_ids, guidance, generators, trace=False):
+        B = len(task_ids)
+        assert np.asarray(obs).shape[0] == B == len(generators) and len(set(map(id, generators))) == B
+        for t, g, o in zip(task_ids, generators, obs):  # each noise stream's task and first observation
+            seen[B_run].setdefault(g.initial_seed(), (t, np.asarray(o).tobytes()))
+        return act(self, obs, task_ids, guidance, generators, trace)
+
+    monkeypatch.setattr(LoadedPolicy, "act", spy)
+    outs = {}
+    for B_run in (1, 3):
+        seen[B_run] = {}
+        outs[B_run] = evaluate(tiny_run, _cfg(batch_envs=B_run, workers=1), progress=False)
+    r1, r3 = _rows(outs[1]), _rows(outs[3])
+    keep = ("task", "episode", "init_index", "env_seed")
+    assert [{k: r[k] for k in keep} for r in r1] == [{k: r[k] for k in keep} for r in r3]
+    assert len(seen[1]) == 12 and seen[3] == seen[1]  # same generators, same tasks, same first observations
+    assert outs[1] != outs[3]  # B is in the key ...
+    pre = store.read_json(outs[1] / "eval.json")
+    assert "batch_envs" not in pre["eval"]  # ... only when it is not the default (earlier keys unchanged)
+    assert store.read_json(outs[3] / "eval.json")["eval"]["batch_envs"] == 3
+    groups = evaluator.eval_rounds(["a", "b"], _cfg(batch_envs=3, episodes=2).eval)
+    assert groups == [[[("a", 0), ("b", 0), ("a", 1)], [("b", 1)]]]
+
+
+def test_a_batched_evaluation_resumes_with_the_same_groups(tiny_run):
+    cfg = _cfg(batch_envs=5, workers=2)
+    out = evaluate(tiny_run, cfg, progress=False)
+    full = _rows(out)
+    (out / "DONE").unlink()
+    lines = (out / "episodes.csv").read_text().splitlines(keepends=True)
+    (out / "episodes.csv").write_text("".join(lines[:8]))  # 7 rows: the second group of 5 is half done
+    evaluate(tiny_run, cfg, progress=False)
+    assert _rows(out) == full  # its missing rows equal the uninterrupted run's, none duplicated
