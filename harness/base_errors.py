@@ -1,4 +1,5 @@
 """The exceptions the CLI reports as one line (bad input, missing prerequisites), never as a traceback."""
+from harness.backends import BackendError
 from harness.config import ConfigError
 from harness.evaluator import PolicyError, RowsError
 from harness.registry import PluginError, UnknownName
@@ -9,4 +10,5 @@ from harness.text import TextEncoderError
 from methods.base import GuidanceError
 
 USER_ERRORS = (ConfigError, TableError, TextEncoderError, GuidanceError, FileNotFoundError, ImportError, UnknownName,
-               ArtefactError, PolicyError, RowsError, ReproMismatch, PluginError)
+               ArtefactError, PolicyError, RowsError, ReproMismatch, PluginError,
+               BackendError)

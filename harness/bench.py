@@ -44,18 +44,32 @@ def build(preset: str, obs_dim: int = 39, action_dim: int = 4, text_dim: int = 3
 
 
 def latency(preset: str = "cpu", repeats: int = 20, threads: int = 1, root: Path | None = None,
-            progress: bool = True) -> list[dict]:
+            progress: bool = True, device: str = "cpu", autocast: str = "none", batch: int = 1) -> list[dict]:
+    """Per-chunk latency of the four guidance settings at ``preset``'s sizes on ``device`` (CUDA timings
+    synchronise before the clock is read), for a batch of ``batch`` observations (1: the paper's)."""
+    import contextlib
+
     from tqdm import tqdm
 
     from methods.base import Guidance
 
     torch.set_num_threads(threads)
+    dev = torch.device(device)
     cfg, policy, critic = build(preset)
-    obs, text = torch.randn(1, 39), torch.randn(1, 384)
+    policy, critic = policy.to(dev), critic.to(dev)
+    obs, text = torch.randn(batch, 39, device=dev), torch.randn(batch, 384, device=dev)
     guid = {name: Guidance(w, lam, cfg.eval.euler_steps, critic) for name, (w, lam) in CONFIGS.items()}
-    gen = torch.Generator().manual_seed(0)
+    gens = [torch.Generator().manual_seed(i) for i in range(batch)]
+    amp = torch.autocast(dev.type, dtype=torch.bfloat16) if autocast == "bf16" else contextlib.nullcontext()
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+
+    def chunk(g):
+        with amp:
+            policy.predict_chunk(obs, text, g, gens)
+        sync()
+
     for g in guid.values():  # warm-up
-        policy.predict_chunk(obs, text, g, [gen])
+        chunk(g)
     times: dict[str, list[float]] = {n: [] for n in CONFIGS}
     order = list(CONFIGS)
     rng = random.Random(0)
@@ -63,14 +77,16 @@ def latency(preset: str = "cpu", repeats: int = 20, threads: int = 1, root: Path
         rng.shuffle(order)
         for name in order:
             t0 = time.perf_counter()
-            policy.predict_chunk(obs, text, guid[name], [gen])
+            chunk(guid[name])
             times[name].append(1000 * (time.perf_counter() - t0))
     base = float(np.median(times["unguided"]))
     rows = [{"config": n, "median_ms": f"{np.median(v):.2f}", "p10_ms": f"{np.percentile(v, 10):.2f}",
              "p90_ms": f"{np.percentile(v, 90):.2f}", "ratio": f"{np.median(v) / base:.3f}",
-             "repeats": repeats, "threads": threads, "preset": preset} for n, v in times.items()]
+             "repeats": repeats, "threads": threads, "preset": preset, "device": device, "autocast": autocast,
+             "batch": batch} for n, v in times.items()]
     if root is not None:
-        out = Path(root) / "bench" / f"latency-{preset}.csv"
+        tag = "" if (device, autocast, batch) == ("cpu", "none", 1) else f"-{device.replace(':', '')}-{autocast}-b{batch}"
+        out = Path(root) / "bench" / f"latency-{preset}{tag}.csv"
         out.parent.mkdir(parents=True, exist_ok=True)
         with out.open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -7,7 +7,16 @@ import json
 import sys
 import time
 
-from harness.cliargs import _cfg, _common, _eval_args, _eval_cfg, _root, seed_overrides
+from harness.cliargs import (
+    _backend_args,
+    _cfg,
+    _common,
+    _eval_args,
+    _eval_cfg,
+    _root,
+    _seeds_arg,
+    seed_overrides,
+)
 
 
 # ---- commands ------------------------------------------------------------------------------------
@@ -129,7 +138,14 @@ def cmd_table(args) -> None:
     if paper_tables.is_table(args.name) and not args.methods:
         return paper_tables.cmd_table(args)
     from harness.registry import SUITES, UnknownName, make_suite
-    from harness.tables import TableError, check_fingerprints, collect, markdown, per_task, write
+    from harness.tables import (
+        TableError,
+        check_fingerprints,
+        collect,
+        markdown,
+        per_task,
+        write,
+    )
 
     root = _root(args)
     suite_name = args.suite or args.name
@@ -152,7 +168,14 @@ def cmd_table(args) -> None:
 
 def cmd_sweep(args) -> None:
     from harness.cliargs import parse_seeds
-    from harness.sweeps import cells_of, expand, load_spec, parse_grid, parse_values, run_sweep
+    from harness.sweeps import (
+        cells_of,
+        expand,
+        load_spec,
+        parse_grid,
+        parse_values,
+        run_sweep,
+    )
     from harness.tables import markdown, summary_table
 
     spec = load_spec(args.spec, is_file=True) if args.spec else load_spec(args.name)
@@ -170,8 +193,14 @@ def cmd_sweep(args) -> None:
     root = _root(args)
     cfg = _cfg(args)  # validates the base options once and gives the suite
     print(f"sweep {spec.get('name', args.name)} on {cfg.data.suite}: {len(cells)} evaluations", file=sys.stderr)
-    results = run_sweep(cells, args.preset, args.config, args.overrides, args.suite, root, force=args.force,
-                        jobs=args.jobs, progress=not args.quiet)
+    from harness.cliargs import backend_of
+
+    backend = backend_of(args, root, args.jobs)
+    try:
+        results = run_sweep(cells, args.preset, args.config, args.overrides, args.suite, root, force=args.force,
+                            jobs=args.jobs, progress=not args.quiet, backend=backend)
+    finally:
+        backend.close()
     from harness.registry import make_suite
 
     table = summary_table(cells_of(results, root, cfg.data.suite), task_ids=make_suite(cfg.data.suite).task_ids)
@@ -182,13 +211,19 @@ def cmd_bench(args) -> None:
     from harness.bench import latency
 
     root = _root(args)
-    rows = latency(args.preset, args.repeats, args.threads, root, progress=not args.quiet)
+    if args.autocast not in ("none", "bf16"):
+        from harness.config import ConfigError
+
+        raise ConfigError(f"--autocast {args.autocast!r}: use none or bf16")
+    rows = latency(args.preset, args.repeats, args.threads, root, progress=not args.quiet, device=args.device,
+                   autocast=args.autocast, batch=args.batch)
     print(f"| config | median ms/chunk | p10 | p90 | ratio to unguided |  (preset {args.preset}, "
-          f"{args.repeats} rounds, {args.threads} thread(s))")
+          f"{args.repeats} rounds, {args.threads} thread(s), {args.device}, autocast {args.autocast}, "
+          f"batch {args.batch})")
     print("|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['config']} | {r['median_ms']} | {r['p10_ms']} | {r['p90_ms']} | {r['ratio']} |")
-    print(f"written: {root / 'bench' / f'latency-{args.preset}.csv'}")
+    print(f"written under {root / 'bench'}")
 
 
 def cmd_reproduce(args) -> None:
@@ -201,6 +236,10 @@ def cmd_reproduce(args) -> None:
     from harness.tables import collect, markdown, per_task
 
     plan = load_plan(args.plan or args.preset)
+    if args.costs and not args.dry_run:
+        from harness.config import ConfigError
+
+        raise ConfigError("--costs is read by --dry-run only (the GPU-hours of a cluster plan): add --dry-run")
     root = _root(args)
     suite = args.suite or plan["suite"]
     progress = not args.quiet
@@ -209,9 +248,20 @@ def cmd_reproduce(args) -> None:
     est = estimate(planned, root, jobs)
     print(describe(plan | {"jobs": jobs}, planned, est, suite), file=sys.stderr, flush=True)
     if args.dry_run:
+        if args.backend == "ray" or args.costs:
+            from harness.plans import describe_cluster
+
+            print(describe_cluster(planned, root, args.shard_episodes, args.costs))
         return
+    from harness.cliargs import backend_of
+
     t_all = time.perf_counter()
-    results = run_configs([pc.cell for pc in planned], [pc.cfg for pc in planned], root, jobs=jobs, progress=progress)
+    backend = backend_of(args, root, jobs)
+    try:
+        results = run_configs([pc.cell for pc in planned], [pc.cfg for pc in planned], root, jobs=jobs,
+                              progress=progress, backend=backend)
+    finally:
+        backend.close()
     print(f"[reproduce] {len(results)} evaluations in {fmt_duration(time.perf_counter() - t_all)}", file=sys.stderr)
     if plan.get("latency_repeats", 0):
         bench_csv = root / "bench" / f"latency-{plan['preset']}.csv"
@@ -338,12 +388,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1,
                    help="processes for independent trainings and evaluations (each then uses one thread)")
     p.add_argument("--force", action="store_true", help="recompute the evaluations even when cached")
+    _seeds_arg(p)
+    _backend_args(p)
     p.set_defaults(fn=cmd_sweep, writes=True)
     p = sub.add_parser("bench", help="benchmarks: `bench latency` (ms per chunk for the 4 guidance settings)")
     p.add_argument("what", choices=["latency"])
     p.add_argument("--preset", default="cpu", help="network sizes: cpu or paper")
     p.add_argument("--repeats", type=int, default=20, help="timed rounds (each times every configuration once)")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
+    p.add_argument("--autocast", default="none", help="none or bf16")
+    p.add_argument("--batch", type=int, default=1, help="observations per chunk (1 = the paper's Table V)")
     p.add_argument("--results", help="results root")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(fn=cmd_bench, writes=True)
@@ -352,7 +407,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", help="a plan in harness/specs/reproduce (cpu, cpu-powered, paper, repro-ci) or a TOML "
                                   "file; default: the preset's name")
     p.add_argument("--jobs", type=int, help="processes for independent trainings and evaluations (default: the plan's)")
-    p.add_argument("--dry-run", action="store_true", help="print what the plan would compute and its estimated time")
+    p.add_argument("--dry-run", action="store_true", help="print what the plan would compute and its estimated time; "
+                                                          "with --backend ray, every cell's resources and GPU-hours")
+    p.add_argument("--costs", help="per-step GPU costs (JSON written by bench/gpu_check.sh) for --dry-run's "
+                                   "GPU-hours; default: harness/specs/costs/gpu-default.json")
+    _backend_args(p)
     p.set_defaults(fn=cmd_reproduce, writes=True)
     p = sub.add_parser("quickstart", help="CPU quick-start: demos, tokenizer, VQActFlow, eval at two w, table")
     _common(p, method=False)

@@ -23,13 +23,33 @@ def _common(p: argparse.ArgumentParser, suite=True, method=True) -> None:
                    help="an unreadable cached artefact is an error instead of being moved aside and rebuilt")
 
 
+def _seeds_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seeds", help="training seeds, e.g. 0,1,2: one policy (and tokenizer, critic) per seed, "
+                                   "evaluated on the same episodes; tables pool them")
+
+
+def _backend_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="where trainings and evaluations run: local processes (--jobs) or Ray (docs/scale.md)")
+    p.add_argument("--ray-address", help="a running Ray cluster (ray://host:10001 or host:6379); default: start a "
+                                         "local Ray with this machine's cores")
+    p.add_argument("--shard-episodes", type=int, default=20,
+                   help="Ray: episodes per evaluation shard (many workers share one cell); default 20")
+
+
+def backend_of(args, root: Path, jobs: int):
+    """The backend the arguments ask for (``harness/backends.py``)."""
+    from harness.backends import make_backend
+
+    return make_backend(args.backend, jobs, args.ray_address, root, args.shard_episodes)
+
+
 def _eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cfg-weight", type=float, help="classifier-free guidance weight w (1 = conditional)")
     p.add_argument("--critic-lambda", type=float, help="critic guidance lambda_max (0 = off)")
     p.add_argument("--episodes", type=int, help="evaluation episodes per task")
     p.add_argument("--workers", type=int, help="env worker processes")
-    p.add_argument("--seeds", help="training seeds, e.g. 0,1,2: one policy (and tokenizer, critic) per seed, "
-                                   "evaluated on the same episodes; tables pool them")
+    _seeds_arg(p)
     p.add_argument("--train-critic", action="store_true", help="with --critic-lambda: train the critic if missing")
     p.add_argument("--record", type=int, default=0, metavar="N",
                    help="rerun recordings (.rrd) of the first N episodes of each task (the 'record' extra)")

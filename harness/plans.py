@@ -237,3 +237,104 @@ def describe(plan: dict, planned: list[PlannedCell], est: dict, suite: str) -> s
 
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+# ---- a cluster plan: every cell's resources and GPU-hours ----------------------------------------------
+DEFAULT_COSTS = Path(__file__).resolve().parent / "specs" / "costs" / "gpu-default.json"
+_COST_KEYS = {"train_s_per_step", "tokenizer_s_per_step", "critic_s_per_step", "chunk_ms"}
+
+
+def load_costs(path: str | Path | None = None) -> dict:
+    """Per-step GPU costs (``harness/specs/costs/gpu-default.json``, or a file ``bench/gpu_check.sh`` wrote)."""
+    p = Path(path) if path else DEFAULT_COSTS
+    try:
+        costs = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"--costs {p}: no such file (bench/gpu_check.sh writes one; omit --costs for the "
+                          f"defaults)") from None
+    except ValueError as e:
+        raise ConfigError(f"--costs {p}: not JSON ({e}); rewrite it with bench/gpu_check.sh") from None
+    missing = sorted(_COST_KEYS - set(costs))
+    if missing:
+        raise ConfigError(f"--costs {p}: missing {', '.join(missing)} (see {DEFAULT_COSTS.name} for the layout)")
+    return costs
+
+
+def guidance_of(cfg) -> str:
+    """The Table V column of an evaluation: unguided, cfg, critic or cfg+critic."""
+    cfg_on = cfg.eval.cfg_weight != 1.0
+    critic_on = cfg.eval.critic_lambda > 0
+    return {(False, False): "unguided", (True, False): "cfg", (False, True): "critic"}.get((cfg_on, critic_on),
+                                                                                          "cfg+critic")
+
+
+def _res(res: dict) -> str:
+    gpu = res.get("num_gpus", 0)
+    return f"{res['num_cpus']} CPU" + (f" + {gpu:g} GPU" if gpu else "")
+
+
+def describe_cluster(planned: list[PlannedCell], root: Path, shard_episodes: int = 20, costs_path=None) -> str:
+    """What ``harness reproduce --backend ray`` would submit: every training and evaluation cell with
+    its Ray resources (``backends.resources``), its shards, and its GPU-hours from per-step costs
+    (``load_costs``). Training GPU-hours = steps x s/step; evaluation GPU-hours = the policy's forward
+    time, episodes x (max_steps / n_exec) chunks x the guidance setting's chunk latency (batch_envs = 1,
+    an upper bound: a batched forward serves B episodes). Artefacts already under ``root`` cost 0."""
+    from harness import store
+    from harness.backends import resources
+    from harness.pipeline import critic_dir, method_class, policy_done
+    from harness.registry import make_suite
+
+    costs = load_costs(costs_path)
+    tr, tok_s, crit_s, chunk_ms = (costs["train_s_per_step"], costs["tokenizer_s_per_step"],
+                                   costs["critic_s_per_step"], costs["chunk_ms"])
+    suites: dict[str, object] = {}
+    seen: set = set()
+    lines = [f"cluster plan on {costs.get('device', '?')} (costs from {costs_path or DEFAULT_COSTS})",
+             f"  costs: {costs.get('source', '?')}",
+             f"  {'stage':9s} {'what':70s} {'resources':>14s} {'shards':>6s} {'GPU-h':>8s}"]
+    totals = {"train": 0.0, "eval": 0.0}
+    on_cpu = 0
+
+    def add(stage: str, what: str, res: dict, gpu_h: float, shards: str = "", cached: bool = False) -> None:
+        totals["train" if stage != "eval" else "eval"] += 0.0 if cached else gpu_h
+        lines.append(f"  {stage:9s} {what[:70]:70s} {_res(res):>14s} {shards:>6s} "
+                     f"{'cached' if cached else f'{gpu_h:8.2f}':>8s}")
+
+    for pc in planned:
+        cfg, cls = pc.cfg, method_class(pc.cfg)
+        suite = suites.setdefault(cfg.data.suite, make_suite(cfg.data.suite))
+        run = store.run_dir(root, cfg, cls)
+        train_res = resources(cfg, "train")
+        on_cpu += train_res["num_gpus"] == 0
+        if cls.uses_tokenizer:
+            tdir = store.tokenizer_dir(root, cfg)
+            if tdir not in seen:
+                seen.add(tdir)
+                add("tokenizer", f"{cfg.data.suite} K={cfg.tokenizer.codebook_size} seed {cfg.tokenizer.seed} "
+                                 f"({cfg.tokenizer.steps} steps)", train_res, cfg.tokenizer.steps * tok_s / 3600,
+                    cached=(tdir / "report.json").exists())
+        if run not in seen:
+            seen.add(run)
+            s = tr.get(cfg.method, max(tr.values()))
+            add("train", f"{cfg.method} {run.name[:8]} seed {cfg.train.seed} ({cfg.train.steps} steps)", train_res,
+                cfg.train.steps * s / 3600, cached=policy_done(run))
+        if cfg.eval.critic_lambda > 0:
+            cdir = critic_dir(cfg, run)
+            if cdir not in seen:
+                seen.add(cdir)
+                add("critic", f"{cfg.method} {run.name[:8]} critic ({cfg.critic.steps} steps)", train_res,
+                    cfg.critic.steps * crit_s / 3600, cached=(cdir / "summary.json").exists())
+        episodes = cfg.eval.episodes * len(suite.task_ids)
+        g = guidance_of(cfg)
+        chunks = episodes * -(-suite.max_steps // cfg.eval.n_exec)
+        shards = "1" if cfg.eval.until_ci > 0 else str(-(-episodes // max(1, shard_episodes)))
+        add("eval", f"{cfg.method} {run.name[:8]} seed {cfg.train.seed} w={cfg.eval.cfg_weight:g} "
+                    f"lambda={cfg.eval.critic_lambda:g} ({g}): {episodes} episodes", resources(cfg, "eval"), chunks * chunk_ms[g] / 1e3 / 3600, shards,
+            cached=(eval_dir_of(cfg, root) / "DONE").exists())
+    lines.append(f"  total: {totals['train'] + totals['eval']:.1f} GPU-hours "
+                 f"({totals['train']:.1f} training, {totals['eval']:.1f} evaluation forwards)")
+    if on_cpu:
+        lines.append(f"  note: {on_cpu} of {len(planned)} evaluation(s) train on the CPU (train.device=cpu), so they declare no GPU; "
+                     f"--set train.device=cuda --set eval.device=cuda makes them GPU tasks (the GPU-hours "
+                     f"above assume a GPU either way)")
+    return "\n".join(lines)

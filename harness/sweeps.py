@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 from tqdm import tqdm
@@ -160,26 +158,6 @@ def _train_critic(args) -> str:
     return str(ensure_critic(cfg, root, progress=progress))
 
 
-def _pool_map(fn, items: list, jobs: int, desc: str = "", progress: bool = True):
-    """``map`` in ``jobs`` spawned processes (results in order, a progress bar over finished items),
-    or in this process when jobs <= 1 (the items then show their own progress bars)."""
-    if jobs <= 1 or len(items) <= 1:
-        return list(map(fn, items))
-    from concurrent.futures import as_completed
-
-    out = [None] * len(items)
-    from harness.procs import init_worker
-
-    with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=get_context("spawn"),
-                             initializer=init_worker) as pool:
-        futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
-        with tqdm(total=len(items), desc=f"{desc} ({min(jobs, len(items))} in parallel)", disable=not progress) as bar:
-            for fut in as_completed(futures):
-                out[futures[fut]] = fut.result()
-                bar.update(1)
-    return out
-
-
 def _one_worker(cfg: RunConfig) -> RunConfig:
     """With several cells evaluated in parallel processes, each runs its episodes in-process (the worker
     count is not part of any key, so rows are unchanged). Thread counts ARE part of the keys and are
@@ -187,12 +165,22 @@ def _one_worker(cfg: RunConfig) -> RunConfig:
     return dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, workers=1))
 
 
-def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool = True) -> list[tuple[Path, Path | None]]:
+def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool = True,
+            backend=None) -> list[tuple[Path, Path | None]]:
     """Stages 1-3 of every cell, each distinct artefact once (cache hits when done): the demos, then the
-    shared tokenizers, the policies and the critics, each stage ``jobs`` at a time. Returns (run dir,
-    critic dir or None) per config."""
+    shared tokenizers, the policies and the critics, each stage on ``backend`` (default: ``jobs`` local
+    processes). Returns (run dir, critic dir or None) per config."""
     from harness import store
+    from harness.backends import LocalBackend, resources
     from harness.pipeline import critic_dir, method_class, policy_done
+
+    backend = backend or LocalBackend(jobs)
+    quiet = backend.name != "local" or backend.jobs > 1  # parallel items: one bar for the stage, none per item
+
+    def stage(fn, cfgs, desc):
+        par = quiet and len(cfgs) > 1
+        backend.map(fn, [(c, root, progress and not par) for c in cfgs], desc, progress,
+                    [resources(c, "train") for c in cfgs])
 
     tokenizers = {}
     for cfg in configs:
@@ -204,20 +192,16 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
 
         for cfg in {(c.data.suite, c.data.n_demos, c.data.demo_seed): c for c in todo}.values():
             ensure_demos(cfg, root, progress)
-    par = jobs > 1 and len(todo) > 1
-    _pool_map(_tokenize, [(cfg, root, progress and not par) for cfg in todo], jobs, f"training {len(todo)} tokenizers",
-              progress)
+    stage(_tokenize, todo, f"training {len(todo)} tokenizers")
     runs = {store.run_dir(root, cfg, method_class(cfg)): cfg for cfg in configs}
     todo = [cfg for run, cfg in runs.items() if not policy_done(run)]
-    par = jobs > 1 and len(todo) > 1
-    _pool_map(_train, [(cfg, root, progress and not par) for cfg in todo], jobs, f"training {len(todo)} policies", progress)
+    stage(_train, todo, f"training {len(todo)} policies")
     critics = {}
     for cfg in configs:
         if cfg.eval.critic_lambda > 0:
             critics.setdefault(critic_dir(cfg, store.run_dir(root, cfg, method_class(cfg))), cfg)
     todo = [c for d, c in critics.items() if not (d / "summary.json").exists()]
-    par = jobs > 1 and len(todo) > 1
-    _pool_map(_train_critic, [(c, root, progress and not par) for c in todo], jobs, "training critics", progress)
+    stage(_train_critic, todo, "training critics")
     out = []
     for cfg in configs:
         run = store.run_dir(root, cfg, method_class(cfg))
@@ -226,37 +210,35 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
 
 
 def run_sweep(cells: list[Cell], preset, config_file, base_overrides, suite, root: Path, force=False,
-              jobs: int = 1, progress: bool = True) -> list[tuple[Cell, Path]]:
+              jobs: int = 1, progress: bool = True, backend=None) -> list[tuple[Cell, Path]]:
     """Run every cell: training first, each distinct artefact once (guidance cells share one
-    checkpoint), then the evaluations; with ``jobs`` > 1 both phases use that many processes."""
+    checkpoint), then the evaluations; on ``backend`` (default: ``jobs`` local processes)."""
     configs = [cell_config(c, preset, config_file, base_overrides, suite) for c in cells]  # validate all first
-    return run_configs(cells, configs, root, force, jobs, progress)
+    return run_configs(cells, configs, root, force, jobs, progress, backend)
 
 
 def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=False, jobs: int = 1,
-                progress: bool = True) -> list[tuple[Cell, Path]]:
+                progress: bool = True, backend=None) -> list[tuple[Cell, Path]]:
     """``run_sweep`` on resolved configs (one per cell), e.g. a whole reproduction plan at once."""
+    from harness.backends import LocalBackend
     from harness.pipeline import log
 
-    prepared = prepare(configs, root, jobs, progress)
-    if jobs > 1:
+    backend = backend or LocalBackend(jobs)
+    prepared = prepare(configs, root, jobs, progress, backend)
+    inline = backend.name == "local" and backend.jobs <= 1
+    if not inline:
         configs = [_one_worker(cfg) for cfg in configs]
     results: list[tuple[Cell, Path]] = []
-    bar = tqdm(total=len(cells), desc="evaluations", disable=not progress)
-    args = [(c, cfg, run, critic, force, progress and jobs <= 1)
+    bar = tqdm(total=len(cells), desc="evaluations", disable=not progress or backend.name != "local")
+    args = [(c, cfg, run, critic, force, progress and inline)
             for c, cfg, (run, critic) in zip(cells, configs, prepared)]
-    from harness.procs import init_worker
-
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=init_worker) if jobs > 1 else None
     try:
-        for cell, out in (pool.map(_run_cell, args) if pool else map(_run_cell, args)):
+        for cell, out in backend.evaluate(args, progress):
             results.append((cell, Path(out)))
             bar.update(1)
             bar.set_postfix_str(cell.label)
     finally:
         bar.close()
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
     log(f"[sweep] {len(results)} evaluations done")
     return results
 
@@ -264,7 +246,8 @@ def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=F
 def cells_of(results: list[tuple[Cell, Path]], root: Path, suite: str):
     """The table cells (``tables.Cell``, seeds pooled) of the evaluations in ``results``, in sweep order;
     a cell holds only these evaluations (not other seeds the results root may have of it)."""
-    from harness.tables import Cell as TableCell, evaluations
+    from harness.tables import Cell as TableCell
+    from harness.tables import evaluations
 
     pos = {out: i for i, (_, out) in enumerate(results)}
     groups: dict[str, list] = {}

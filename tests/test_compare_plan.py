@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import re
 
+import pytest
+
 from harness.cli import main
 from harness.registry import make_suite
 from tests.fixtures.rows import write_eval
@@ -54,3 +56,51 @@ def test_plan_prints_designs_that_reach_the_target(tmp_path, capsys):
     assert main(["plan", "--detect", "10", "--suite", "pointmass-goal", "--results", str(tmp_path)]) == 0
     assert "measured on 2 multi-seed cell(s)" in capsys.readouterr().out
     assert main(["plan", "--detect", "150", "--results", str(tmp_path)]) == 2
+
+
+def _cluster_plan(tmp_path, capsys, *extra):
+    main(["reproduce", "--preset", "paper", "--backend", "ray", "--dry-run", "--results", str(tmp_path), "--quiet",
+          "--set", "train.device=cuda", "--set", "eval.device=cuda", *extra])
+    return capsys.readouterr()
+
+
+def test_cluster_dry_run_lists_every_cell_with_resources_and_gpu_hours(tmp_path, capsys):
+    import json
+    import math
+
+    costs = tmp_path / "costs.json"
+    costs.write_text(json.dumps({"train_s_per_step": {m: 0.036 for m in ("vqactflow", "discrete_policy", "cfm",
+                                                                         "vqbet", "mtact")},
+                                 "tokenizer_s_per_step": 0.18, "critic_s_per_step": 0.18,  # 1 h per 20000 steps
+                                 "chunk_ms": {"unguided": 100.0, "cfg": 200.0, "critic": 150.0, "cfg+critic": 250.0},
+                                 "device": "test GPU", "source": "test"}))
+    out = _cluster_plan(tmp_path, capsys, "--costs", str(costs))
+    lines = out.out.splitlines()
+    evals = [ln for ln in lines if ln.strip().startswith("eval ")]
+    trains = [ln for ln in lines if ln.strip().startswith("train ")]
+    toks = [ln for ln in lines if ln.strip().startswith("tokenizer ")]
+    crits = [ln for ln in lines if ln.strip().startswith("critic ")]
+    m = re.search(r"(\d+) cells x 3 training seed", out.err)
+    assert m and len(evals) == 3 * int(m.group(1)) == 81  # every evaluation of the plan, once
+    assert re.search(rf"{len(toks)} tokenizer\(s\), {len(trains)} policy training\(s\), {len(crits)} critic", out.err)
+    assert all("1 CPU + 1 GPU" in ln and ln.split()[-1] == "1.00" for ln in trains + toks + crits)  # 1 h each
+    assert all("1 CPU + 0.25 GPU" in ln for ln in evals)
+    suite = make_suite("metaworld-goal")
+    unguided = next(ln for ln in evals if "(unguided)" in ln)
+    hand = 20 * len(suite.task_ids) * math.ceil(suite.max_steps / 8) * 0.100 / 3600  # episodes x chunks x 100 ms
+    assert float(unguided.split()[-1]) == pytest.approx(hand, abs=0.005)
+    assert int(unguided.split()[-2]) == math.ceil(20 * len(suite.task_ids) / 20)  # shards of 20 episodes
+    total = re.search(r"total: ([\d.]+) GPU-hours \(([\d.]+) training", out.out)
+    assert float(total.group(2)) == pytest.approx(len(trains) + len(toks) + len(crits), abs=0.05)
+    assert "train on the CPU" not in out.out
+
+
+def test_cluster_dry_run_names_bad_costs_and_cpu_cells(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"chunk_ms": {}}')
+    assert main(["reproduce", "--preset", "paper", "--dry-run", "--results", str(tmp_path), "--costs", str(bad)]) == 2
+    assert "missing critic_s_per_step, tokenizer_s_per_step, train_s_per_step" in capsys.readouterr().err
+    assert main(["reproduce", "--preset", "paper", "--results", str(tmp_path), "--costs", str(bad)]) == 2
+    assert "--costs is read by --dry-run only" in capsys.readouterr().err
+    main(["reproduce", "--preset", "paper", "--backend", "ray", "--dry-run", "--results", str(tmp_path), "--quiet"])
+    assert "81 of 81 evaluation(s) train on the CPU" in capsys.readouterr().out

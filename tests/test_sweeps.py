@@ -78,3 +78,15 @@ def test_parallel_cells_give_identical_rows(tiny_run, results_root):
     parallel = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, force=True, jobs=2, progress=False)
     assert [out for _, out in parallel] == [out for _, out in serial]
     assert [_rows(out) for _, out in parallel] == rows
+
+
+def test_the_sweep_command_runs_through_the_cli(tiny_run, results_root, capsys):
+    """Regression: `harness sweep` read an --seeds option its parser did not define (every call failed)."""
+    from harness.cli import main
+    from tests.conftest import tiny_args
+
+    args = ["sweep", "cfg", "--methods", "vqactflow", "--weights", "1", *tiny_args("eval.episodes=2"),
+            "--results", str(results_root)]
+    assert main(args) == 0
+    assert "| vqactflow w=1 |" in capsys.readouterr().out
+    assert main([*args, "--seeds", "0"]) == 0
