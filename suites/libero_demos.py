@@ -115,23 +115,32 @@ class Script:
 
 
 # ---- scripts ---------------------------------------------------------------------------------------------
-def _long_axis_yaw(env, body: str) -> float:
-    """Yaw (rad) of an object's long horizontal axis, from its geoms' bounding boxes in the world."""
+def _geom_corners(env, body: str, collision_only: bool = False) -> np.ndarray:
+    """World corners (n, 3) of the bounding boxes of every geom under ``body`` (collision geoms only
+    with ``collision_only``)."""
     m, d = env.raw.sim.model, env.raw.sim.data
     bid = env.raw.obj_body_id[body]
     pts = []
     for g in range(m.ngeom):
+        if collision_only and not (m.geom_contype[g] or m.geom_conaffinity[g]):
+            continue
         b = m.geom_bodyid[g]
         while b not in (0, bid):
             b = m.body_parentid[b]
         if b != bid:
             continue
         c, h = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
+        r = d.geom_xmat[g].reshape(3, 3)
         for sx in (-1, 1):
             for sy in (-1, 1):
                 for sz in (-1, 1):
-                    pts.append(d.geom_xpos[g] + d.geom_xmat[g].reshape(3, 3) @ (c + h * [sx, sy, sz]))
-    p = np.asarray(pts)[:, :2]
+                    pts.append(d.geom_xpos[g] + r @ (c + h * [sx, sy, sz]))
+    return np.asarray(pts)
+
+
+def _long_axis_yaw(env, body: str) -> float:
+    """Yaw (rad) of an object's long horizontal axis, from its geoms' bounding boxes in the world."""
+    p = _geom_corners(env, body)[:, :2]
     p = p - p.mean(0)
     w, v = np.linalg.eigh(p.T @ p)
     ax = v[:, np.argmax(w)]
@@ -415,24 +424,7 @@ def goal_script(env, task_id: str) -> Script:
 # ---- LIBERO-90: one generic pick-and-place from the BDDL goal --------------------------------------------
 def _aabb(env, body: str, collision_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """World bounding box (lo, hi) of an object's or fixture's geoms (collision geoms by default)."""
-    m, d = env.raw.sim.model, env.raw.sim.data
-    bid = env.raw.obj_body_id[body]
-    pts = []
-    for g in range(m.ngeom):
-        if collision_only and not (m.geom_contype[g] or m.geom_conaffinity[g]):
-            continue
-        b = m.geom_bodyid[g]
-        while b not in (0, bid):
-            b = m.body_parentid[b]
-        if b != bid:
-            continue
-        c, h = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
-        r = d.geom_xmat[g].reshape(3, 3)
-        for sx in (-1, 1):
-            for sy in (-1, 1):
-                for sz in (-1, 1):
-                    pts.append(d.geom_xpos[g] + r @ (c + h * [sx, sy, sz]))
-    p = np.asarray(pts)
+    p = _geom_corners(env, body, collision_only)
     return p.min(0), p.max(0)
 
 

@@ -160,8 +160,8 @@ def test_training_is_bit_reproducible_at_a_fixed_thread_count(tmp_path):
 def test_cfg_changes_the_code_probabilities_of_a_trained_model(tiny_run):
     """On pointmass-goal the four tasks start from the same observations, so the null context (no
     instruction) differs from the conditional one, and w != 1 must move the trained model's per-step
-    code probabilities at evaluation starts (the metaworld-mt10 finding in docs/results.md: there the
-    observation already names the task, and w = 2 changed no chosen code)."""
+    code probabilities at evaluation starts (docs/results.md, "CFG on metaworld-mt10 is not a no-op":
+    there too w = 2 changes the chosen codes of about 18 % of the chunks)."""
     from harness.pipeline import load_policy
     from methods.base import Guidance
 
