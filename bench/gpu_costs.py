@@ -5,9 +5,9 @@
 Reads what the check wrote under ``--results``: ``bench/latency-paper-<device>-*.csv`` (``harness bench
 latency``), the VQActFlow training's ``summary.json`` (seconds per step) and its tokenizer's
 ``report.json``. Prints measured vs paper ratios (CFG, critic, both, each over unguided) and writes a
-JSON in the layout of ``harness/specs/costs/gpu-default.json``: what was measured replaces the default,
-what was not (the other methods' and the critic's per-step costs) keeps the default, and ``source`` says
-which is which.
+JSON in the layout of ``harness/specs/costs/gpu-default.json``: what was measured replaces the default
+(the other methods' training costs are the measured VQActFlow step times the default file's ratio to
+it), the critic's per-step cost keeps the default, and ``source`` says which is which.
 """
 from __future__ import annotations
 
@@ -57,8 +57,11 @@ def main(argv=None) -> None:
     runs = sorted(root.glob("runs/*/vqactflow/*/summary.json"))
     if runs:
         s = json.loads(runs[-1].read_text())
-        costs["train_s_per_step"]["vqactflow"] = s["train_s"] / s["step"]
-        measured.append(f"train_s_per_step.vqactflow: {s['step']} paper-preset steps in {s['train_s']:.0f} s")
+        per, base = s["train_s"] / s["step"], costs["train_s_per_step"]["vqactflow"]
+        # the other methods keep the default file's ratio to VQActFlow (Discrete Policy: the same DiT, 1:1)
+        costs["train_s_per_step"] = {m: per * v / base for m, v in costs["train_s_per_step"].items()}
+        measured.append(f"train_s_per_step.vqactflow: {s['step']} paper-preset steps in {s['train_s']:.0f} s "
+                        f"(the other methods scaled by the default file's ratios to it)")
         print(f"training: {s['train_s'] / s['step'] * 1e3:.1f} ms per step (batch 256, paper preset) over {s['step']} steps")
     for rep in sorted(root.glob("tokenizers/*/*/report.json"))[-1:]:
         r = json.loads(rep.read_text())
@@ -66,7 +69,7 @@ def main(argv=None) -> None:
         costs["tokenizer_s_per_step"] = r["train_s"] / steps
         measured.append(f"tokenizer_s_per_step: {steps} steps in {r['train_s']:.0f} s")
     costs["source"] = (f"measured by bench/gpu_check.sh: {'; '.join(measured)}. Assumed (harness/specs/costs/"
-                       f"gpu-default.json): the other methods' and the critic's per-step costs.")
+                       f"gpu-default.json): the critic's per-step cost and the methods' ratios to VQActFlow.")
     try:
         import torch
 

@@ -104,3 +104,35 @@ def test_cluster_dry_run_names_bad_costs_and_cpu_cells(tmp_path, capsys):
     assert "--costs is read by --dry-run only" in capsys.readouterr().err
     main(["reproduce", "--preset", "paper", "--backend", "ray", "--dry-run", "--results", str(tmp_path), "--quiet"])
     assert "81 of 81 evaluation(s) train on the CPU" in capsys.readouterr().out
+
+
+def test_gpu_costs_writes_what_the_check_measured(tmp_path, capsys):
+    """bench/gpu_costs.py (the last step of bench/gpu_check.sh): measured latencies and s/step replace
+    the defaults, the other methods scale with VQActFlow, and the file feeds the cluster plan."""
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import gpu_costs
+
+    from harness.plans import DEFAULT_COSTS, load_costs
+
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    rows = "config,median_ms\nunguided,100\ncfg,190\ncritic,140\ncfg+critic,230\n"
+    for autocast in ("none", "bf16"):
+        (bench / f"latency-paper-cuda-{autocast}-b1.csv").write_text(rows)
+    run = tmp_path / "runs" / "pointmass-goal" / "vqactflow" / "k"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps({"train_s": 30.0, "step": 300}))
+    out = tmp_path / "costs.json"
+    gpu_costs.main(["--results", str(tmp_path), "--device", "cuda", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert "| cfg | 288.9 | 1.86x | 190.0 | 1.90x |" in printed
+    costs = load_costs(out)
+    default = json.loads(DEFAULT_COSTS.read_text())["train_s_per_step"]
+    assert costs["chunk_ms"] == {"unguided": 100.0, "cfg": 190.0, "critic": 140.0, "cfg+critic": 230.0}
+    assert costs["train_s_per_step"]["vqactflow"] == pytest.approx(0.1)
+    assert costs["train_s_per_step"]["cfm"] == pytest.approx(0.1 * default["cfm"] / default["vqactflow"])
+    assert "measured by bench/gpu_check.sh" in costs["source"]
