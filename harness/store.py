@@ -237,7 +237,7 @@ def without_seeds(preimage: dict) -> dict:
 def cell_key(train_pre: dict, eval_pre: dict, critic_pre: dict | None) -> str:
     """The key of a table cell: one setting (training, evaluation and critic settings) across its
     training seeds. Evaluations with the same cell key are the seeds of one cell."""
-    ev = {k: v for k, v in eval_pre.items() if k not in ("train_key", "step")}
+    ev = {k: v for k, v in eval_pre.items() if k not in ("train_key", "step", "critic")}  # the critic: its settings
     crit = without_seeds({k: v for k, v in (critic_pre or {}).items() if k != "train_key"})
     return key_of({"train": without_seeds(train_pre), "eval": ev, "critic": crit})
 

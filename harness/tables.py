@@ -18,7 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from harness import store
-from harness.stats import cell_variance, detectable_difference, mean_std, stratified_bootstrap, bootstrap_se
+from harness.stats import (
+    bootstrap_se,
+    cell_variance,
+    detectable_difference,
+    mean_std,
+    stratified_bootstrap,
+)
 from suites.base import OUTCOMES
 
 
@@ -140,8 +146,26 @@ def _evaluation(meta_path: Path) -> Evaluation:
         method=folder.parents[2].name, cfg_weight=float(e["cfg_weight"]), critic_lambda=float(e["critic_lambda"]),
         critic_step=e.get("critic_step", "eq11"), K=rows[0]["K"] if rows else "", seed=seed, rows=rows,
         fingerprint=meta["fingerprint"], fields=meta["fingerprint_fields"], complete=(folder / "DONE").exists(),
-        expected=expected, eval_dir=folder, cell_key=meta.get("cell_key") or folder.name, sequential=sequential,
+        expected=expected, eval_dir=folder, cell_key=_cell_key(meta, folder), sequential=sequential,
     )
+
+
+def _cell_key(meta: dict, folder: Path) -> str:
+    """The evaluation's cell key. Evaluations with a critic written before the fix of ``store.cell_key``
+    (it kept the per-seed critic key, so a critic cell's seeds never pooled) get it recomputed from the
+    run's and the critic's config files."""
+    key = meta.get("cell_key") or folder.name
+    if "critic" not in meta:
+        return key
+    run = folder.parents[1]
+    try:
+        train_pre = store.read_json(run / "config.json")
+        critic_pre = store.read_json(run / "critics" / meta["critic"] / "config.json")
+    except (OSError, ValueError):
+        return key
+    train_pre.pop("resolved", None)
+    pre = {k: v for k, v in meta.items() if k not in ("fingerprint", "fingerprint_fields", "cell_key")}
+    return store.cell_key(train_pre, pre, critic_pre)
 
 
 def evaluations(root: Path, suite: str, methods: list[str] | None = None) -> list[Evaluation]:

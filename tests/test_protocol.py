@@ -121,6 +121,32 @@ def test_seeds_of_a_cell_pool_into_one_score_matrix(tmp_path):
 
 
 # ---- thread counts ----------------------------------------------------------------------------------
+def test_the_seeds_of_a_critic_cell_share_its_cell_key(tmp_path):
+    """Regression: the cell key kept the evaluation's per-seed critic key, so a critic cell evaluated at
+    seeds 0, 1, 2 showed as three cells of one seed each. Its critic settings still count."""
+    from harness import store
+    from harness.tables import _cell_key
+
+    def keys(seed, critic_steps=1500):
+        train = {"method": "vqactflow", "train": {"seed": seed, "steps": 3000}, "tokenizer": {"seed": seed}}
+        critic = {"stage": "critic", "critic": {"seed": seed, "steps": critic_steps}, "train_key": f"t{seed}"}
+        ev = {"protocol": 2, "train_key": f"t{seed}", "step": 3000, "eval": {"cfg_weight": 2.0, "critic_lambda": 1.0},
+              "critic": store.key_of(critic)}
+        return train, ev, critic
+
+    assert store.cell_key(*keys(0)) == store.cell_key(*keys(1)) == store.cell_key(*keys(2))
+    assert store.cell_key(*keys(0)) != store.cell_key(*keys(0, critic_steps=800))
+    # an evaluation written with the old key gets the right one back from its run's and critic's configs
+    train, ev, critic = keys(1)
+    run = tmp_path / "runs" / "s" / "vqactflow" / "t1"
+    (run / "critics" / ev["critic"]).mkdir(parents=True)
+    (run / "eval" / "e").mkdir(parents=True)
+    store.write_json(run / "config.json", train | {"resolved": {}})
+    store.write_json(run / "critics" / ev["critic"] / "config.json", critic)
+    meta = ev | {"cell_key": "old-per-seed-key", "fingerprint": "f", "fingerprint_fields": {}}
+    assert _cell_key(meta, run / "eval" / "e") == store.cell_key(*keys(0))
+
+
 def test_thread_counts_are_in_the_keys():
     """Regression: a policy trained with 1 and with 2 torch threads differs in its last bits, but the
     thread count was in no key, so a cell's number depended on which checkpoint the root held."""
