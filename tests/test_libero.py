@@ -234,6 +234,17 @@ def test_coverage_table():
     assert len(covered) >= 8 and set(covered) <= set(GOAL.task_ids)
 
 
+def test_one_demonstrator_succeeds_in_the_default_run(libero):
+    """The fast twin of the slow per-task check: the bowl-on-the-stove script from eval init state 0."""
+    from suites.libero_demos import rollout
+
+    env = _env(libero, GOAL, BOWL_STOVE, cameras=())
+    seed, k = GOAL.eval_init(BOWL_STOVE, 0)
+    ep = rollout(env, BOWL_STOVE, seed, k, GOAL.max_steps)
+    assert ep["success_step"] is not None and ep["achieved"] == {BOWL_STOVE}
+    assert ep["actions"].shape == (ep["steps"], 7)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("task_id", __import__("suites.libero_demos", fromlist=["COVERED"]).COVERED["libero-goal"])
 def test_demonstrator_on_two_init_states(libero, task_id):
