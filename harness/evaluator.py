@@ -344,11 +344,10 @@ class EvalJob:
     done: frozenset = frozenset()  # (task, episode) already in episodes.csv when opened
 
 
-def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None = None) -> EvalJob | Path:
-    """Check and key an evaluation, write its ``eval.json``; the eval dir when it is already finished
-    (a cache hit, found reading small JSON files only: no model, no workers, no simulator), otherwise
-    the ``EvalJob`` of what is left (rows already in ``episodes.csv`` are kept)."""
-    from harness.pipeline import load_policy, log
+def _eval_key(run_dir: Path, cfg, critic_dir: Path | None):
+    """What keys an evaluation of the policy in ``run_dir`` with ``cfg``'s eval settings, read from small
+    JSON files only: (eval dir, preimage, critic preimage, cfg with the moot critic step normalised,
+    suite, Guidance arguments). The guidance is checked against the method (a one-line error)."""
     from harness.registry import METHODS, make_suite
 
     run_dir = Path(run_dir)
@@ -366,14 +365,31 @@ def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None =
             f"--critic-lambda {ev.critic_lambda} needs a trained critic for this policy: "
             f"run `harness train-critic` with the same --preset/--set options first"
         )
-    train_key = run_dir.name
     step = int(store.read_json(run_dir / "summary.json")["step"])
-    pre = store.eval_preimage(cfg, train_key, suite.version, step)
+    pre = store.eval_preimage(cfg, run_dir.name, suite.version, step)
     critic_pre = None
     if critic_dir is not None and ev.critic_lambda > 0:
         critic_pre = store.read_json(Path(critic_dir) / "config.json")
         pre["critic"] = store.key_of(critic_pre)
-    out = store.eval_dir(run_dir, pre)
+    return store.eval_dir(run_dir, pre), pre, critic_pre, cfg, suite, guidance_args
+
+
+def finished_eval(run_dir: Path, cfg, critic_dir: Path | None = None) -> Path | None:
+    """The eval dir when this evaluation is already finished (its ``DONE`` marker), else None: the cache
+    check a sweep makes before it starts any worker (small JSON files only: no model, no simulator)."""
+    out = _eval_key(run_dir, cfg, critic_dir)[0]
+    return out if (out / "DONE").exists() else None
+
+
+def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None = None) -> EvalJob | Path:
+    """Check and key an evaluation, write its ``eval.json``; the eval dir when it is already finished
+    (a cache hit, found reading small JSON files only: no model, no workers, no simulator), otherwise
+    the ``EvalJob`` of what is left (rows already in ``episodes.csv`` are kept)."""
+    from harness.pipeline import load_policy, log
+
+    run_dir = Path(run_dir)
+    out, pre, critic_pre, cfg, suite, guidance_args = _eval_key(run_dir, cfg, critic_dir)
+    ev, train_key, step = cfg.eval, run_dir.name, pre["step"]
     done, path = out / "DONE", out / "episodes.csv"
     if force and out.exists():
         for f in (done, path):

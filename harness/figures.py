@@ -69,9 +69,49 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
     if not cells:
         raise FileNotFoundError(f"no evaluations of suite {suite!r} under {root}: run "
                                 f"`{spec['command'].format(suite=suite)}` first")
+    key = _inputs_key(name, spec, suite, cells, allow_mismatch)
+    cached = _cached(root, name, suite, key)
+    if cached is not None:
+        return cached
     ctx = _Context(spec, suite, root, cells, suite_task_ids(suite, cells), main_K(cells), allow_mismatch)
     fig = _DRAW[name](ctx)
-    return ctx.save(fig, name)
+    paths = ctx.save(fig, name)
+    from harness import store
+
+    store.write_text(_key_path(root, name, suite), key + "\n")  # written last: the figure files are complete
+    return paths
+
+
+def _key_path(root: Path, name: str, suite: str) -> Path:
+    return Path(root) / "figures" / f"{name}-{suite}.key"
+
+
+def _inputs_key(name: str, spec: dict, suite: str, cells, allow_mismatch: bool) -> str:
+    """What a figure is drawn from: its spec, this module's code, and every evaluation it reads (folder,
+    size and modification time of its ``episodes.csv``). The same key means the same picture."""
+    import hashlib
+
+    from harness import store
+
+    evals = []
+    for c in cells:
+        for e in c.evals:
+            st = (Path(e.eval_dir) / "episodes.csv").stat()
+            evals.append([str(e.eval_dir), st.st_size, st.st_mtime_ns])
+    code = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+    return store.key_of({"figure": name, "spec": spec, "suite": suite, "allow_mismatch": allow_mismatch,
+                         "code": code, "evals": sorted(evals)})
+
+
+def _cached(root: Path, name: str, suite: str, key: str) -> list[Path] | None:
+    """The figure's files when they were drawn from the same inputs (a reproduce rerun draws nothing)."""
+    out = Path(root) / "figures"
+    marker = _key_path(root, name, suite)
+    paths = [out / f"{name}-{suite}.png", out / f"{name}-{suite}.pdf"]
+    if not (marker.exists() and all(p.exists() for p in paths)) or marker.read_text().strip() != key:
+        return None
+    md = out / f"{name}-{suite}.md"
+    return paths + ([md] if md.exists() else [])
 
 
 class _Context:

@@ -146,10 +146,21 @@ def load_artefact(path: Path, load, what: str):
         return None
 
 
+_HASHED: dict = {}  # (path, mtime, size) → record: one process hashes an unchanged file once
+
+
 def file_record(path: Path) -> dict:
     """{"name", "bytes", "sha256"} of a file: what a completion marker records of its artefact."""
-    h = hashlib.sha256()
     path = Path(path)
+    st = path.stat()
+    memo = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if memo not in _HASHED:
+        _HASHED[memo] = _hash_file(path)
+    return dict(_HASHED[memo])
+
+
+def _hash_file(path: Path) -> dict:
+    h = hashlib.sha256()
     with path.open("rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)

@@ -221,6 +221,7 @@ def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=F
                 progress: bool = True, backend=None) -> list[tuple[Cell, Path]]:
     """``run_sweep`` on resolved configs (one per cell), e.g. a whole reproduction plan at once."""
     from harness.backends import LocalBackend
+    from harness.evaluator import finished_eval
     from harness.pipeline import log
 
     backend = backend or LocalBackend(jobs)
@@ -232,13 +233,21 @@ def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=F
     bar = tqdm(total=len(cells), desc="evaluations", disable=not progress or backend.name != "local")
     args = [(c, cfg, run, critic, force, progress and inline)
             for c, cfg, (run, critic) in zip(cells, configs, prepared)]
+    # Finished evaluations are found here, before any worker starts (a cached sweep spawns nothing).
+    hits = {} if force else {i: out for i, (_, cfg, run, critic, _, _) in enumerate(args)
+                             if (out := finished_eval(run, cfg, critic)) is not None}
+    todo = [a for i, a in enumerate(args) if i not in hits]
+    bar.update(len(hits))
+    done: dict[int, Path] = {}
     try:
-        for cell, out in backend.evaluate(args, progress):
-            results.append((cell, Path(out)))
+        computed = backend.evaluate(todo, progress) if todo else iter(())
+        for i, (cell, out) in zip([i for i in range(len(args)) if i not in hits], computed):
+            done[i] = Path(out)
             bar.update(1)
             bar.set_postfix_str(cell.label)
     finally:
         bar.close()
+    results = [(a[0], done[i] if i in done else hits[i]) for i, a in enumerate(args) if i in done or i in hits]
     log(f"[sweep] {len(results)} evaluations done")
     return results
 

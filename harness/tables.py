@@ -130,7 +130,27 @@ class Cell:
         return out
 
 
+_READ: dict = {}  # (eval.json, its and episodes.csv's stat, DONE) → Evaluation: one process reads a folder once
+
+
+def _stat(path: Path) -> tuple | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_mtime_ns, st.st_size
+
+
 def _evaluation(meta_path: Path) -> Evaluation:
+    """The evaluation in ``meta_path``'s folder; read again only when a file of it changed."""
+    folder = meta_path.parent
+    key = (str(meta_path), _stat(meta_path), _stat(folder / "episodes.csv"), _stat(folder / "DONE"))
+    if key not in _READ:
+        _READ[key] = _read_evaluation(meta_path)
+    return _READ[key]
+
+
+def _read_evaluation(meta_path: Path) -> Evaluation:
     folder = meta_path.parent
     meta = store.read_json(meta_path)
     from harness.evaluator import read_rows

@@ -85,3 +85,19 @@ def test_radar_takes_lowest_middle_highest_w(tmp_path, monkeypatch):
     monkeypatch.setattr(figures._Context, "pick", lambda self, m, w=1.0, lam=0.0: picked.append(w) or real(self, m, w, lam))
     figures.render("radar", tmp_path)
     assert picked == [1.0, 4.0, 6.0]
+
+
+def test_a_figure_of_unchanged_evaluations_is_not_redrawn(tmp_path, monkeypatch):
+    """Performance goal 3 (a cached reproduce draws nothing); new rows redraw it."""
+    for w in (1.0, 2.0):
+        write_eval(tmp_path, SUITE, "vqactflow", TASKS, cfg_weight=w, K=128, episodes=2, success=0.5)
+    first = figures.render("cfg-sweep", tmp_path)
+    png = first[0].read_bytes()
+    draw = dict(figures._DRAW)
+    monkeypatch.setitem(figures._DRAW, "cfg-sweep", lambda ctx: pytest.fail("redrawn from unchanged rows"))
+    assert figures.render("cfg-sweep", tmp_path) == first
+    write_eval(tmp_path, SUITE, "vqactflow", TASKS, cfg_weight=4.0, K=128, episodes=2, success=0.5)
+    with pytest.raises(pytest.fail.Exception, match="redrawn"):
+        figures.render("cfg-sweep", tmp_path)
+    monkeypatch.setitem(figures._DRAW, "cfg-sweep", draw["cfg-sweep"])
+    assert figures.render("cfg-sweep", tmp_path)[0].read_bytes() != png

@@ -70,6 +70,27 @@ def test_guidance_sweep_trains_nothing_hits_cache_and_resumes(tiny_run, results_
     assert _rows(out) == rows[out]  # no lost, no duplicated rows
 
 
+def test_a_cached_parallel_sweep_starts_no_worker_and_loads_no_model(tiny_run, results_root, monkeypatch):
+    """Performance goal 3: a cache hit reads small files only (no pool, no checkpoint, no simulator)."""
+    cells = expand({"methods": ["vqactflow"], "grid": {"eval.cfg_weight": [1.0, 2.0]}})
+    base = TINY + ["eval.episodes=1", "eval.workers=1"]
+    first = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
+    import concurrent.futures
+
+    import harness.pipeline as pipeline
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor",
+                        lambda *a, **k: pytest.fail("a cached sweep started worker processes"))
+    monkeypatch.setattr(pipeline, "load_policy", lambda *a, **k: pytest.fail("a cached sweep loaded a model"))
+    again = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, jobs=2, progress=False)
+    assert again == first
+    # one cell recomputed among cached ones: results keep the sweep's order
+    monkeypatch.undo()
+    (first[0][1] / "DONE").unlink()
+    mixed = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, jobs=2, progress=False)
+    assert mixed == first
+
+
 def test_parallel_cells_give_identical_rows(tiny_run, results_root):
     cells = expand({"methods": ["vqactflow"], "grid": {"eval.cfg_weight": [1.0, 3.0]}})
     base = TINY + ["eval.episodes=1", "eval.workers=1"]
