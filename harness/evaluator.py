@@ -127,15 +127,19 @@ class _Episode:
         self.executor = ChunkExecutor(n_exec, ensemble_k)
         self.summary, self.ret, self.policy_s, self.n_plans, self.traj = EpisodeSummary(), 0.0, 0.0, 0, []
         self.obs, self.live, self.error, self.t0, self.wall = None, True, None, time.perf_counter(), 0.0
+        self.sim_s = 0.0  # time inside the simulator (reset and step)
 
     def fail(self, exc: SimError) -> None:
         self.summary.sim_error, self.error, self.live = True, f"{type(exc).__name__}: {exc}", False
 
     def reset(self) -> None:
+        ts = time.perf_counter()
         try:
             self.obs, info = _sim(self.env.reset, seed=self.env_seed, options={"init_index": self.init_index})
         except SimError as exc:
             return self.fail(exc)
+        finally:
+            self.sim_s += time.perf_counter() - ts
         self.traj.append(info.get("qpos", info.get("ee_pos")))
         if self.observer is not None:
             self.observer.reset(self.env, self.obs, info)
@@ -143,10 +147,13 @@ class _Episode:
     def step(self) -> None:
         env, summary = self.env, self.summary
         action = np.clip(self.executor.next(), env.action_space.low, env.action_space.high)
+        ts = time.perf_counter()
         try:
             self.obs, reward, terminated, truncated, info = _sim(env.step, action)
         except SimError as exc:
             return self.fail(exc)
+        finally:
+            self.sim_s += time.perf_counter() - ts
         summary.steps += 1
         if self.observer is not None:
             self.observer.step(summary.steps, env, self.obs, action, info)
@@ -173,9 +180,9 @@ class _Episode:
         return row
 
 
-def _plan(eps: list[_Episode]) -> None:
+def _plan(eps: list[_Episode]) -> float:
     """One batched forward for the episodes that need a plan (one row of the batch per episode, each
-    with its own generator), pushed into their executors."""
+    with its own generator), pushed into their executors; returns its seconds."""
     policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
     tp = time.perf_counter()
     obs = [ep.obs for ep in eps]
@@ -201,24 +208,29 @@ def _plan(eps: list[_Episode]) -> None:
         if ep.observer is not None:
             ep.observer.plan(ep.summary.steps, chunk, {k: v[i] for k, v in trace.items()})
         ep.executor.push(chunk)
+    return dt
 
 
 def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict,
-              observers: list | None = None) -> list[dict]:
+              observers: list | None = None, timing: dict | None = None) -> list[dict]:
     """The episodes ``jobs`` stepped in lockstep, one batched policy forward per plan (``eval.batch_envs``);
     one row per job, in order. Each episode has its own env, initial state and generator, exactly as when
     it runs alone; only the batch the policy sees differs. ``observers`` (recordings, ``harness/record.py``)
     are told what happens to their episode (reset, every plan with the method's trace, every step) and
-    change nothing of it."""
+    change nothing of it. ``timing`` (a dict) receives the group's seconds: ``policy`` (batched forwards),
+    ``sim`` (env construction, reset and step) and ``wall``."""
     policy, suite = _W["policy"], _W["suite"]
     observers = observers or [None] * len(jobs)
     eps, used = [], {}
+    t_group, sim_build, policy_s = time.perf_counter(), 0.0, 0.0
     for job, observer in zip(jobs, observers):
         slot = used[job[0]] = used.get(job[0], -1) + 1  # the slot-th env of this task in the group
         key = (job[0], slot)
         if key not in _W["envs"]:  # envs are kept per (task, slot) in a worker, reused across groups
             spec = policy.method.spec  # image observations: the cameras the policy was trained on
+            tb = time.perf_counter()
             _W["envs"][key] = suite.make_camera_env(job[0], spec.cameras, spec.image_size)
+            sim_build += time.perf_counter() - tb
         eps.append(_Episode(job, _W["envs"][key], eval_seed, n_exec, ensemble_k, observer))
     policy.method.reset()
     for ep in eps:
@@ -230,7 +242,7 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
             break
         need = [ep for ep in live if ep.executor.needs_plan()]
         if need:
-            _plan(need)
+            policy_s += _plan(need)
         for ep in live:
             ep.step()
             if not ep.live:
@@ -238,7 +250,11 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
     for ep in eps:
         if ep.live or ep.wall == 0.0:  # ran to max_steps, or failed at reset or step
             ep.wall = time.perf_counter() - ep.t0
-    return [ep.row(base_row) for ep in eps]
+    rows = [ep.row(base_row) for ep in eps]
+    if timing is not None:
+        timing.update(policy=policy_s, sim=sim_build + sum(ep.sim_s for ep in eps),
+                      wall=time.perf_counter() - t_group, episodes=len(eps))
+    return rows
 
 
 def run_episode(job: tuple[str, int], n_exec: int, ensemble_k: float, eval_seed: int, base_row: dict,
@@ -260,8 +276,9 @@ def eval_rounds(task_ids, ev) -> list[list[list[tuple[str, int]]]]:
     return [groups([(t, e) for e in range(ev.episodes) for t in task_ids])]
 
 
-def _run_group(args):
-    return run_group(*args)
+def _run_group(args) -> tuple[list[dict], dict]:
+    timing: dict = {}
+    return run_group(*args, timing=timing), timing
 
 
 # ---- a whole evaluation --------------------------------------------------------------------------
@@ -449,13 +466,15 @@ def _shard_rows(out: Path, have: set) -> list[dict]:
 
 
 def run_rows(job: EvalJob, path: Path, groups: list, workers: int = 1, progress: bool = False,
-             skip: frozenset = frozenset()) -> list[dict]:
+             skip: frozenset = frozenset(), timing: dict | None = None) -> list[dict]:
     """Run ``groups`` (rounds of groups, as in ``EvalJob.groups``) of ``job`` and append their missing
     rows to ``path`` as they finish (fsync'd; read back strictly on resume); returns every row of
     ``path``. Episodes in ``skip`` (rows kept elsewhere) are never written. With ``eval.until_ci``,
     stops between rounds by the sequential rule (``_sequential_check``). ``workers`` > 1: spawned
-    processes; otherwise this one."""
+    processes; otherwise this one. ``timing`` (a dict) receives where the time went (``timing_summary``)."""
     ev = job.ev
+    t_start = time.perf_counter()
+    spent = {"policy": 0.0, "sim": 0.0, "episodes": 0, "processes": 1}
     rows = read_rows(path, strict=True)
     have = {(r["task"], int(r["episode"])) for r in rows} | set(skip)
     if rows or path.exists():
@@ -490,8 +509,12 @@ def run_rows(job: EvalJob, path: Path, groups: list, workers: int = 1, progress:
 
                         n_groups = sum(map(len, todo))
                         pool = mp.get_context("spawn").Pool(min(workers, n_groups), init_worker, (_init_worker, *job.init))
+                        spent["processes"] = min(workers, n_groups)
                     results = pool.imap_unordered(_run_group, args)
-                for group in results:
+                for group, t in results:
+                    spent["policy"] += t["policy"]
+                    spent["sim"] += t["sim"]
+                    spent["episodes"] += t["episodes"]
                     for row in group:
                         if (row["task"], row["episode"]) in have:  # written before an interruption: kept
                             continue
@@ -509,16 +532,48 @@ def run_rows(job: EvalJob, path: Path, groups: list, workers: int = 1, progress:
             if pool is not None:
                 pool.terminate()
                 pool.join()
+    if timing is not None:
+        timing.update(timing_summary(spent, time.perf_counter() - t_start))
     return rows
 
 
-def finish_eval(job: EvalJob, rows: list[dict]) -> Path:
+def timing_summary(spent: dict, wall: float) -> dict:
+    """Where an evaluation's time went: policy forwards, simulator and the rest ("harness": starting
+    workers, loading the model, executors, writing rows, waiting), as seconds and as shares of the
+    process time it held (processes x wall)."""
+    held = max(1e-9, spent["processes"] * wall)
+    harness = max(0.0, held - spent["policy"] - spent["sim"])
+    n = max(1, spent["episodes"])
+    return {"wall_s": round(wall, 3), "processes": spent["processes"], "episodes": spent["episodes"],
+            "policy_s": round(spent["policy"], 3), "sim_s": round(spent["sim"], 3), "harness_s": round(harness, 3),
+            "policy_ms_per_episode": round(1000 * spent["policy"] / n, 1),
+            "sim_ms_per_episode": round(1000 * spent["sim"] / n, 1),
+            "harness_ms_per_episode": round(1000 * harness / n, 1),
+            "policy_sim_share": round((spent["policy"] + spent["sim"]) / held, 4),
+            "episodes_per_min": round(60 * spent["episodes"] / max(1e-9, wall), 1)}
+
+
+def timing_line(t: dict) -> str:
+    """One line of ``timing_summary``: printed after every evaluation that ran episodes."""
+    return (f"{t['episodes']} episodes in {t['wall_s']:.1f} s ({t['episodes_per_min']:.0f}/min, {t['processes']} "
+            f"process{'es' if t['processes'] > 1 else ''}); per episode: policy {t['policy_ms_per_episode']:.0f} ms, "
+            f"sim {t['sim_ms_per_episode']:.0f} ms, harness {t['harness_ms_per_episode']:.0f} ms; "
+            f"policy + sim {100 * t['policy_sim_share']:.0f} % of the time")
+
+
+def finish_eval(job: EvalJob, rows: list[dict], timing: dict | None = None) -> Path:
     """Rewrite ``episodes.csv`` atomically in (task, episode) order with ``rows`` and write the ``DONE``
-    marker last (which makes the evaluation a cache hit); returns the eval dir."""
+    marker last (which makes the evaluation a cache hit); returns the eval dir. ``timing`` (of
+    ``run_rows``) is recorded in the marker and printed."""
     ev = job.ev
     rows = sorted(rows, key=lambda r: (job.task_ids.index(r["task"]), int(r["episode"])))
     _write_rows(job.out / "episodes.csv", rows)
     marker = {"episodes": len(rows), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    if timing and timing.get("episodes"):
+        from harness.pipeline import log
+
+        marker["timing"] = timing
+        log(f"[eval] {job.label.removeprefix('eval ')} done: {timing_line(timing)}")
     if ev.until_ci > 0:
         k = _sequential_stop_round(rows, job.task_ids, ev)
         stop = _sequential_check(rows, job.task_ids, k, ev.until_ci)
@@ -544,8 +599,9 @@ def evaluate(run_dir: Path, cfg, progress: bool = True, force: bool = False, cri
     job = open_eval(run_dir, cfg, force, critic_dir)
     if isinstance(job, Path):
         return job
-    rows = run_rows(job, job.out / "episodes.csv", job.groups, job.ev.workers, progress)
-    return finish_eval(job, rows)
+    timing: dict = {}
+    rows = run_rows(job, job.out / "episodes.csv", job.groups, job.ev.workers, progress, timing=timing)
+    return finish_eval(job, rows, timing)
 
 
 def _sequential_check(rows: list[dict], task_ids, k: int, half_width_pts: float) -> dict:

@@ -50,6 +50,12 @@ def test_same_seed_same_rows_and_workers_do_not_matter(tiny_run):
     assert len(rows1) == 4 * 3 and {r["cfg_weight"] for r in rows1} == {"2.0"}
     other = evaluate(tiny_run, _cfg(workers=1, cfg_weight=2.0, seed=1), progress=False)
     assert other != one
+    # where the time went (performance goal 4), recorded in DONE: its parts add up to the time held
+    for out, procs in ((other, 1), (two, 2)):
+        t = json.loads((out / "DONE").read_text())["timing"]
+        assert t["episodes"] == 12 and t["processes"] == procs
+        assert t["policy_s"] > 0 and t["sim_s"] > 0 and 0 < t["policy_sim_share"] <= 1
+        assert t["policy_s"] + t["sim_s"] + t["harness_s"] == pytest.approx(procs * t["wall_s"], abs=0.01)
 
 
 def test_finished_eval_is_cache_hit_and_interrupted_eval_resumes(tiny_run):
