@@ -146,6 +146,10 @@ class TrainConfig:
     device: str = _f("cpu", "torch device for training (cpu, cuda, cuda:1, ...); part of the training key unless cpu")
     autocast: str = _f("none", "mixed precision for training: none (fp32) or bf16 (torch.autocast); part of the key "
                                "unless none", ("none", "bf16"))
+    fused_adamw: bool = _f(False, "AdamW as one fused kernel per parameter group (torch.optim.AdamW(fused=True)): "
+                                  "1.1-1.3x faster training steps on CPU (bench/train_throughput.py), weights not "
+                                  "bit-identical to the default; for the tokenizer, policy and critic; part of the "
+                                  "keys when on")
 
 
 @dataclass(frozen=True)

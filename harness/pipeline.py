@@ -234,7 +234,7 @@ def ensure_tokenizer(cfg: RunConfig, root: Path, data: Data | None = None, progr
     t = cfg.tokenizer
     loop = LoopConfig(steps=t.steps, batch_size=t.batch_size, lr=t.lr, warmup=min(200, t.steps // 10),
                       seed=t.seed, ckpt_every=max(1000, t.steps // 4), threads=cfg.train.threads,
-                      device=cfg.train.device, autocast=cfg.train.autocast)
+                      device=cfg.train.device, autocast=cfg.train.autocast, fused_adamw=cfg.train.fused_adamw)
     log(f"[tokenizer] training VQ-VAE K={t.codebook_size} S={t.stages} on {len(data.train)} chunks")
     summary = train(tok, len(data.train), data.train.action_batch, loop, folder, desc="tokenizer", progress=progress)
     tok.freeze()
@@ -292,7 +292,8 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
     tr = cfg.train
     loop = LoopConfig(steps=tr.steps, batch_size=tr.batch_size, lr=tr.lr, weight_decay=tr.weight_decay,
                       warmup=tr.warmup, grad_clip=tr.grad_clip, seed=tr.seed, threads=tr.threads,
-                      log_every=tr.log_every, ckpt_every=tr.ckpt_every, device=tr.device, autocast=tr.autocast)
+                      log_every=tr.log_every, ckpt_every=tr.ckpt_every, device=tr.device, autocast=tr.autocast,
+                      fused_adamw=tr.fused_adamw)
     n_params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     log(f"[train] {cfg.method} on {cfg.data.suite}: {n_params / 1e6:.2f} M trainable parameters, "
         f"{len(data.train)} samples, {tr.steps} steps, seed {tr.seed}")
@@ -397,7 +398,7 @@ def load_policy(run: Path) -> LoadedPolicy:
 def critic_preimage(cfg: RunConfig, train_key: str) -> dict:
     pre = {"stage": "critic", "version": CRITIC_VERSION, "train_key": train_key, "critic": to_dict(cfg.critic),
            "threads": cfg.train.threads}
-    return pre | store._section({k: getattr(cfg.train, k) for k in ("device", "autocast")}, "train")
+    return pre | store._section({k: getattr(cfg.train, k) for k in ("device", "autocast", "fused_adamw")}, "train")
 
 
 def critic_dir(cfg: RunConfig, run: Path) -> Path:
@@ -451,7 +452,7 @@ def ensure_critic(cfg: RunConfig, root: Path, progress: bool = True, force: bool
     store.write_json(folder / "manifest.json", store.manifest())
     loop = LoopConfig(steps=c.steps, batch_size=c.batch_size, lr=c.lr, warmup=min(200, c.steps // 10), seed=c.seed,
                       threads=cfg.train.threads, ckpt_every=max(1000, c.steps // 4), device=cfg.train.device,
-                      autocast=cfg.train.autocast)
+                      autocast=cfg.train.autocast, fused_adamw=cfg.train.fused_adamw)
     n_params = sum(p.numel() for p in critic.parameters() if p.requires_grad)
     log(f"[critic] {n_params / 1e6:.2f} M trainable parameters, {len(train_data)} positives "
         f"× (1 + {len(crit.NEGATIVES)} negatives), {c.steps} steps")

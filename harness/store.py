@@ -195,7 +195,7 @@ def check_writable(root: Path) -> Path:
 SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)}  # what varies across seeds of a cell
 # Fields added after protocol 2's results were made: part of a key only when they differ from these
 # values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
-LATER_DEFAULTS = {"train": {"device": "cpu", "autocast": "none"},
+LATER_DEFAULTS = {"train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
                   "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1}}
 
 
@@ -208,7 +208,7 @@ def tokenizer_preimage(cfg: RunConfig) -> dict:
     d = to_dict(cfg)
     pre = {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": d["data"], "tokenizer": d["tokenizer"],
            "threads": cfg.train.threads}
-    return pre | _section({k: d["train"][k] for k in ("device", "autocast")}, "train")
+    return pre | _section({k: d["train"][k] for k in ("device", "autocast", "fused_adamw")}, "train")
 
 
 def train_preimage(cfg: RunConfig, method_cls) -> dict:

@@ -47,6 +47,7 @@ class LoopConfig:
     ckpt_every: int = 1000
     device: str = "cpu"
     autocast: str = "none"  # none | bf16
+    fused_adamw: bool = False  # torch.optim.AdamW(fused=True)
 
 
 def world() -> tuple[int, int]:
@@ -114,7 +115,7 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
     seed_everything(cfg.seed + 7919 * rank)  # rank 0 (and a lone process) as before; others their own noise
     model.to(device)
     params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, **({"fused": True} if cfg.fused_adamw else {}))
     order = torch.Generator().manual_seed(cfg.seed)
     ddp = None
     if n_proc > 1:

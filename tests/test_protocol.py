@@ -182,6 +182,23 @@ def test_training_is_bit_reproducible_at_a_fixed_thread_count(tmp_path):
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_fused_adamw_is_a_named_option_in_every_training_key_only_when_on(tmp_path):
+    """Performance goal 5: fused AdamW changes the weights' last bits, so it is off by default and keys
+    the tokenizer, the policy and the critic when on (the default keys are those of earlier results)."""
+    from harness.pipeline import critic_preimage, ensure_policy
+
+    off, on = _cfg("train.steps=6", "tokenizer.steps=4"), _cfg("train.steps=6", "tokenizer.steps=4", "train.fused_adamw=true")
+    cls = method_class(off)
+    assert "fused_adamw" not in store.train_preimage(off, cls)["train"]
+    assert "fused_adamw" not in store.tokenizer_preimage(off) and "fused_adamw" not in critic_preimage(off, "k")
+    assert store.run_dir(tmp_path, off, cls) != store.run_dir(tmp_path, on, cls)
+    assert store.tokenizer_dir(tmp_path, off) != store.tokenizer_dir(tmp_path, on)
+    assert critic_preimage(off, "k") != critic_preimage(on, "k")
+    a = torch.load(ensure_policy(off, tmp_path, progress=False) / "model.pt", weights_only=True)["model"]
+    b = torch.load(ensure_policy(on, tmp_path, progress=False) / "model.pt", weights_only=True)["model"]
+    assert a.keys() == b.keys() and all(torch.isfinite(b[k]).all() for k in b if b[k].is_floating_point())
+
+
 # ---- CFG acts on a trained model ---------------------------------------------------------------------
 def test_cfg_changes_the_code_probabilities_of_a_trained_model(tiny_run):
     """On pointmass-goal the four tasks start from the same observations, so the null context (no
