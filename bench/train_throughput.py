@@ -15,6 +15,8 @@ those weights):
   foreach  AdamW(foreach=True): the multi-tensor implementation
   fused    AdamW(fused=True): one fused kernel per parameter group
   compile  torch.compile of the method's loss (inductor; the first call compiles, not timed)
+VQ-BeT trains in two phases (residual VQ for a third of the steps, then its GPT): ``vqbet`` is the
+first, ``vqbet:stage2`` the second.
 """
 from __future__ import annotations
 
@@ -56,7 +58,10 @@ class Trainer:
     """One method under one variant, stepping exactly as ``harness.trainer.train`` does."""
 
     def __init__(self, method: str, preset: str, variant: str):
+        method, _, stage = method.partition(":")
         self.cfg, self.model = build(method, preset)
+        if stage == "stage2":  # VQ-BeT's second training phase (its GPT), past its residual-VQ phase
+            self.model.vq_calls.fill_(self.model.vq_steps)
         self.model.train()
         self.params = [p for p in self.model.parameters() if p.requires_grad]
         kw = {"foreach": {"foreach": True}, "fused": {"fused": True}}.get(variant, {})
@@ -83,7 +88,8 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--preset", default="cpu")
-    ap.add_argument("--methods", default=",".join(METHODS.names()[:5]))
+    ap.add_argument("--methods", default=",".join(METHODS.names()[:5]).replace("vqbet", "vqbet,vqbet:stage2"),
+                    help="registry names; vqbet:stage2 is VQ-BeT's second training phase (vqbet: its first)")
     ap.add_argument("--variants", default="default,foreach,fused")
     ap.add_argument("--steps", type=int, default=20, help="timed steps per round")
     ap.add_argument("--rounds", type=int, default=3)

@@ -130,7 +130,7 @@ class Cell:
         return out
 
 
-_READ: dict = {}  # (eval.json, its and episodes.csv's stat, DONE) → Evaluation: one process reads a folder once
+_READ: dict = {}  # eval.json → (its, episodes.csv's and DONE's stat, Evaluation): a folder is read once per change
 
 
 def _stat(path: Path) -> tuple | None:
@@ -144,10 +144,11 @@ def _stat(path: Path) -> tuple | None:
 def _evaluation(meta_path: Path) -> Evaluation:
     """The evaluation in ``meta_path``'s folder; read again only when a file of it changed."""
     folder = meta_path.parent
-    key = (str(meta_path), _stat(meta_path), _stat(folder / "episodes.csv"), _stat(folder / "DONE"))
-    if key not in _READ:
-        _READ[key] = _read_evaluation(meta_path)
-    return _READ[key]
+    key = (_stat(meta_path), _stat(folder / "episodes.csv"), _stat(folder / "DONE"))
+    seen = _READ.get(str(meta_path))
+    if seen is None or seen[0] != key:
+        seen = _READ[str(meta_path)] = (key, _read_evaluation(meta_path))
+    return seen[1]
 
 
 def _read_evaluation(meta_path: Path) -> Evaluation:
