@@ -8,7 +8,8 @@ from harness.store import ArtefactError
 from harness.tables import TableError
 from harness.text import TextEncoderError
 from methods.base import GuidanceError
+from suites.libero_data import DemoFileError
 
 USER_ERRORS = (ConfigError, TableError, TextEncoderError, GuidanceError, FileNotFoundError, ImportError, UnknownName,
                ArtefactError, PolicyError, RowsError, ReproMismatch, PluginError,
-               BackendError)
+               BackendError, DemoFileError)

@@ -74,10 +74,15 @@ def _check_range(key: str, value, meta: dict) -> None:
 @dataclass(frozen=True)
 class DataConfig:
     suite: str = _f("pointmass-goal", "suite name (see `harness suites`)")
-    n_demos: int = _f(25, "scripted-expert demonstrations per task", ge=1)
+    n_demos: int = _f(25, "scripted-expert demonstrations per task (with data.demos: the most read per task)", ge=1)
     demo_seed: int = _f(0, "seed of the demonstration starts (disjoint from evaluation starts)", ge=0)
     horizon: int = _f(16, "action chunk length H (must be divisible by 2^S)", ge=1)
     val_every: int = _f(10, "every k-th demo of each task is held out for validation (0 = none)", ge=0)
+    demos: str = _f("", "recorded demonstrations instead of the suite's scripted experts (LIBERO suites only; "
+                        "\"\" = scripted): a LIBERO HDF5 file, a folder of *.hdf5 files, a glob pattern of them "
+                        "(quote it) or a LeRobot-format folder (meta/info.json, data/**/*.parquet with a MuJoCo-state "
+                        "column); data.n_demos caps the demos read per task; the path and a hash of the files' "
+                        "content join the data key when set")
 
 
 @dataclass(frozen=True)

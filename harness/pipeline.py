@@ -30,7 +30,7 @@ from harness.text import DIMS, embed
 from harness.tokenizer import VQVAE
 from harness.trainer import LoopConfig, train
 from methods.base import PolicySpec
-from suites.base import stable_seed
+from suites.base import Episode, stable_seed
 
 CRITIC_VERSION = "1"  # bump when the meaning of the critic's inputs or training changes
 
@@ -41,7 +41,10 @@ def log(msg: str) -> None:
 
 # ---- demos ---------------------------------------------------------------------------------------
 def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
-    """(suite, demos, seconds): from the cache file of (suite, version, seed, n), generated on a miss."""
+    """(suite, demos, seconds): from the cache file of (suite, version, seed, n), generated on a miss.
+    With ``data.demos`` set, the recorded demos it names instead (``ensure_recorded_demos``)."""
+    if cfg.data.demos:
+        return ensure_recorded_demos(cfg, root, progress)
     suite = make_suite(cfg.data.suite)
     t0 = time.perf_counter()
     n, seed = cfg.data.n_demos, cfg.data.demo_seed
@@ -50,6 +53,67 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
     if episodes is None:
         episodes = suite.generate_demos(n, seed, progress=progress)
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes))
+    return suite, episodes, time.perf_counter() - t0
+
+
+def recorded_demo_cache_path(cache_dir: Path, suite, digest: str, n_per_task: int) -> Path:
+    """The cache file of recorded demos: keyed by the files' content digest (``store.recorded_demos``),
+    never the name of a scripted-demo cache (``demo_cache_path``)."""
+    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-recorded-{digest}-n{n_per_task}.npz"
+
+
+def read_recorded_demos(path: Path, suite, n_per_task: int) -> list:
+    """The recorded demos in a cache file, checked against ``suite``: every array present and consistent,
+    known task ids, between 1 and ``n_per_task`` demos of each task present (a file may cover a few
+    tasks). Raises ValueError naming what is wrong."""
+    with np.load(path, allow_pickle=False) as z:
+        missing = [k for k in ("task_ids", "lengths", "obs", "actions") if k not in z.files]
+        if missing:
+            raise ValueError(f"missing arrays {missing}")
+        task_ids, lengths, obs, actions = (z[k] for k in ("task_ids", "lengths", "obs", "actions"))
+    total = int(lengths.sum())
+    if (len(task_ids) != len(lengths) or not len(lengths) or obs.shape != (total, suite.obs_dim)
+            or actions.shape != (total, suite.action_dim)):
+        raise ValueError(f"arrays obs {obs.shape} / actions {actions.shape} do not match {len(lengths)} demos of "
+                         f"{total} steps with obs {suite.obs_dim}-d and actions {suite.action_dim}-d")
+    unknown = set(map(str, task_ids)) - set(suite.task_ids)
+    if unknown:
+        raise ValueError(f"unknown task ids {sorted(unknown)}")
+    counts = {t: int((task_ids == t).sum()) for t in set(map(str, task_ids))}
+    if max(counts.values()) > n_per_task:
+        raise ValueError(f"more than {n_per_task} demos of a task: {counts}")
+    ends = np.cumsum(lengths)
+    return [Episode(str(tid), obs[e - k:e], actions[e - k:e]) for tid, k, e in zip(task_ids, lengths, ends)]
+
+
+def ensure_recorded_demos(cfg: RunConfig, root: Path, progress: bool = True):
+    """(suite, demos, seconds) of the recorded demos ``data.demos`` names (suites/libero_data.py
+    ``load_demos``, at most ``data.n_demos`` per task), cached under the files' content digest. The
+    suite's observation is rebuilt from the recorded MuJoCo states in the simulator on a cache miss."""
+    from harness.config import ConfigError
+
+    if cfg.obs.mode != "state":
+        raise ConfigError(f"data.demos with obs.mode={cfg.obs.mode!r}: recorded demos give state observations "
+                          f"only (their frames are not rendered); use obs.mode=state")
+    layout, files, digest = store.recorded_demos(cfg)  # checks the suite and the path, one line each
+    suite = make_suite(cfg.data.suite)
+    t0 = time.perf_counter()
+    n = cfg.data.n_demos
+    path = recorded_demo_cache_path(store.cache_dir(root), suite, digest, n)
+    episodes = store.load_artefact(path, lambda p: read_recorded_demos(p, suite, n), "demo cache")
+    if episodes is None:
+        from suites.libero_data import DemoFileError, load_demos
+
+        if progress:
+            log(f"reading {len(files)} {layout} demo file(s) from {cfg.data.demos} (at most {n} per task; "
+                f"rebuilding {suite.name}'s observation in the simulator)")
+        episodes = load_demos(cfg.data.demos, suite, per_task=n, layout=layout)
+        if not episodes:
+            raise DemoFileError(cfg.data.demos, "holds no demonstrations")
+        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes))
+    covered = {e.task_id for e in episodes}
+    if progress and len(covered) < len(suite.task_ids):
+        log(f"recorded demos cover {len(covered)} of {suite.name}'s {len(suite.task_ids)} tasks")
     return suite, episodes, time.perf_counter() - t0
 
 

@@ -195,7 +195,8 @@ def check_writable(root: Path) -> Path:
 SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)}  # what varies across seeds of a cell
 # Fields added after protocol 2's results were made: part of a key only when they differ from these
 # values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
-LATER_DEFAULTS = {"train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
+LATER_DEFAULTS = {"data": {"demos": ""},
+                  "train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
                   "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1}}
 
 
@@ -204,9 +205,47 @@ def _section(d: dict, name: str, drop: tuple = ()) -> dict:
     return {k: v for k, v in d.items() if k not in drop and not (k in later and v == later[k])}
 
 
+def recorded_demos(cfg: RunConfig) -> tuple[str, list[Path], str] | None:
+    """(layout, files, digest) of ``data.demos``, None when it is unset (the suite's scripted demos).
+
+    digest: sha256 over each file's path relative to the files' common folder, size and sha256
+    (``file_record``: a file is hashed once per process while its size and mtime stay). A suite that
+    is not LIBERO is a ``ConfigError``; a path that does not exist is a ``FileNotFoundError``; a source
+    with nothing to read, a ``DemoFileError`` (one line each)."""
+    source = cfg.data.demos
+    if not source:
+        return None
+    from harness.config import ConfigError
+    from harness.registry import make_suite
+    from suites.libero import LiberoSuite
+    from suites.libero_data import demo_files, is_pattern
+
+    if not isinstance(make_suite(cfg.data.suite), LiberoSuite):
+        raise ConfigError(f"data.demos={source!r}: only LIBERO suites read recorded demos ({cfg.data.suite} is "
+                          f"not one; leave data.demos empty for its scripted demonstrators)")
+    if not is_pattern(source) and not Path(source).exists():
+        raise FileNotFoundError(f"data.demos: {source}: no such file or folder")
+    layout, files = demo_files(source)
+    paths = [Path(os.path.abspath(f)) for f in files]
+    base = Path(os.path.commonpath([str(p.parent) for p in paths]))
+    h = hashlib.sha256()
+    for f in paths:
+        rec = file_record(f)
+        h.update(f"{f.relative_to(base).as_posix()}\0{rec['bytes']}\0{rec['sha256']}\n".encode())
+    return layout, files, h.hexdigest()[:16]
+
+
+def _data(cfg: RunConfig, d: dict) -> dict:
+    """The preimages' "data" entry: the [data] fields (``data.demos`` only when set) and, with recorded
+    demos, ``demos_digest``, the hash of their files' content."""
+    data = _section(d["data"], "data")
+    rec = recorded_demos(cfg)
+    return data | ({"demos_digest": rec[2]} if rec else {})
+
+
 def tokenizer_preimage(cfg: RunConfig) -> dict:
     d = to_dict(cfg)
-    pre = {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": d["data"], "tokenizer": d["tokenizer"],
+    pre = {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": _data(cfg, d), "tokenizer": d["tokenizer"],
            "threads": cfg.train.threads}
     return pre | _section({k: d["train"][k] for k in ("device", "autocast", "fused_adamw")}, "train")
 
@@ -219,7 +258,7 @@ def train_preimage(cfg: RunConfig, method_cls) -> dict:
     options = cfg.method_options(method_cls.Options)
     pre = {
         "protocol": PROTOCOL_VERSION, "stage": "policy", "method": cfg.method,
-        "options": dataclasses.asdict(options) if options is not None else {}, "data": d["data"], "text": d["text"],
+        "options": dataclasses.asdict(options) if options is not None else {}, "data": _data(cfg, d), "text": d["text"],
         "model": d["model"], "train": _section(d["train"], "train", ("log_every", "keep_ckpt")),
     }
     if method_cls.uses_tokenizer:

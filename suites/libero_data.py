@@ -31,6 +31,7 @@ makes it upright, the harness's convention), LeRobot sets hold it turned 180 deg
 """
 from __future__ import annotations
 
+import glob
 import json
 import os
 import re
@@ -461,10 +462,45 @@ def iter_lerobot(folder, suite, task_id: str | None = None, per_task: int | None
     yield from _episodes(recs, suite, rc, per_task)
 
 
+def is_pattern(source) -> bool:
+    """Whether ``source`` is a glob pattern (``*``, ``?`` or ``[``) rather than one path (a path that
+    exists is a path, whatever its characters)."""
+    return isinstance(source, str) and bool(re.search(r"[*?\[]", source)) and not Path(source).exists()
+
+
+def demo_files(source, layout: str | None = None) -> tuple[str, list[Path]]:
+    """(layout, files): what ``load_demos(source)`` reads, in reading order. ``source`` is an HDF5 file, a
+    folder of ``*.hdf5`` files, a glob pattern of either (``/data/libero_goal/*_demo.hdf5``) or a LeRobot
+    folder (``meta/info.json``, ``meta/tasks.*``, ``data/**/*.parquet``); ``layout`` "hdf5" or "lerobot" is
+    guessed from ``meta/info.json``. A source with nothing to read is a ``DemoFileError``."""
+    if is_pattern(source):
+        matches = sorted(Path(m) for m in glob.glob(source, recursive=True))
+        if not matches:
+            raise DemoFileError(source, "no file or folder matches this pattern")
+        if (layout or "hdf5") != "hdf5":
+            raise DemoFileError(source, "a pattern selects HDF5 files; give a LeRobot folder as one path")
+        layout, files = "hdf5", _expand(matches, "*.hdf5")
+    else:
+        p = Path(source)
+        layout = layout or ("lerobot" if (p / "meta" / "info.json").is_file() else "hdf5")
+        if layout == "lerobot":
+            meta = [p / "meta" / n for n in ("info.json", "tasks.jsonl", "tasks.parquet") if (p / "meta" / n).is_file()]
+            files = meta + sorted((p / "data").glob("**/*.parquet"))
+        else:
+            files = _expand(p, "*.hdf5")
+    if layout not in ("hdf5", "lerobot"):
+        raise ValueError(f"unknown layout {layout!r} (hdf5, lerobot)")
+    if not files:
+        raise DemoFileError(source, "no *.hdf5 files and no meta/info.json: neither LIBERO HDF5 demos nor a "
+                                    "LeRobot folder")
+    return layout, files
+
+
 def load_demos(source, suite, per_task: int | None = None, layout: str | None = None) -> list[Episode]:
-    """All episodes of ``source`` (an HDF5 file / folder of them, or a LeRobot folder; ``layout`` "hdf5" or
-    "lerobot", guessed from ``meta/info.json``), at most ``per_task`` of each task."""
-    p = Path(source)
-    layout = layout or ("lerobot" if (p / "meta" / "info.json").is_file() else "hdf5")
-    it = iter_lerobot(p, suite, per_task=per_task) if layout == "lerobot" else iter_libero_hdf5(p, suite, per_task=per_task)
-    return list(it)
+    """All episodes of ``source`` (an HDF5 file, a folder or glob pattern of them, or a LeRobot folder;
+    ``layout`` "hdf5" or "lerobot", guessed from ``meta/info.json``; ``demo_files``), at most ``per_task``
+    of each task."""
+    layout, files = demo_files(source, layout)
+    if layout == "lerobot":
+        return list(iter_lerobot(Path(source), suite, per_task=per_task))
+    return list(iter_libero_hdf5(files, suite, per_task=per_task))
