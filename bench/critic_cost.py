@@ -4,6 +4,8 @@ could help (performance goal 1: critic guidance <= 1.15x unguided).
     .venv/bin/python bench/critic_cost.py [--preset cpu] [--run results/runs/metaworld-goal/vqactflow/<key>
                                            --critic <run>/critics/<key>] [--repeats 300]
 
+Part 0: ``harness bench latency`` (per chunk, the four guidance settings of paper Table V) with the
+goals beside the ratios (critic <= 1.15x, CFG + critic <= 1.3x unguided).
 Part 1, at the preset's sizes with fresh weights, batch 1, one thread: milliseconds of one DiT forward
 (what an unguided Euler step costs), of the critic's forward alone, and of ``Critic.guide`` (forward,
 backward to p, the entropy weight, the simplex projection), interleaved so load hits them alike.
@@ -26,6 +28,22 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+GOALS = {"critic": 1.15, "cfg+critic": 1.3}
+
+
+def part0(preset: str, rounds: int) -> None:
+    from harness.bench import latency
+
+    rows = latency(preset, rounds, threads=1, progress=False)
+    print(f"per chunk, preset {preset}, batch 1, 1 thread, medians of {rounds} interleaved rounds")
+    print("| setting | ms | ratio to unguided | goal |\n|---|---|---|---|")
+    for r in rows:
+        goal = GOALS.get(r["config"])
+        verdict = "" if goal is None else f"<= {goal}x: {'met' if float(r['ratio']) <= goal else 'NOT met'}"
+        print(f"| {r['config']} | {r['median_ms']} | {r['ratio']} | {verdict} |")
+    print()
 
 
 def part1(preset: str, repeats: int) -> None:
@@ -168,13 +186,15 @@ def part3(preset: str, repeats: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--preset", default="cpu")
-    ap.add_argument("--repeats", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=300, help="timed passes in parts 1 and 3")
+    ap.add_argument("--rounds", type=int, default=20, help="rounds of the per-chunk latency (part 0)")
     ap.add_argument("--run", help="a trained VQActFlow run directory (part 2)")
     ap.add_argument("--critic", help="its critic folder, <run>/critics/<key> (part 2)")
     ap.add_argument("--chunks", type=int, default=3, help="chunks per task in part 2")
     ap.add_argument("--tried", action="store_true", help="part 3: the functional layer and torch.compile")
     a = ap.parse_args()
     torch.set_num_threads(1)
+    part0(a.preset, a.rounds)
     part1(a.preset, a.repeats)
     if a.run and a.critic:
         part2(Path(a.run), Path(a.critic), a.chunks)
