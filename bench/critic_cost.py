@@ -59,6 +59,8 @@ def part1(preset: str, repeats: int) -> None:
     ctx = policy.context(obs, text)
     jobs = {
         "DiT forward (one unguided Euler step)": lambda: policy.net(x, t, ctx),
+        "critic context token (frozen obs encoder + fusion MLP)":
+            lambda: critic.fuse(torch.cat([critic.obs_encoder(obs).flatten(1), text], -1)),
         "critic forward": lambda: critic(obs, text, p, t),
         "critic guide (forward + backward + projection)": lambda: critic.guide(p, 0.5, obs, text, 1.0),
     }
