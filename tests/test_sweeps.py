@@ -111,3 +111,48 @@ def test_the_sweep_command_runs_through_the_cli(tiny_run, results_root, capsys):
     assert main(args) == 0
     assert "| vqactflow w=1 |" in capsys.readouterr().out
     assert main([*args, "--seeds", "0"]) == 0
+
+
+def test_reproduce_runs_a_plan_end_to_end_and_its_cached_rerun_starts_nothing(tiny_run, results_root, tmp_path,
+                                                                             monkeypatch, capsys):
+    """`harness reproduce --plan FILE`: cells, tables and figures; a second run is all cache hits (no
+    worker, no model, no figure redrawn), the same table (performance goal 3)."""
+    import concurrent.futures
+
+    import harness.figures as figures
+    import harness.pipeline as pipeline
+    from harness.cli import main
+
+    overrides = ", ".join(f'"{o}"' for o in TINY + ["eval.episodes=2", "eval.workers=1"])
+    plan = tmp_path / "tiny.toml"
+    plan.write_text(f'''name = "tiny"
+description = "the tests' tiny pointmass policy at two CFG weights"
+suite = "pointmass-goal"
+preset = "cpu"
+overrides = [{overrides}]
+seeds = [0]
+jobs = 2
+headline = "vqactflow"
+tables = ["libero-goal"]
+figures = ["cfg-sweep"]
+latency_repeats = 0
+
+[[sweeps]]
+name = "cfg"
+methods = ["vqactflow"]
+weights = [1.0, 2.0]
+''')
+    args = ["reproduce", "--plan", str(plan), "--results", str(results_root), "--quiet"]
+    assert main(args) == 0
+    first = capsys.readouterr().out
+    assert "| VQActFlow | 1 |" in first and "figure cfg-sweep:" in first
+    png = results_root / "figures" / "cfg-sweep-pointmass-goal.png"
+    stamp = png.stat().st_mtime_ns
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor",
+                        lambda *a, **k: pytest.fail("a cached reproduce started worker processes"))
+    monkeypatch.setattr(pipeline, "load_policy", lambda *a, **k: pytest.fail("a cached reproduce loaded a model"))
+    monkeypatch.setitem(figures._DRAW, "cfg-sweep", lambda ctx: pytest.fail("a cached reproduce redrew a figure"))
+    assert main(args) == 0
+    again = capsys.readouterr().out
+    assert again.split("figure cfg-sweep:")[0] == first.split("figure cfg-sweep:")[0]  # the same tables
+    assert png.stat().st_mtime_ns == stamp
