@@ -217,12 +217,12 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
     one row per job, in order. Each episode has its own env, initial state and generator, exactly as when
     it runs alone; only the batch the policy sees differs. ``observers`` (recordings, ``harness/record.py``)
     are told what happens to their episode (reset, every plan with the method's trace, every step) and
-    change nothing of it. ``timing`` (a dict) receives the group's seconds: ``policy`` (batched forwards),
-    ``sim`` (env construction, reset and step) and ``wall``."""
+    change nothing of it. ``timing`` (a dict) receives the group's seconds, ``policy`` (batched forwards)
+    and ``sim`` (env construction, reset and step), and its ``episodes``."""
     policy, suite = _W["policy"], _W["suite"]
     observers = observers or [None] * len(jobs)
     eps, used = [], {}
-    t_group, sim_build, policy_s = time.perf_counter(), 0.0, 0.0
+    sim_build, policy_s = 0.0, 0.0
     for job, observer in zip(jobs, observers):
         slot = used[job[0]] = used.get(job[0], -1) + 1  # the slot-th env of this task in the group
         key = (job[0], slot)
@@ -252,8 +252,7 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
             ep.wall = time.perf_counter() - ep.t0
     rows = [ep.row(base_row) for ep in eps]
     if timing is not None:
-        timing.update(policy=policy_s, sim=sim_build + sum(ep.sim_s for ep in eps),
-                      wall=time.perf_counter() - t_group, episodes=len(eps))
+        timing.update(policy=policy_s, sim=sim_build + sum(ep.sim_s for ep in eps), episodes=len(eps))
     return rows
 
 

@@ -229,7 +229,6 @@ def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=F
     inline = backend.name == "local" and backend.jobs <= 1
     if not inline:
         configs = [_one_worker(cfg) for cfg in configs]
-    results: list[tuple[Cell, Path]] = []
     bar = tqdm(total=len(cells), desc="evaluations", disable=not progress or backend.name != "local")
     args = [(c, cfg, run, critic, force, progress and inline)
             for c, cfg, (run, critic) in zip(cells, configs, prepared)]
