@@ -74,9 +74,20 @@ def cmd_demos(args) -> None:
         lengths.setdefault(e.task_id, []).append(len(e.actions))
     print(f"{suite.name} v{suite.version}: {len(episodes)} demos ({cfg.data.n_demos} per task), "
           f"{sum(sum(v) for v in lengths.values())} steps, {seconds:.1f} s")
+    attempts = None
+    if not cfg.data.demos:
+        from harness import store
+        from harness.data import demo_cache_path, read_demo_attempts
+
+        attempts = read_demo_attempts(demo_cache_path(store.cache_dir(_root(args)), suite, cfg.data.n_demos,
+                                                      cfg.data.demo_seed))
     for t in suite.tasks:
         ls = lengths.get(t.id, [])
-        print(f"  {t.id:28s} {len(ls):3d} demos, length {min(ls, default=0)}–{max(ls, default=0)}  \"{t.instruction}\"")
+        rate = ""
+        if attempts and t.id in attempts:  # the demonstrator's success rate over its attempts
+            rate = f", demonstrator {len(ls)}/{attempts[t.id]} = {100 * len(ls) / attempts[t.id]:.0f} %"
+        print(f"  {t.id:28s} {len(ls):3d} demos, length {min(ls, default=0)}–{max(ls, default=0)}{rate}  "
+              f"\"{t.instruction}\"")
 
 
 def cmd_train(args) -> None:

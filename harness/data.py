@@ -23,8 +23,9 @@ def demo_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int) -> Path:
     return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}-n{n_per_task}.npz"
 
 
-def write_demos(tmp: Path, episodes: list[Episode]) -> None:
-    """Write ``episodes`` to the file ``tmp`` (callers go through ``store.atomic_write``)."""
+def write_demos(tmp: Path, episodes: list[Episode], attempts: dict[str, int] | None = None) -> None:
+    """Write ``episodes`` to the file ``tmp`` (callers go through ``store.atomic_write``), with the
+    demonstrator's attempts per task where the suite counted them (``demo_attempts``)."""
     arrays: dict[str, np.ndarray] = {
         "task_ids": np.array([e.task_id for e in episodes]),
         "lengths": np.array([len(e.actions) for e in episodes], dtype=np.int64),
@@ -33,8 +34,19 @@ def write_demos(tmp: Path, episodes: list[Episode]) -> None:
     }
     if all(e.start is not None for e in episodes):  # where each started: replaying it renders its frames
         arrays["starts"] = np.array([e.start for e in episodes], dtype=np.int64)
+    if attempts:
+        arrays["attempt_tasks"] = np.array(list(attempts))
+        arrays["attempt_counts"] = np.array(list(attempts.values()), dtype=np.int64)
     with open(tmp, "wb") as f:  # a file object: numpy would otherwise append ".npz" to the name
         np.savez_compressed(f, **arrays)
+
+
+def read_demo_attempts(path: Path) -> dict[str, int] | None:
+    """{task: attempts the demonstrator needed} stored with a demo cache file, or None (not counted)."""
+    with np.load(path, allow_pickle=False) as z:
+        if "attempt_tasks" not in z.files:
+            return None
+        return {str(t): int(n) for t, n in zip(z["attempt_tasks"], z["attempt_counts"])}
 
 
 def read_demos(path: Path, suite, n_per_task: int) -> list[Episode]:

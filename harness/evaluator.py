@@ -160,6 +160,7 @@ class _Episode:
         self.ret += float(reward)
         self.traj.append(info.get("qpos", info.get("ee_pos")))
         summary.achieved.update(info.get("achieved", ()))
+        summary.grasped.update(info.get("grasped", ()))
         summary.engaged |= bool(info.get("engaged", False))
         if info.get("success"):
             summary.success = True

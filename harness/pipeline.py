@@ -52,7 +52,8 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
     episodes = store.load_artefact(path, lambda p: read_demos(p, suite, n), "demo cache")
     if episodes is None:
         episodes = suite.generate_demos(n, seed, progress=progress)
-        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes))
+        attempts = getattr(suite, "demo_attempts", None)  # suites that count their demonstrator's attempts
+        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
     return suite, episodes, time.perf_counter() - t0
 
 

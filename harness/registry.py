@@ -203,6 +203,12 @@ SUITES = Registry(
               extra="libero"),
         Entry("libero-object", "suites.libero:LiberoObject", "LIBERO-Object: one of seven objects into the basket",
               extra="libero"),
+        Entry("robosuite-pick4", "suites.robosuite_suites:RobosuitePick4",
+              "robosuite PickPlace, 4 objects in one bin, the instruction names the target (the paper's G1)",
+              extra="robosuite"),
+        Entry("robosuite-bimanual", "suites.robosuite_suites:RobosuiteBimanual",
+              "robosuite two-arm tasks: lift the pot, hammer handover, peg in hole (the paper's ALOHA)",
+              extra="robosuite"),
     ],
     group="harness.suites",
 )

@@ -12,7 +12,9 @@ Env contract (every suite's gymnasium env follows it, so the evaluator treats al
   task ids, may be empty) lists every task of the suite whose success check holds at this step, so a
   ``wrong_task`` outcome can be told apart; ``info["engaged"]`` (bool, optional) says the instructed
   task's own target was engaged (moved toward its goal, grasped): such an episode is ``failed``, not
-  ``timeout``, and never ``wrong_task``; ``info["ee_pos"]`` (3 floats, optional)
+  ``timeout``, and never ``wrong_task``; ``info["grasped"]`` (tuple of task ids, optional) lists the
+  tasks whose own target object the gripper holds at this step (holding a sibling's object while the
+  instructed target was never engaged is ``wrong_task``); ``info["ee_pos"]`` (3 floats, optional)
   and ``info["qpos"]`` (optional) feed the smoothness metrics.
 """
 from __future__ import annotations
@@ -60,6 +62,7 @@ class EpisodeSummary:
     success: bool = False  # the suite's success check held at some step
     achieved: set[str] = field(default_factory=set)  # every task achieved at some step
     engaged: bool = False  # the right target was touched at some step
+    grasped: set[str] = field(default_factory=set)  # every task whose target object was held at some step
     sim_error: bool = False
     steps: int = 0
 
@@ -144,8 +147,8 @@ class Suite(ABC):
     def outcome(self, task_id: str, summary: EpisodeSummary) -> str:
         """Classify one rollout into one of ``OUTCOMES``.
 
-        ``wrong_task`` needs both: another task's success check held at some step AND the instructed
-        task's target was never engaged (a policy that worked on its own target and then drifted into a
+        ``wrong_task`` needs both: another task's success check held, or its target object was held, at
+        some step AND the instructed task's target was never engaged (a policy that worked on its own target and then drifted into a
         sibling's goal failed its task; it did not do the wrong one). Engaged but not achieved is
         ``failed``; nothing engaged and nothing achieved is ``timeout``."""
         if summary.sim_error:
@@ -154,7 +157,7 @@ class Suite(ABC):
             return "success"
         if summary.engaged:
             return "failed"
-        if summary.achieved - {task_id}:
+        if (summary.achieved | summary.grasped) - {task_id}:
             return "wrong_task"
         return "timeout"
 

@@ -418,6 +418,7 @@ class _MetaworldSuite(Suite):
         from tqdm import tqdm
 
         episodes: list[Episode] = []
+        self.demo_attempts = {}  # per task: rollouts the expert needed (printed by `harness demos`)
         bar = tqdm(total=n_per_task * len(self.tasks), desc=f"demos {self.name}", disable=not progress)
         try:
             for task in self.tasks:
@@ -439,6 +440,7 @@ class _MetaworldSuite(Suite):
                             episodes.append(Episode(task.id, ep["obs"], ep["actions"], True, start=(env_seed, k)))
                             got += 1
                             bar.update(1)
+                    self.demo_attempts[task.id] = attempts
                 finally:
                     env.close()
         finally:

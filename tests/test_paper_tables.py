@@ -189,8 +189,8 @@ def test_paper_numbers_in_the_specs_match_the_paper():
     assert _paper("libero90") == [72.4, 77.2, 24.1, 49.4, 60.3, 72.3, 74.3, 77.6, 80.5]
     assert _paper("codebook") == [62.6, 65.6, 72.3, 70.1]
     assert _paper("g1") == [{"success": 23.8, "missed_grasp": 35.0, "wrong_task": 41.3},
-                            {"success": 57.5, "missed_grasp": 40.0, "wrong_task": 2.5}]
-    assert _paper("bimanual") == [48.8, 61.3, 45.0, 60.0, 73.8, 77.5]
+                            {"success": 57.5, "missed_grasp": 40.0, "wrong_task": 2.5}, None, None]
+    assert _paper("bimanual") == [48.8, 61.3, 45.0, 60.0, 73.8, 77.5, None, None, None]  # + rows not in the paper
     assert _paper("latency") == [155.2, 288.9, 216.7, 350.2]
     sweep = {(r["select"]["method"], r["select"]["cfg_weight"]): r["paper"]
              for r in pt.load_spec("tables", "libero-goal")["rows"] if "paper" in r}
@@ -205,6 +205,8 @@ def test_paper_numbers_in_the_specs_match_the_paper():
 
 def test_bimanual_paper_averages_are_the_mean_of_the_per_task_numbers():
     for row in pt.load_spec("tables", "bimanual")["rows"]:
+        if "paper" not in row:
+            continue
         assert abs(sum(row["paper_tasks"]) / 4 - row["paper"]) <= 0.05 + 1e-9, row["label"]
 
 

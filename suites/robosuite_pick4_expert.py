@@ -1,0 +1,156 @@
+"""The scripted pick-and-place demonstrator of ``robosuite-pick4`` (robosuite ``PickPlace``, one Panda,
+OSC_POSE delta control, all four objects in bin 1).
+
+Design (measured in ../shared/notes/robosuite-and-libero.md §1.4, reimplemented here):
+
+- phases: above the target (+10 cm, gripper yaw aligned with the object) → descend to the grasp height
+  → close (12 steps) → lift to z = 1.05 → carry over the target's own bin → lower to z = 0.90 →
+  open (10 steps) → retreat to z = 1.15 (robosuite counts an object as placed only once the gripper
+  is about 7 cm away from it);
+- position: P-control ``clip(10 (target − site), −1, 1)``; orientation: ``clip(2 axisangle(R* Rᵀ))``
+  towards a top-down gripper whose closing axis (the grip site's x axis) makes the object's yaw plus
+  a per-object offset (``GRASP_YAW``: across each box's narrow side), taken modulo
+  π (the two fingers are symmetric) nearest to the current yaw;
+- after the lift, robosuite's own grasp check (``env._check_grasp``); a failed grasp re-approaches the
+  object where it now is, up to ``RETRIES`` times.
+
+It reads only the simulator state (positions, orientations, contacts), has no randomness of its own,
+and returns 7-d actions ``[dx, dy, dz, dax, day, daz, grip]`` in [−1, 1] (grip −1 open, +1 close).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# the closing axis's yaw relative to the object's x axis: across the narrow side of each box (measured:
+# the other choice misses the cereal box every time); the can is round, either works
+GRASP_YAW = {"Milk": 0.0, "Bread": np.pi / 2, "Cereal": np.pi / 2, "Can": np.pi / 2}
+HOVER = 0.10  # m above the grasp point before descending
+LIFT_Z, LOWER_Z, RETREAT_Z = 1.05, 0.90, 1.15
+CLOSE_STEPS, OPEN_STEPS = 12, 10
+RETRIES = 2
+POS_GAIN, ROT_GAIN = 10.0, 2.0
+TOL = 0.01  # m: a waypoint is reached within this distance
+PHASE_STEPS = 80  # a move phase gives up waiting for its waypoint after this many steps
+STALL = 0.001  # m per step: a move phase that moves less than this has stalled (blocked by contact)
+
+
+def _axisangle(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis × angle) of the rotation matrix ``R`` (angle in [0, π])."""
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(c))
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = np.linalg.norm(v)
+    if angle < 1e-9 or s < 1e-12:
+        return np.zeros(3)
+    return v / s * angle
+
+
+def topdown(yaw: float) -> np.ndarray:
+    """The grip site's rotation with its z axis pointing down and its x axis (closing) at ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+
+
+def wrap_half_pi(a: float) -> float:
+    """``a`` modulo π, in [−π/2, π/2)."""
+    return float((a + np.pi / 2) % np.pi - np.pi / 2)
+
+
+class PickPlaceExpert:
+    """One episode's demonstrator for the object ``target`` (``Milk``, ``Bread``, ``Cereal`` or ``Can``)
+    in a reset robosuite ``PickPlace`` env. ``act()`` gives the next action; ``finished`` is True once
+    it has retreated after the release (or given up after ``RETRIES`` failed grasps)."""
+
+    def __init__(self, env, target: str):
+        self.env, self.target = env, target
+        self.robot = env.robots[0]
+        self.obj = next(o for o in env.objects if o.name == target)
+        self.body = env.obj_body_id[target]
+        self.bin = np.asarray(env.target_bin_placements[env.object_to_id[target.lower()]], dtype=np.float64)
+        self.site = self.robot.eef_site_id["right"]
+        self.retries = 0
+        self.finished = False
+        self._start("hover")
+
+    # -- state ------------------------------------------------------------------------------------------
+    def _site(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.env.sim.data
+        return np.array(d.site_xpos[self.site]), np.array(d.site_xmat[self.site]).reshape(3, 3)
+
+    def _object(self) -> tuple[np.ndarray, float]:
+        d = self.env.sim.data
+        R = np.array(d.body_xmat[self.body]).reshape(3, 3)
+        return np.array(d.body_xpos[self.body]), float(np.arctan2(R[1, 0], R[0, 0]))
+
+    def grasped(self) -> bool:
+        return bool(self.env._check_grasp(gripper=self.robot.gripper["right"], object_geoms=self.obj.contact_geoms))
+
+    def _start(self, phase: str) -> None:
+        self.phase, self.t, self._last = phase, 0, None
+        pos, yaw = self._object()
+        if phase == "hover":  # fix the grasp yaw and point from the object's pose at the start of an attempt
+            _, R = self._site()
+            cur = float(np.arctan2(R[1, 0], R[0, 0]))
+            self.yaw = cur + wrap_half_pi(yaw + GRASP_YAW[self.target] - cur)
+            self.grasp = pos  # the body origin (grasping 2-4 cm lower measured worse for the can and cereal)
+
+    # -- control --------------------------------------------------------------------------------------------
+    def _move(self, goal: np.ndarray, grip: float) -> tuple[np.ndarray, bool]:
+        pos, R = self._site()
+        a = np.zeros(7)
+        a[:3] = np.clip(POS_GAIN * (goal - pos), -1.0, 1.0)
+        a[3:6] = np.clip(ROT_GAIN * _axisangle(topdown(self.yaw) @ R.T), -1.0, 1.0)
+        a[6] = grip
+        moved = np.inf if self._last is None else float(np.linalg.norm(pos - self._last))
+        self._last = pos
+        # reached, or stalled against contact (moved under STALL m in a step, after a few steps)
+        return a, bool(np.linalg.norm(goal - pos) < TOL or (self.t > 8 and moved < STALL))
+
+    def act(self) -> np.ndarray:
+        self.t += 1
+        p = self.phase
+        above = self.grasp + np.array([0.0, 0.0, HOVER])
+        if p == "hover":
+            a, done = self._move(above, -1.0)
+            nxt = "descend"
+        elif p == "descend":
+            a, done = self._move(self.grasp, -1.0)
+            nxt = "close"
+        elif p == "close":
+            a, _ = self._move(self.grasp, 1.0)
+            done, nxt = self.t >= CLOSE_STEPS, "lift"
+        elif p == "lift":
+            pos, _ = self._site()
+            a, done = self._move(np.array([pos[0], pos[1], LIFT_Z]), 1.0)
+            nxt = "check"
+        elif p == "check":
+            a, _ = self._move(self._site()[0], 1.0)
+            if self.grasped():
+                done, nxt = True, "carry"
+            else:
+                self.retries += 1
+                done, nxt = True, ("release_retry" if self.retries <= RETRIES else "give_up")
+        elif p == "release_retry":
+            a, _ = self._move(self._site()[0], -1.0)
+            done, nxt = self.t >= OPEN_STEPS, "hover"
+        elif p == "carry":
+            a, done = self._move(np.array([self.bin[0], self.bin[1], LIFT_Z]), 1.0)
+            nxt = "lower"
+        elif p == "lower":
+            a, done = self._move(np.array([self.bin[0], self.bin[1], LOWER_Z]), 1.0)
+            nxt = "release"
+        elif p == "release":
+            a, _ = self._move(np.array([self.bin[0], self.bin[1], LOWER_Z]), -1.0)
+            done, nxt = self.t >= OPEN_STEPS, "retreat"
+        elif p in ("retreat", "give_up"):
+            pos, _ = self._site()
+            a, done = self._move(np.array([pos[0], pos[1], RETREAT_Z]), -1.0)
+            nxt = "end"
+        else:  # end: hold still, open
+            a, _ = self._move(self._site()[0], -1.0)
+            self.finished, done, nxt = True, False, "end"
+        if p in ("hover", "descend", "lift", "carry", "lower", "retreat", "give_up") and self.t >= PHASE_STEPS:
+            done = True
+        if done:
+            self._start(nxt)
+        return np.clip(a, -1.0, 1.0)

@@ -1,0 +1,282 @@
+"""robosuite suites (docs/suites-robosuite.md): cheap construction, the env contract, the demonstrators,
+the outcome classifier on constructed states, and episodes that are bit-identical across processes.
+
+The tests that need a simulator skip cleanly when robosuite is not installed; one env per task is built
+once per test module (building one costs seconds)."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from harness.registry import make_suite
+from suites.base import EpisodeSummary
+from suites.robosuite_suites import (
+    PICK4_OBJECTS,
+    RobosuiteBimanual,
+    RobosuitePick4,
+    expert_rollout,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+PICK4, BIMANUAL = RobosuitePick4(), RobosuiteBimanual()
+# the demonstrators' fixed starts (evaluation episode indices) checked below
+DEMO_EPISODES = (0, 1)
+
+
+def _h(a) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]
+
+
+# ---- no simulator needed -------------------------------------------------------------------------------
+def test_construction_imports_nothing_heavy():
+    code = ("import sys; from harness.registry import make_suite; s = [make_suite(n) for n in "
+            "('robosuite-pick4', 'robosuite-bimanual')]; [x.task_ids for x in s]; [x.describe() for x in s]; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('robosuite', 'mujoco', 'torch')]; assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_task_tables():
+    assert make_suite("robosuite-pick4").task_ids == ("can", "milk", "bread", "cereal")
+    assert PICK4.obs_dim == 18 + 4 * 9 and PICK4.action_dim == 7 and PICK4.control_dt == 0.05
+    assert {t.group for t in PICK4.tasks} == {"bin1"}  # one workspace, one start distribution
+    assert PICK4.task("can").instruction == "pick up the can and place it in its bin"
+    assert make_suite("robosuite-bimanual").task_ids == ("lift", "handover", "peg-in-hole")
+    assert BIMANUAL.obs_dim == 2 * 18 + 2 * 9 and BIMANUAL.action_dim == 14
+    assert PICK4.extra == BIMANUAL.extra == "robosuite"
+    with pytest.raises(ValueError):
+        PICK4.make_env("banana")
+
+
+def test_pick4_starts_are_shared_by_the_tasks_and_disjoint_from_the_demos():
+    starts = {t: [PICK4.eval_init(t, i) for i in range(5)] for t in PICK4.task_ids}
+    assert all(v == starts["can"] for v in starts.values())  # paired: episode i starts alike for every task
+    demos = {PICK4.demo_init(t, i, 0)[0] for t in PICK4.task_ids for i in range(50)}
+    assert len(demos) == 50 and not demos & {s for s, _ in starts["can"]}
+
+
+def test_outcome_rules():
+    o = PICK4.outcome
+    assert o("can", EpisodeSummary(success=True, achieved={"can"})) == "success"
+    assert o("can", EpisodeSummary(achieved={"milk"})) == "wrong_task"
+    assert o("can", EpisodeSummary(grasped={"milk"})) == "wrong_task"
+    assert o("can", EpisodeSummary(grasped={"milk", "can"}, engaged=True)) == "missed_grasp"
+    assert o("can", EpisodeSummary(engaged=True)) == "missed_grasp"
+    assert o("can", EpisodeSummary()) == "timeout"
+    assert o("can", EpisodeSummary(sim_error=True, success=True)) == "sim_error"
+
+
+def test_missing_robosuite_is_a_one_line_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "robosuite", None)  # import robosuite -> ImportError
+    with pytest.raises(ImportError) as exc:
+        PICK4.make_env("can")
+    msg = str(exc.value)
+    assert "\n" not in msg and "pip install" in msg and ".[robosuite]" in msg
+
+
+# ---- with robosuite ---------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def envs():
+    pytest.importorskip("robosuite")
+    cache: dict = {}
+    yield cache
+    for env in cache.values():
+        env.close()
+
+
+def _env(cache, suite, task_id):
+    if (suite.name, task_id) not in cache:
+        cache[(suite.name, task_id)] = suite.make_env(task_id)
+    return cache[(suite.name, task_id)]
+
+
+def test_pick4_env_contract(envs):
+    env = _env(envs, PICK4, "can")
+    obs, info = env.reset(seed=123, options={"init_index": 4})
+    assert obs.shape == (PICK4.obs_dim,) and obs.dtype == np.float32 and np.all(np.isfinite(obs))
+    assert info["success"] is False and info["achieved"] == () and info["grasped"] == ()
+    assert info["engaged"] is False and len(info["ee_pos"]) == 3 and info["qpos"].shape == (7,)
+    objects = obs[18:].reshape(4, 9)
+    assert np.all(np.abs(objects[:, 0:2] - np.array([0.1, -0.25])) < 0.2)  # all four start in bin 1
+    z0 = obs[2]
+    for _ in range(6):
+        obs, r, term, trunc, info = env.step(np.array([0, 0, 1.0, 0, 0, 0, -1]))
+    assert obs[2] > z0 + 0.04 and isinstance(r, float) and not (term or trunc)
+    with pytest.raises(ValueError):
+        env.step(np.zeros(6))
+    with pytest.raises(ValueError):
+        env.step(np.full(7, np.nan))
+
+
+def _place(env, name: str, xyz) -> None:
+    raw = env.raw
+    raw.sim.data.set_joint_qpos(env.objects[name].joints[0], np.concatenate([xyz, [1.0, 0, 0, 0]]))
+    raw.sim.forward()
+
+
+def test_outcome_classifier_on_constructed_states(envs):
+    env = _env(envs, PICK4, "can")
+    s, k = PICK4.eval_init("can", 0)
+    env.reset(seed=s, options={"init_index": k})
+    bins = env.raw.target_bin_placements
+    # the target in its own bin (the gripper far away): success, achieved
+    _place(env, "Can", bins[PICK4_OBJECTS.index("Can")] + np.array([0, 0, 0.05]))
+    info = env.task_info()
+    assert info["success"] and info["achieved"] == ("can",)
+    # the target in another object's bin: not placed
+    _place(env, "Can", bins[PICK4_OBJECTS.index("Milk")] + np.array([0, 0, 0.05]))
+    assert not env.task_info()["success"]
+    # another object in its bin: achieved by the sibling task, which is the wrong task for "can"
+    env.reset(seed=s, options={"init_index": k})
+    _place(env, "Milk", bins[PICK4_OBJECTS.index("Milk")] + np.array([0, 0, 0.05]))
+    info = env.task_info()
+    assert not info["success"] and info["achieved"] == ("milk",)
+    assert PICK4.outcome("can", EpisodeSummary(achieved=set(info["achieved"]))) == "wrong_task"
+
+
+def _grasp_then_drop(env, task_id: str, seed: int) -> EpisodeSummary:
+    """The demonstrator until it has lifted its object, then the gripper opens over bin 1."""
+    env.reset(seed=seed, options={"init_index": 0})
+    summary = EpisodeSummary()
+    lifted = None
+    for t in range(200):
+        a = env.expert_action()
+        if lifted is not None:
+            a = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)
+        _, _, _, _, info = env.step(a)
+        summary.steps += 1
+        summary.achieved.update(info["achieved"])
+        summary.grasped.update(info["grasped"])
+        summary.engaged |= info["engaged"]
+        summary.success |= info["success"]
+        if lifted is None and env._expert.phase == "carry":
+            lifted = t
+        if lifted is not None and t > lifted + 30:
+            break
+    assert lifted is not None, "the demonstrator never lifted its object"
+    return summary
+
+
+def test_grasped_and_dropped_is_a_missed_grasp_and_a_wrong_object_is_the_wrong_task(envs):
+    s, _ = PICK4.eval_init("can", 0)
+    summary = _grasp_then_drop(_env(envs, PICK4, "can"), "can", s)
+    assert summary.grasped == {"can"} and summary.engaged and not summary.success
+    assert PICK4.outcome("can", summary) == "missed_grasp"
+    # the milk's demonstrator, run in the "can" task's env: it grasps the wrong object
+    env = _env(envs, PICK4, "can")
+    env.reset(seed=s, options={"init_index": 0})
+    from suites.robosuite_pick4_expert import PickPlaceExpert
+
+    expert, summary = PickPlaceExpert(env.raw, "Milk"), EpisodeSummary()
+    for _ in range(PICK4.max_steps):
+        _, _, _, _, info = env.step(expert.act())
+        summary.achieved.update(info["achieved"])
+        summary.grasped.update(info["grasped"])
+        summary.engaged |= info["engaged"]
+        summary.success |= info["success"]
+        if expert.finished:
+            break
+    assert "milk" in summary.grasped and not summary.success
+    assert PICK4.outcome("can", summary) == "wrong_task"
+
+
+@pytest.mark.parametrize("task_id", PICK4.task_ids)
+def test_pick4_demonstrator_succeeds_on_a_fixed_start(envs, task_id):
+    s, k = PICK4.eval_init(task_id, DEMO_EPISODES[0])
+    ep = expert_rollout(_env(envs, PICK4, task_id), s, k, PICK4.max_steps)
+    assert ep["success_step"] is not None and PICK4.outcome(task_id, ep["summary"]) == "success"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task_id", PICK4.task_ids)
+def test_pick4_demonstrator_succeeds_on_two_fixed_starts(envs, task_id):
+    for i in DEMO_EPISODES:
+        s, k = PICK4.eval_init(task_id, i)
+        assert expert_rollout(_env(envs, PICK4, task_id), s, k, PICK4.max_steps)["success_step"] is not None
+
+
+_CHILD = """
+import json, os, sys, hashlib, numpy as np
+os.environ.setdefault("MUJOCO_GL", "egl")
+from harness.registry import make_suite
+h = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]
+s = make_suite(sys.argv[1]); t = sys.argv[2]; env = s.make_env(t)
+seed, k = s.eval_init(t, 2)
+obs, _ = env.reset(seed=seed, options={"init_index": k})
+seq = [obs]
+for _ in range(40):
+    obs, _, _, _, info = env.step(env.expert_action()); seq.append(obs)
+print(json.dumps({"obs": h(np.stack(seq)), "sim": h(env.sim_state()), "engaged": bool(info["engaged"])}))
+"""
+
+
+@pytest.mark.parametrize("suite,task_id", [(PICK4, "milk"), (BIMANUAL, "lift")], ids=lambda x: getattr(x, "name", x))
+def test_same_seed_same_episode_in_one_and_in_two_processes(envs, suite, task_id):
+    env = _env(envs, suite, task_id)
+
+    def episode():
+        seed, k = suite.eval_init(task_id, 2)
+        obs, _ = env.reset(seed=seed, options={"init_index": k})
+        seq = [obs]
+        for _ in range(40):
+            obs, _, _, _, info = env.step(env.expert_action())
+            seq.append(obs)
+        return {"obs": _h(np.stack(seq)), "sim": _h(env.sim_state()), "engaged": bool(info["engaged"])}
+
+    first = episode()
+    env.reset(seed=99, options={"init_index": 9})  # another episode in between must not leak into the next
+    for _ in range(10):
+        env.step(np.ones(suite.action_dim))
+    assert episode() == first
+    out = subprocess.run([sys.executable, "-c", _CHILD, suite.name, task_id], check=True, cwd=ROOT,
+                         capture_output=True, text=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == first
+
+
+def test_bimanual_env_contract(envs):
+    for tid in BIMANUAL.task_ids:
+        env = _env(envs, BIMANUAL, tid)
+        obs, info = env.reset(seed=7, options={"init_index": 0})
+        assert obs.shape == (BIMANUAL.obs_dim,) and obs.dtype == np.float32 and np.all(np.isfinite(obs))
+        assert info["success"] is False and info["engaged"] is False and info["qpos"].shape == (14,)
+        assert np.any(obs[36:39] != 0)  # the first object's pose is in the state
+        obs2, *_ = env.step(np.zeros(14))
+        assert np.all(np.isfinite(obs2))
+    peg = _env(envs, BIMANUAL, "peg-in-hole")
+    assert not peg.has_grippers  # 12-d in robosuite: the two grip entries are dropped
+    a = np.arange(14, dtype=np.float64)
+    assert list(peg.raw_action(a)) == [0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]
+
+
+@pytest.mark.parametrize("task_id", BIMANUAL.task_ids)
+def test_bimanual_demonstrator_succeeds_on_a_fixed_start(envs, task_id):
+    s, k = BIMANUAL.eval_init(task_id, DEMO_EPISODES[0])
+    ep = expert_rollout(_env(envs, BIMANUAL, task_id), s, k, BIMANUAL.max_steps)
+    assert ep["success_step"] is not None and BIMANUAL.outcome(task_id, ep["summary"]) == "success"
+    assert ep["summary"].engaged
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task_id", BIMANUAL.task_ids)
+def test_bimanual_demonstrator_succeeds_on_two_fixed_starts(envs, task_id):
+    for i in DEMO_EPISODES:
+        s, k = BIMANUAL.eval_init(task_id, i)
+        assert expert_rollout(_env(envs, BIMANUAL, task_id), s, k, BIMANUAL.max_steps)["success_step"] is not None
+
+
+def test_bimanual_handover_start_does_not_depend_on_earlier_episodes(envs):
+    """Regression: the hammer draws its head flip from its own rng; reseeding must reach it."""
+    env = _env(envs, BIMANUAL, "handover")
+    first, _ = env.reset(seed=103, options={})
+    for s in (104, 105, 106):
+        env.reset(seed=s, options={})
+    again, _ = env.reset(seed=103, options={})
+    np.testing.assert_array_equal(first, again)
