@@ -73,6 +73,44 @@ def stable_seed(*parts: object) -> int:
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little") & 0x7FFFFFFF
 
 
+def scripted_demos(suite: "Suite", n_per_task: int, seed: int, attempt, progress: bool = True, tasks=None,
+                   slack: int = 10) -> list[Episode]:
+    """``n_per_task`` successful scripted demos of each task (``tasks``, default all) from the suite's
+    ``demo_init`` starts, the one loop every suite's ``generate_demos`` runs. ``attempt(env, task_id,
+    env_seed, init_index)`` rolls the demonstrator out once and returns an ``Episode``, or None when it
+    failed; a failed attempt moves on to the next start. ``suite.demo_attempts`` records each task's
+    attempts (``harness demos`` prints the rates); a task needing more than ``2 n + slack`` attempts
+    raises RuntimeError."""
+    from tqdm import tqdm
+
+    tasks = tuple(tasks or suite.task_ids)
+    episodes: list[Episode] = []
+    suite.demo_attempts = {}
+    bar = tqdm(total=n_per_task * len(tasks), desc=f"demos {suite.name}", disable=not progress)
+    try:
+        for tid in tasks:
+            env = suite.make_env(tid)
+            try:
+                got, idx = 0, 0
+                while got < n_per_task:
+                    if idx >= 2 * n_per_task + slack:
+                        raise RuntimeError(f"{suite.name}: the demonstrator reached only {got}/{n_per_task} "
+                                           f"successful demos of {tid!r} in {idx} attempts")
+                    env_seed, k = suite.demo_init(tid, idx, seed)
+                    ep = attempt(env, tid, env_seed, k)
+                    idx += 1
+                    if ep is not None:
+                        episodes.append(ep)
+                        got += 1
+                        bar.update(1)
+                suite.demo_attempts[tid] = idx
+            finally:
+                env.close()
+    finally:
+        bar.close()
+    return episodes
+
+
 class Suite(ABC):
     """A versioned set of tasks. Bump ``version`` whenever anything that changes episodes changes
     (assets, success check, initial states, max steps, observation masking, camera settings)."""

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Episode
+from .base import Episode, scripted_demos
 
 DEMO_TAIL_STEPS = 10  # demos keep this many steps after the first success
 R_HOME = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # grip site, pointing down
@@ -541,32 +541,20 @@ def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail:
 
 def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tasks=None) -> list[Episode]:
     """``n_per_task`` successful scripted demos per task from ``suite.demo_init`` starts (LIBERO's sampler,
-    never an evaluation state); a task needing more than ``2n + 10`` attempts raises RuntimeError."""
-    from tqdm import tqdm
-
+    never an evaluation state; ``scripted_demos``); a task needing more than ``2n + 10`` attempts raises
+    RuntimeError."""
     tasks = tuple(tasks or suite.task_ids)
     missing = [t for t in tasks if t not in COVERED.get(suite.name, ())]
     if missing:
         raise NoDemonstrator(f"{suite.name}: no scripted demonstrator for {len(missing)} of {len(tasks)} tasks "
                              f"({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''}); pass tasks= or "
                              f"supply recorded demonstrations")
-    out: list[Episode] = []
-    bar = tqdm(total=n_per_task * len(tasks), desc=f"demos {suite.name}", disable=not progress)
-    for tid in tasks:
-        env = suite.make_env(tid)
-        got, idx = 0, 0
-        while got < n_per_task:
-            if idx >= 2 * n_per_task + 10:
-                raise RuntimeError(f"{suite.name}: demonstrator reached {got}/{n_per_task} on {tid!r} in {idx} attempts")
-            s, k = suite.demo_init(tid, idx, seed)
-            ep = rollout(env, tid, s, k, suite.max_steps, suite_name=suite.name)
-            idx += 1
-            if ep["success_step"] is not None:
-                out.append(Episode(tid, ep["obs"], ep["actions"], True))
-                got += 1
-                bar.update(1)
-    bar.close()
-    return out
+
+    def attempt(env, tid, s, k):
+        ep = rollout(env, tid, s, k, suite.max_steps, suite_name=suite.name)
+        return Episode(tid, ep["obs"], ep["actions"], True) if ep["success_step"] is not None else None
+
+    return scripted_demos(suite, n_per_task, seed, attempt, progress=progress, tasks=tasks)
 
 
 def measure(suite, tasks=None, n_demo: int = 5, n_eval: int = 5, seed: int = 0, log=print) -> dict:

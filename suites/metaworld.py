@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Episode, SelfCheckError, Suite, Task, stable_seed
+from .base import Episode, SelfCheckError, Suite, Task, scripted_demos, stable_seed
 
 try:  # gymnasium is a core dependency of the harness; metaworld is not
     import gymnasium as gym
@@ -412,40 +412,16 @@ class _MetaworldSuite(Suite):
         return MetaworldEnv(self, task_id)
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
-        """``n_per_task`` successful expert demos per task from ``demo_init`` starts, each cut
-        ``DEMO_TAIL_STEPS`` steps after its first success. A failed attempt moves on to the next demo
-        index; a task that needs more than ``2 * n_per_task + 20`` attempts raises RuntimeError."""
-        from tqdm import tqdm
+        """``n_per_task`` successful expert demos per task from ``demo_init`` starts (``scripted_demos``),
+        each cut ``DEMO_TAIL_STEPS`` steps after its first success; at most ``2 n + 20`` attempts a task."""
 
-        episodes: list[Episode] = []
-        self.demo_attempts = {}  # per task: rollouts the expert needed (printed by `harness demos`)
-        bar = tqdm(total=n_per_task * len(self.tasks), desc=f"demos {self.name}", disable=not progress)
-        try:
-            for task in self.tasks:
-                env = self.make_env(task.id)
-                try:
-                    got, attempts, idx = 0, 0, 0
-                    max_attempts = 2 * n_per_task + 20
-                    while got < n_per_task:
-                        if attempts >= max_attempts:
-                            raise RuntimeError(
-                                f"{self.name}: expert reached only {got}/{n_per_task} successful demos of "
-                                f"{task.id!r} in {attempts} attempts"
-                            )
-                        env_seed, k = self.demo_init(task.id, idx, seed)
-                        ep = _expert_rollout(env, env_seed, k, self.max_steps, tail=DEMO_TAIL_STEPS)
-                        attempts += 1
-                        idx += 1
-                        if ep["success_step"] is not None:
-                            episodes.append(Episode(task.id, ep["obs"], ep["actions"], True, start=(env_seed, k)))
-                            got += 1
-                            bar.update(1)
-                    self.demo_attempts[task.id] = attempts
-                finally:
-                    env.close()
-        finally:
-            bar.close()
-        return episodes
+        def attempt(env, tid, env_seed, k):
+            ep = _expert_rollout(env, env_seed, k, self.max_steps, tail=DEMO_TAIL_STEPS)
+            if ep["success_step"] is None:
+                return None
+            return Episode(tid, ep["obs"], ep["actions"], True, start=(env_seed, k))
+
+        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, slack=20)
 
 
 def _expert_rollout(env: MetaworldEnv, env_seed: int, init_index: int, max_steps: int,

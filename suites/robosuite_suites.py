@@ -14,7 +14,7 @@ Common protocol (part of each suite's version):
   ``reset()``, so the object placement and the initial joint noise are a pure function of the seed;
 - state observations: per arm the grip site's position and rotation (first two columns of its matrix),
   the gripper's finger joints and the seven arm joints (18 values), then every object's position and
-  rotation (9 values each), zero-padded to the suite's object slots (``OBJECT_SLOTS``).
+  rotation (9 values each), zero-padded to the suite's object slots (``object_slots``).
 """
 from __future__ import annotations
 
@@ -24,7 +24,15 @@ from importlib import metadata
 
 import numpy as np
 
-from .base import Episode, EpisodeSummary, SelfCheckError, Suite, Task, stable_seed
+from .base import (
+    Episode,
+    EpisodeSummary,
+    SelfCheckError,
+    Suite,
+    Task,
+    scripted_demos,
+    stable_seed,
+)
 
 try:  # gymnasium is a core dependency of the harness; robosuite is not
     import gymnasium as gym
@@ -348,36 +356,14 @@ class RobosuiteSuite(Suite):
                 "render_flags_off": list(RENDER_FLAGS_OFF), "versions": sim_versions()}
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
-        """``n_per_task`` successful demos per task from ``demo_init`` starts; a failed attempt moves on
-        to the next start. ``self.demo_attempts`` holds each task's attempt count afterwards. A task
-        that needs more than ``2 n + 10`` attempts raises RuntimeError."""
-        from tqdm import tqdm
+        """``n_per_task`` successful demos per task from ``demo_init`` starts (``scripted_demos``: failed
+        attempts are dropped and counted), each cut ``DEMO_TAIL_STEPS`` after its first success."""
 
-        episodes: list[Episode] = []
-        self.demo_attempts = {}
-        bar = tqdm(total=n_per_task * len(self.tasks), desc=f"demos {self.name}", disable=not progress)
-        try:
-            for task in self.tasks:
-                env = self.make_env(task.id)
-                try:
-                    got, idx = 0, 0
-                    while got < n_per_task:
-                        if idx >= 2 * n_per_task + 10:
-                            raise RuntimeError(f"{self.name}: demonstrator reached {got}/{n_per_task} successful "
-                                               f"demos of {task.id!r} in {idx} attempts")
-                        s, k = self.demo_init(task.id, idx, seed)
-                        ep = expert_rollout(env, s, k, self.max_steps, tail=DEMO_TAIL_STEPS)
-                        idx += 1
-                        if ep["success_step"] is not None:
-                            episodes.append(Episode(task.id, ep["obs"], ep["actions"], True, start=(s, k)))
-                            got += 1
-                            bar.update(1)
-                    self.demo_attempts[task.id] = idx
-                finally:
-                    env.close()
-        finally:
-            bar.close()
-        return episodes
+        def attempt(env, tid, s, k):
+            ep = expert_rollout(env, s, k, self.max_steps, tail=DEMO_TAIL_STEPS)
+            return Episode(tid, ep["obs"], ep["actions"], True, start=(s, k)) if ep["success_step"] is not None else None
+
+        return scripted_demos(self, n_per_task, seed, attempt, progress=progress)
 
     def outcome(self, task_id: str, summary: EpisodeSummary) -> str:
         """As ``Suite.outcome``; an engaged target that missed its goal is ``missed_grasp``."""

@@ -280,3 +280,20 @@ def test_bimanual_handover_start_does_not_depend_on_earlier_episodes(envs):
         env.reset(seed=s, options={})
     again, _ = env.reset(seed=103, options={})
     np.testing.assert_array_equal(first, again)
+
+
+def test_one_camera_on_request(envs):
+    env = PICK4.make_env("can", cameras=("agentview",), image_size=64)
+    try:
+        obs, _ = env.reset(seed=5, options={"init_index": 0})
+        assert set(obs) == {"state", "agentview"} and obs["state"].shape == (PICK4.obs_dim,)
+        img = obs["agentview"]
+        assert img.shape == (64, 64, 3) and img.dtype == np.uint8 and img.std() > 10
+        plain, _ = _env(envs, PICK4, "can").reset(seed=5, options={"init_index": 0})
+        np.testing.assert_array_equal(obs["state"], plain)  # rendering changes no state
+        with pytest.raises(ValueError):
+            env.render(64, "no-such-camera")
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="no camera"):
+        PICK4.make_camera_env("can", ("no-such-camera",))
