@@ -73,14 +73,21 @@ def stable_seed(*parts: object) -> int:
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little") & 0x7FFFFFFF
 
 
-def scripted_demos(suite: "Suite", n_per_task: int, seed: int, attempt, progress: bool = True, tasks=None,
-                   slack: int = 10) -> list[Episode]:
+def max_demo_attempts(n_per_task: int) -> int:
+    """Rollouts a task's demonstrator may take to reach ``n_per_task`` successes: enough for one that
+    succeeds on about a third of its starts (failed attempts only cost time; the demos a successful run
+    produces do not depend on the cap)."""
+    return 4 * n_per_task + 20
+
+
+def scripted_demos(suite: "Suite", n_per_task: int, seed: int, attempt, progress: bool = True,
+                   tasks=None) -> list[Episode]:
     """``n_per_task`` successful scripted demos of each task (``tasks``, default all) from the suite's
     ``demo_init`` starts, the one loop every suite's ``generate_demos`` runs. ``attempt(env, task_id,
     env_seed, init_index)`` rolls the demonstrator out once and returns an ``Episode``, or None when it
     failed; a failed attempt moves on to the next start. ``suite.demo_attempts`` records each task's
-    attempts (``harness demos`` prints the rates); a task needing more than ``2 n + slack`` attempts
-    raises RuntimeError."""
+    attempts (``harness demos`` prints the rates); a task needing more than ``max_demo_attempts(n)``
+    attempts raises RuntimeError naming the task, its rate and the fixes."""
     from tqdm import tqdm
 
     tasks = tuple(tasks or suite.task_ids)
@@ -93,9 +100,11 @@ def scripted_demos(suite: "Suite", n_per_task: int, seed: int, attempt, progress
             try:
                 got, idx = 0, 0
                 while got < n_per_task:
-                    if idx >= 2 * n_per_task + slack:
-                        raise RuntimeError(f"{suite.name}: the demonstrator reached only {got}/{n_per_task} "
-                                           f"successful demos of {tid!r} in {idx} attempts")
+                    if idx >= max_demo_attempts(n_per_task):
+                        raise RuntimeError(
+                            f"{suite.name}: the demonstrator reached only {got}/{n_per_task} successful demos of "
+                            f"{tid!r} in {idx} attempts ({100 * got / idx:.0f} % of its starts); ask for fewer "
+                            f"(--set data.n_demos={max(1, got)}) or supply recorded demos (--set data.demos=PATH)")
                     env_seed, k = suite.demo_init(tid, idx, seed)
                     ep = attempt(env, tid, env_seed, k)
                     idx += 1

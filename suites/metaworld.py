@@ -413,7 +413,7 @@ class _MetaworldSuite(Suite):
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """``n_per_task`` successful expert demos per task from ``demo_init`` starts (``scripted_demos``),
-        each cut ``DEMO_TAIL_STEPS`` steps after its first success; at most ``2 n + 20`` attempts a task."""
+        each cut ``DEMO_TAIL_STEPS`` steps after its first success."""
 
         def attempt(env, tid, env_seed, k):
             ep = _expert_rollout(env, env_seed, k, self.max_steps, tail=DEMO_TAIL_STEPS)
@@ -421,7 +421,7 @@ class _MetaworldSuite(Suite):
                 return None
             return Episode(tid, ep["obs"], ep["actions"], True, start=(env_seed, k))
 
-        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, slack=20)
+        return scripted_demos(self, n_per_task, seed, attempt, progress=progress)
 
 
 def _expert_rollout(env: MetaworldEnv, env_seed: int, init_index: int, max_steps: int,

@@ -82,6 +82,41 @@ def test_missing_robosuite_is_a_one_line_error(monkeypatch):
     assert "\n" not in msg and "pip install" in msg and ".[robosuite]" in msg
 
 
+def test_the_shared_demo_loop_counts_attempts_and_names_the_fix():
+    """suites.base.scripted_demos, with a fake demonstrator that succeeds on every third start."""
+    from suites.base import Episode, max_demo_attempts, scripted_demos
+
+    class Env:
+        def close(self):
+            pass
+
+    class Fake(RobosuitePick4):
+        def make_env(self, task_id, cameras=(), image_size=64):
+            return Env()
+
+    suite = Fake()
+    tried = []
+
+    def attempt(env, tid, s, k):
+        tried.append((tid, k))
+        ok = k % 3 == 2 or tid == "can"
+        return Episode(tid, np.zeros((2, suite.obs_dim), np.float32), np.zeros((2, 7), np.float32)) if ok else None
+
+    eps = scripted_demos(suite, 4, 0, attempt, progress=False, tasks=("can", "milk"))
+    assert [e.task_id for e in eps] == ["can"] * 4 + ["milk"] * 4
+    assert suite.demo_attempts == {"can": 4, "milk": 12}
+    assert [k for t, k in tried if t == "milk"] == list(range(12))  # every start in order, failures skipped
+
+    def never(env, tid, s, k):
+        return None
+
+    with pytest.raises(RuntimeError) as exc:
+        scripted_demos(suite, 3, 0, never, progress=False, tasks=("bread",))
+    msg = str(exc.value)
+    assert "\n" not in msg and "'bread'" in msg and f"in {max_demo_attempts(3)} attempts" in msg
+    assert "data.n_demos" in msg and "data.demos" in msg
+
+
 # ---- with robosuite ---------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def envs():
