@@ -10,8 +10,18 @@ hand is within its tolerance, after its step budget, or when its ``until`` condi
 LIBERO-Goal: all ten tasks (``goal_script``): rim-grasped bowl to the stove / plate / cabinet top and
 into the opened top drawer, the cream cheese into the bowl, the wine bottle onto the cabinet and into
 the rack, the knob turned by a wrist twist, the middle drawer pulled with the hand pointing at the
-cabinet, the plate slid with the fingers inside its rim. LIBERO-90: ``generic_pick_place`` reads a
-single On/In goal off the BDDL file (``COVERED["libero-90"]``: the tasks it was measured on).
+cabinet, the plate slid with the fingers inside its rim.
+
+LIBERO-90: ``generic_pick_place`` reads a single On/In goal off the BDDL file and picks the object (bowls
+and mugs by the rim, other objects across their short side), reads how it hangs in the hand, carries it
+above everything and sets it down on / into the target. ``COVERED["libero-90"]`` (``LIBERO90_COVERED``,
+36 tasks, >= 4 of 5 starts on 2026-12-16): bowls onto the plate / cabinet top / another bowl in
+KITCHEN_SCENE1, 2, 4, 5, 9; everything into the basket or tray in LIVING_ROOM_SCENE1-4 (not the two
+stack-and-place tasks); mugs onto plates and the pudding left / right of the plate in LIVING_ROOM_SCENE5-6;
+the mugs right of the caddy in STUDY_SCENE3. Left to user-supplied demos: drawers, the microwave and the
+stove knob; two-step goals (open / close and put, turn on and put, stack and place); targets inside a
+drawer or on / under a shelf; the wine rack; the frying pan, the moka pot and the books (too wide for the
+generic grasp: no caddy task is covered); and the tasks measured below 4/5 (listed at ``LIBERO90_COVERED``).
 ``generate_demos`` raises ``NoDemonstrator`` for a task that is not covered; ``python -m
 suites.libero_demos`` prints each task's measured success.
 """
@@ -430,65 +440,172 @@ def _aabb(env, body: str, collision_only: bool = True) -> tuple[np.ndarray, np.n
 
 PICK_PLACE_PREDICATES = ("on", "in")
 MAX_GRASP_WIDTH = 0.075  # m: the Panda's fingers open 8 cm
+FINGER_REACH = 0.025  # m: the grip site at most this far below an object's top (with it 3.1 cm below the
+# milk carton's top the palm sat on the carton and slid off it; measured 2026-12-17)
+GRASP_H = (0.008, 0.05)  # m: the grasp height range above an object's bottom (half its height inside it)
+LIFT_CLEARANCE = 0.04  # m: the carried object's bottom this far above every object's and the target's top
+RELEASE_GAP = 0.025  # m: the object's bottom this far above the target's top when the fingers open
+MAX_LIFT_Z = 1.40
+
+
+def _target_top(env, task_id: str, target: str) -> Callable[[], float]:
+    """The height the carried object's bottom must clear at the target: a bounding-box top for objects and
+    containers (a region site's parent), the site's height for regions on the table. NoDemonstrator for
+    a region inside a drawer or a shelf."""
+    raw = env.raw
+    if target in raw.object_sites_dict:
+        parent = getattr(raw.object_sites_dict[target], "parent_name", None)
+        if any(k in target for k in ("drawer", "_top_region", "_middle_region", "_bottom_region")) and \
+                "contain" not in target:
+            raise NoDemonstrator(f"{task_id}: {target!r} is inside a fixture (a drawer or a shelf)")
+        if parent in raw.objects_dict or (parent in raw.fixtures_dict and "table" not in parent):
+            return lambda: max(float(env._place(target)[2]), float(_aabb(env, parent)[1][2]))
+        return lambda: float(env._place(target)[2])
+    if target in raw.objects_dict or target in raw.fixtures_dict:
+        return lambda: float(_aabb(env, target)[1][2])
+    raise NoDemonstrator(f"{task_id}: unknown target {target!r}")
+
+
+def _holder(env, target: str, top: Callable[[], float]) -> tuple[str | None, Callable[[], float]]:
+    """The object that will hold the placed one (the target object, or a region's parent object: a basket,
+    a tray, a caddy; None for regions on the table or on a fixture) and the height to lower the object's
+    bottom toward: a region's bottom, or 2 cm below an object's top (the phase stops on contact)."""
+    raw = env.raw
+    if target in raw.objects_dict:
+        return target, lambda: top() - 0.02
+    parent = getattr(raw.object_sites_dict.get(target), "parent_name", None)
+    if parent not in raw.objects_dict:
+        return None, top
+    d = raw.sim.data
+    return parent, lambda: float(d.get_site_xpos(target)[2] - np.abs(d.get_site_xmat(target) @
+                                                                     raw.object_sites_dict[target].size)[2])
+
+
+BOWL_SIDES = tuple(math.pi / 2 + k * math.pi / 4 for k in (0, 6, 4, 2, 7, 1, 5, 3))  # +y first, then +x, -y, -x, ...
+MUG_RIM_IN = 0.005  # m: the grasp point this far inside the mug's outer radius, about the wall's middle (the
+# fingers close symmetrically: centred on the wall, closing them does not drag the mug sideways)
+
+
+HAND_HALF = (0.10, 0.03)  # m: the hand's footprint round the grip site, half along / across the fingers' axis
+SIDE_CLEARANCE = 0.02  # m: keep the preferred rim side while the hand's footprint clears others by this
+
+
+def _clearance(env, obj: str, xy: np.ndarray, yaw: float, z: float) -> float:
+    """Horizontal distance from the hand's footprint (grip site at ``xy``, turned by ``yaw``) to the nearest
+    bounding box of another object or a fixture (not the table) whose top is above ``z`` - 1 cm."""
+    a = np.array([-math.sin(yaw), math.cos(yaw)])  # the fingers' axis (world y at yaw 0)
+    b = np.array([a[1], -a[0]])
+    pts = [xy + s * HAND_HALF[0] * a + t * HAND_HALF[1] * b for s in np.linspace(-1, 1, 9) for t in (-1, 0, 1)]
+    best = math.inf
+    for n in [*env.raw.objects_dict, *env.raw.fixtures_dict]:
+        if n == obj or "table" in n or "floor" in n:
+            continue
+        lo, hi = _aabb(env, n)
+        if hi[2] < z - 0.01:
+            continue
+        for p in pts:
+            best = min(best, float(np.linalg.norm(np.maximum(np.maximum(lo[:2] - p, p - hi[:2]), 0.0))))
+    return best
+
+
+def _pick_side(env, obj: str, centre: np.ndarray, radius: float, angles, z: float) -> tuple[np.ndarray, float]:
+    """(grasp xy, yaw) of a rim grasp at ``radius`` from ``centre``, fingers radial: the first of ``angles``
+    (rad, round the rim from +x) whose hand footprint clears everything by ``SIDE_CLEARANCE``, else the
+    one that clears most (the rim grasp on a bowl's +y side hit the cabinet behind it in KITCHEN_SCENE5)."""
+    cands = []
+    for phi in angles:
+        xy = centre + radius * np.array([math.cos(phi), math.sin(phi)])
+        yaw = _wrap_half_pi(phi - math.pi / 2)
+        c = _clearance(env, obj, xy, yaw, z)
+        if c >= SIDE_CLEARANCE:
+            return xy, yaw
+        cands.append((c, xy, yaw))
+    _, xy, yaw = max(cands, key=lambda t: t[0])
+    return xy, yaw
+
+
+def _mug_rim(env, obj: str) -> tuple[np.ndarray, float]:
+    """(world grasp point xy, yaw) of a rim grasp on a mug: on the side of its body square to the handle (the
+    handle sticks out along the bounding box's long axis, on the side away from most of the geoms), the
+    side nearer the robot (-x), fingers radial, across the wall."""
+    p = _geom_corners(env, obj, collision_only=True)[:, :2]
+    a = _long_axis_yaw(env, obj)
+    u, v = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
+    pu, pv = p @ u, p @ v
+    r = 0.5 * float(pv.max() - pv.min())  # the body's radius: its width square to the handle
+    cu = float(pu.min()) + r if pu.max() - pu.mean() > pu.mean() - pu.min() else float(pu.max()) - r
+    body = cu * u + 0.5 * float(pv.max() + pv.min()) * v
+    side = -v if v[0] > 0 else v
+    phi = math.atan2(side[1], side[0])
+    return _pick_side(env, obj, body, r - MUG_RIM_IN, (phi, phi + math.pi), float(_aabb(env, obj)[1][2]) - FINGER_REACH)
+
+
+def _grasp(env, task_id: str, obj: str) -> tuple[np.ndarray, float]:
+    """(grasp point relative to the object's origin, hand yaw) for ``generic_pick_place``."""
+    lo, hi = _aabb(env, obj)
+    size, centre = hi - lo, 0.5 * (lo + hi) - env._place(obj)
+    if "mug" in obj:  # rim grasp, the palm just above the rim
+        xy, yaw = _mug_rim(env, obj)
+        return np.array([*(xy - env._place(obj)[:2]), hi[2] - env._place(obj)[2] - FINGER_REACH]), yaw
+    if "bowl" in obj:  # rim grasp: BOWL_RIM for the akita bowl (radius 5.35 cm -> 3.35 cm out, 2 cm up), on
+        # the +y side (as LIBERO-Goal's) unless the hand would hit something there
+        r = 0.5 * float(max(size[0], size[1]))
+        xy, yaw = _pick_side(env, obj, env._place(obj)[:2] + centre[:2], r - 0.02, BOWL_SIDES, float(lo[2]) + 0.02)
+        return np.array([*(xy - env._place(obj)[:2]), lo[2] - env._place(obj)[2] + 0.02]), yaw
+    w = sorted(size[:2])
+    if w[0] > MAX_GRASP_WIDTH:
+        raise NoDemonstrator(f"{task_id}: {obj!r} is {w[0]:.3f} m wide at its narrowest")
+    yaw = _wrap_half_pi(_long_axis_yaw(env, obj)) if w[1] > 1.25 * w[0] else 0.0
+    grasp_h = max(float(np.clip(0.5 * size[2], *GRASP_H)), float(size[2]) - FINGER_REACH)
+    return np.array([centre[0], centre[1], lo[2] - env._place(obj)[2] + grasp_h]), yaw
 
 
 def generic_pick_place(env, task_id: str) -> Script:
     """A pick-and-place read off the task's BDDL goal: one ``(On|In object target)`` whose object is a
     movable object and whose target is an object (a plate, a bowl) or a region on the table or on a
     fixture's top (a basket's or tray's inside, a cabinet's top) -- not inside a drawer or a shelf.
-    Bowls: the rim grasp (fingers across the wall, radius from the bounding box). Other objects: fingers
-    across the short horizontal side (yaw from the long axis), at half height (0.8-5 cm up); objects
-    wider than 7.5 cm both ways are not handled. The hand carries the object above every object's top,
-    lowers it until its bottom is 2.5 cm above the target's top (a bounding-box top for objects and
-    containers, the site for table regions) and opens. NoDemonstrator for any other goal."""
+    Grasp (``_grasp``): bowls by the rim (fingers across the wall, radius from the bounding box) on the
+    first side round the rim where the hand clears the other objects and fixtures (``_pick_side``); mugs
+    by the rim square to the handle, just under the rim (``_mug_rim``); other objects with the fingers
+    across the short horizontal side (yaw from the long axis), at half height (0.8-5 cm up) but at most
+    ``FINGER_REACH`` below the top; other objects wider than 7.5 cm both ways are not handled. When the lift starts the script reads where the object hangs in the hand (the grip site's
+    height above its bottom and xy offset from its origin), carries it with its bottom ``LIFT_CLEARANCE``
+    above every object's top, lowers it until its bottom is ``RELEASE_GAP`` above the target's top
+    (``_target_top``) with its origin over the target's, and opens. NoDemonstrator for any other goal."""
     goals = env._goals[task_id]
     if len(goals) != 1 or len(goals[0]) != 3 or str(goals[0][0]).lower() not in PICK_PLACE_PREDICATES:
         raise NoDemonstrator(f"{task_id}: goal {goals} is not one On/In of an object")
     _, obj, target = goals[0]
-    raw = env.raw
-    if obj not in raw.objects_dict:
+    if obj not in env.raw.objects_dict:
         raise NoDemonstrator(f"{task_id}: {obj!r} is not a movable object")
-    lo, hi = _aabb(env, obj)
-    size = hi - lo
-    origin = env._place(obj)
-    if target in raw.object_sites_dict:
-        site = raw.object_sites_dict[target]
-        parent = getattr(site, "parent_name", None)
-        if any(k in target for k in ("drawer", "_top_region", "_middle_region", "_bottom_region")) and \
-                "contain" not in target:
-            raise NoDemonstrator(f"{task_id}: {target!r} is inside a fixture (a drawer or a shelf)")
-        if parent in raw.objects_dict or (parent in raw.fixtures_dict and "table" not in parent):
-            top = lambda: max(float(env._place(target)[2]), float(_aabb(env, parent)[1][2]))
-        else:
-            top = lambda: float(env._place(target)[2])
-    elif target in raw.objects_dict or target in raw.fixtures_dict:
-        top = lambda: float(_aabb(env, target)[1][2])
-    else:
-        raise NoDemonstrator(f"{task_id}: unknown target {target!r}")
-    yaw = 0.0
-    if "bowl" in obj:  # rim grasp: BOWL_RIM for the akita bowl (radius 5.35 cm -> 3.35 cm out, 2 cm up)
-        grasp_h = 0.02
-        r = 0.5 * float(max(size[0], size[1]))
-        offset = np.concatenate([(0.5 * (lo + hi) - origin)[:2] + [0.0, r - 0.02], [lo[2] - origin[2] + grasp_h]])
-    else:
-        w = sorted(size[:2])
-        if w[0] > MAX_GRASP_WIDTH:
-            raise NoDemonstrator(f"{task_id}: {obj!r} is {w[0]:.3f} m wide at its narrowest")
-        yaw = _wrap_half_pi(_long_axis_yaw(env, obj)) if w[1] > 1.25 * w[0] else 0.0
-        grasp_h = float(np.clip(0.5 * size[2], 0.008, 0.05))
-        offset = np.concatenate([(0.5 * (lo + hi) - origin)[:2], [lo[2] - origin[2] + grasp_h]])
-    others = [n for n in raw.objects_dict if n != obj]
-    clear = max([float(_aabb(env, n)[1][2]) for n in others] + [float(hi[2]), top()])
-    lift_z = min(clear + 0.04 + grasp_h, 1.40)
-    lift_z = max(lift_z, float(origin[2] + offset[2]) + 0.10)
-    release = lambda: top() + 0.025 + grasp_h
+    top = _target_top(env, task_id, target)
+    offset, yaw = _grasp(env, task_id, obj)
+    clear = max([float(_aabb(env, n)[1][2]) for n in env.raw.objects_dict] + [top()])
     place = lambda: env._place(target)
-    hand = np.concatenate([offset[:2], [0.0]])
+    holder, floor = _holder(env, target, top)
+    held: dict = {}  # read when the lift starts: "hang" (grip site above the object's bottom), "xy", "z"
 
     def phases(ref):
-        ph = pick_place_phases(env, ref, obj, place, offset, lift_z, 0.0, yaw, place_offset=hand)
-        ph[5] = Phase("lower", lambda: np.concatenate([(place() + hand)[:2], [release()]]), 1, tol=0.01, steps=60,
-                      vmax=0.5, yaw=yaw)
+        eef = lambda: ref[0].eef()
+
+        def lift():
+            e = eef()
+            held["hang"] = float(e[2] - _aabb(env, obj)[0][2])
+            held["xy"] = (e - env._place(obj))[:2]
+            held["z"] = max(min(clear + LIFT_CLEARANCE + held["hang"], MAX_LIFT_Z), float(e[2]) + 0.10)
+            return np.array([e[0], e[1], held["z"]])
+
+        over = lambda z: np.array([*(place()[:2] + held["xy"]), z])
+        ph = pick_place_phases(env, ref, obj, place, offset, 0.0, 0.0, yaw)
+        ph[3] = Phase("lift", lift, 1, tol=0.02, steps=80, yaw=yaw)
+        ph[4] = Phase("carry", lambda: over(held["z"]), 1, tol=0.015, steps=120, yaw=yaw)
+        if holder is None:  # a region on the table or a fixture's top: open RELEASE_GAP above it
+            ph[5] = Phase("lower", lambda: over(top() + RELEASE_GAP + held["hang"]), 1, tol=0.01, steps=60,
+                          vmax=0.5, yaw=yaw)
+        else:  # into / onto an object: down until the carried object touches it (a light carton let go
+            # above the basket stuck to a finger pad and rose with the hand)
+            ph[5] = Phase("lower", lambda: over(floor() + held["hang"]), 1, steps=60, vmax=0.5, yaw=yaw,
+                          until=lambda: env.raw.check_contact(env.raw.get_object(obj), env.raw.get_object(holder)))
         return ph
     return _script(env, phases, yaw=yaw)
 
@@ -504,11 +621,58 @@ def has_demonstrator(suite, task_id: str) -> bool:
     return task_id in COVERED.get(suite.name, ())
 
 
+# LIBERO-90: the tasks where generic_pick_place reached >= 4 of 5 starts (3 LIBERO-sampler demo starts + eval
+# init states 0, 1), measured 2026-12-16, one task at a time, with
+#   python -m suites.libero_demos --suite libero-90 --tasks <task> --demo 3 --eval 2
+# (or measure(suite, tasks=[...], n_demo=3, n_eval=2)); each entry's x/5 is in its comment. Tried, below 4/5:
+# KITCHEN_SCENE2 front bowl on the plate 3/5 and stacked on the middle bowl 2/5, KITCHEN_SCENE5 bowl on
+# the cabinet 2/5, KITCHEN_SCENE6 mug 3/5, KITCHEN_SCENE7 white bowl on / right of the plate 3/5, 2/5,
+# STUDY_SCENE1 mug right of the caddy 2/5.
+LIBERO90_COVERED = (
+    "KITCHEN_SCENE1_put_the_black_bowl_on_the_plate",  # 5/5
+    "KITCHEN_SCENE1_put_the_black_bowl_on_top_of_the_cabinet",  # 5/5
+    "KITCHEN_SCENE2_put_the_black_bowl_at_the_back_on_the_plate",  # 5/5
+    "KITCHEN_SCENE2_put_the_middle_black_bowl_on_the_plate",  # 5/5
+    "KITCHEN_SCENE2_put_the_middle_black_bowl_on_top_of_the_cabinet",  # 5/5
+    "KITCHEN_SCENE2_stack_the_middle_black_bowl_on_the_back_black_bowl",  # 5/5
+    "KITCHEN_SCENE4_put_the_black_bowl_on_top_of_the_cabinet",  # 5/5
+    "KITCHEN_SCENE5_put_the_black_bowl_on_the_plate",  # 4/5
+    "KITCHEN_SCENE9_put_the_white_bowl_on_top_of_the_cabinet",  # 5/5
+    "LIVING_ROOM_SCENE1_pick_up_the_alphabet_soup_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE1_pick_up_the_cream_cheese_box_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE1_pick_up_the_ketchup_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE1_pick_up_the_tomato_sauce_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE2_pick_up_the_alphabet_soup_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE2_pick_up_the_butter_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE2_pick_up_the_milk_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE2_pick_up_the_orange_juice_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE2_pick_up_the_tomato_sauce_and_put_it_in_the_basket",  # 5/5
+    "LIVING_ROOM_SCENE3_pick_up_the_alphabet_soup_and_put_it_in_the_tray",  # 5/5
+    "LIVING_ROOM_SCENE3_pick_up_the_butter_and_put_it_in_the_tray",  # 5/5
+    "LIVING_ROOM_SCENE3_pick_up_the_cream_cheese_and_put_it_in_the_tray",  # 5/5
+    "LIVING_ROOM_SCENE3_pick_up_the_ketchup_and_put_it_in_the_tray",  # 5/5
+    "LIVING_ROOM_SCENE3_pick_up_the_tomato_sauce_and_put_it_in_the_tray",  # 5/5
+    "LIVING_ROOM_SCENE4_pick_up_the_black_bowl_on_the_left_and_put_it_in_the_tray",  # 5/5
+    "LIVING_ROOM_SCENE4_pick_up_the_chocolate_pudding_and_put_it_in_the_tray",  # 5/5
+    "LIVING_ROOM_SCENE4_pick_up_the_salad_dressing_and_put_it_in_the_tray",  # 4/5
+    "LIVING_ROOM_SCENE5_put_the_red_mug_on_the_left_plate",  # 4/5
+    "LIVING_ROOM_SCENE5_put_the_red_mug_on_the_right_plate",  # 5/5
+    "LIVING_ROOM_SCENE5_put_the_white_mug_on_the_left_plate",  # 5/5
+    "LIVING_ROOM_SCENE5_put_the_yellow_and_white_mug_on_the_right_plate",  # 5/5
+    "LIVING_ROOM_SCENE6_put_the_chocolate_pudding_to_the_left_of_the_plate",  # 5/5
+    "LIVING_ROOM_SCENE6_put_the_chocolate_pudding_to_the_right_of_the_plate",  # 5/5
+    "LIVING_ROOM_SCENE6_put_the_red_mug_on_the_plate",  # 5/5
+    "LIVING_ROOM_SCENE6_put_the_white_mug_on_the_plate",  # 5/5
+    "STUDY_SCENE3_pick_up_the_red_mug_and_place_it_to_the_right_of_the_caddy",  # 5/5
+    "STUDY_SCENE3_pick_up_the_white_mug_and_place_it_to_the_right_of_the_caddy",  # 5/5
+)
+
 COVERED = {"libero-goal": ("put_the_bowl_on_the_stove", "put_the_bowl_on_the_plate",
                            "put_the_bowl_on_top_of_the_cabinet", "put_the_wine_bottle_on_top_of_the_cabinet",
                            "put_the_cream_cheese_in_the_bowl", "turn_on_the_stove",
                            "open_the_middle_drawer_of_the_cabinet", "open_the_top_drawer_and_put_the_bowl_inside",
-                           "push_the_plate_to_the_front_of_the_stove", "put_the_wine_bottle_on_the_rack")}
+                           "push_the_plate_to_the_front_of_the_stove", "put_the_wine_bottle_on_the_rack"),
+           "libero-90": LIBERO90_COVERED}
 
 
 def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail: int | None = DEMO_TAIL_STEPS,
@@ -541,8 +705,8 @@ def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail:
 
 def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tasks=None) -> list[Episode]:
     """``n_per_task`` successful scripted demos per task from ``suite.demo_init`` starts (LIBERO's sampler,
-    never an evaluation state; ``scripted_demos``); a task needing more than ``2n + 10`` attempts raises
-    RuntimeError."""
+    never an evaluation state; ``scripted_demos``, which caps the attempts per task at
+    ``suites.base.max_demo_attempts(n)``)."""
     tasks = tuple(tasks or suite.task_ids)
     missing = [t for t in tasks if t not in COVERED.get(suite.name, ())]
     if missing:

@@ -232,6 +232,23 @@ def test_coverage_table():
 
     covered = COVERED["libero-goal"]
     assert len(covered) >= 8 and set(covered) <= set(GOAL.task_ids)
+    l90 = COVERED["libero-90"]  # generic_pick_place, measured at >= 4 of 5 starts
+    assert len(l90) >= 30 and len(set(l90)) == len(l90)
+    order = TASK_NAMES["libero_90"]
+    assert [order.index(t) for t in l90] == sorted(order.index(t) for t in l90)  # benchmark order, real ids
+
+
+def test_one_libero90_demonstrator_succeeds_in_the_default_run(libero):
+    """generic_pick_place on a LIBERO-90 task it failed before its carry and release fixes (0/5 then):
+    the milk carton into the basket, from eval init state 0."""
+    from suites.libero import Libero90
+    from suites.libero_demos import rollout
+
+    suite, tid = Libero90(), "LIVING_ROOM_SCENE2_pick_up_the_milk_and_put_it_in_the_basket"
+    env = _env(libero, suite, tid, cameras=())
+    seed, k = suite.eval_init(tid, 0)
+    ep = rollout(env, tid, seed, k, suite.max_steps, suite_name=suite.name)
+    assert ep["success_step"] is not None and tid in ep["achieved"]
 
 
 def test_one_demonstrator_succeeds_in_the_default_run(libero):
