@@ -5,8 +5,8 @@
 Per task: env build (s), reset (ms), ms per env step with state observations and with one 128x128
 camera (random actions in [-0.3, 0.3], grippers open; the env's step includes its info: success,
 grasp and contact checks), then the demonstrator on evaluation starts 0..N-1 (``Suite.eval_init``): its
-success rate, its mean steps and seconds per episode (``expert_rollout``, as demo generation runs it,
-without the demo's early stop). Wall-clock medians; CPU time beside them. On a loaded machine the
+success rate, its mean steps to the first success (or to its end) and seconds per episode
+(``expert_rollout`` stopping at the first success: a demo adds 10 steps after it). Wall-clock medians; CPU time beside them. On a loaded machine the
 times are upper bounds (the load average is printed).
 """
 from __future__ import annotations
