@@ -317,3 +317,24 @@ def test_mt10_expert_success_rates():
     warnings.filterwarnings("ignore")
     res = expert_success(MT10, 10)
     assert all(v >= 0.6 for v in res.values()), res
+
+
+def test_harness_demos_prints_the_demonstrator_success_rate(tmp_path, capsys):
+    """The attempts each task's expert needed are stored with the demo cache and printed by `harness
+    demos`, on generation and again from the cache."""
+    from harness.cli import main
+    from harness.data import demo_cache_path, read_demo_attempts, read_demos
+    from harness.store import cache_dir
+
+    args = ["demos", "--suite", "metaworld-goal", "--n", "1", "--results", str(tmp_path), "--quiet"]
+    assert main(args) == 0
+    first = capsys.readouterr().out
+    suite = MetaworldGoal()
+    path = demo_cache_path(cache_dir(tmp_path), suite, 1, 0)
+    attempts = read_demo_attempts(path)
+    assert set(attempts) == set(suite.task_ids) and all(n >= 1 for n in attempts.values())
+    assert len(read_demos(path, suite, 1)) == len(suite.task_ids)  # the extra arrays do not disturb reading
+    for tid, n in attempts.items():
+        assert f"demonstrator 1/{n} = {100 / n:.0f} %" in next(l for l in first.splitlines() if tid + " " in l)
+    assert main(args) == 0  # from the cache: the same lines
+    assert capsys.readouterr().out.splitlines()[1:] == first.splitlines()[1:]
