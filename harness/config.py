@@ -73,7 +73,8 @@ def _check_range(key: str, value, meta: dict) -> None:
 
 @dataclass(frozen=True)
 class DataConfig:
-    suite: str = _f("pointmass-goal", "suite name (see `harness suites`)")
+    suite: str = _f("pointmass-goal", "suite name (see `harness suites`); <suite>@covered or <suite>@id+id restricts it "
+                                      "to the tasks with a scripted demonstrator or to the tasks named")
     n_demos: int = _f(25, "scripted-expert demonstrations per task (with data.demos: the most read per task)", ge=1)
     demo_seed: int = _f(0, "seed of the demonstration starts (disjoint from evaluation starts)", ge=0)
     horizon: int = _f(16, "action chunk length H (must be divisible by 2^S)", ge=1)
@@ -374,7 +375,14 @@ def check(cfg: RunConfig) -> None:
     from harness.registry import METHODS, SUITES
 
     METHODS.entry(cfg.method)  # an unknown name fails here, with the closest names
-    SUITES.entry(cfg.data.suite)
+    SUITES.entry(cfg.data.suite.partition("@")[0])
+    if "@" in cfg.data.suite:  # a task subset: its selector names real tasks
+        from harness.registry import make_suite
+
+        try:
+            make_suite(cfg.data.suite)
+        except ValueError as e:
+            raise ConfigError(f"data.suite={cfg.data.suite!r}: {e}") from None
     check_method_tables(cfg)
 
 

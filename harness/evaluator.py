@@ -123,7 +123,7 @@ class _Episode:
         self.task, self.episode = job
         self.env, self.observer = env, observer
         self.env_seed, self.init_index = suite.eval_init(self.task, self.episode)
-        self.gen = torch.Generator().manual_seed(stable_seed(eval_seed, suite.name, self.task, self.episode))
+        self.gen = torch.Generator().manual_seed(stable_seed(eval_seed, suite.seed_name, self.task, self.episode))
         self.executor = ChunkExecutor(n_exec, ensemble_k)
         self.summary, self.ret, self.policy_s, self.n_plans, self.traj = EpisodeSummary(), 0.0, 0.0, 0, []
         self.obs, self.live, self.error, self.t0, self.wall = None, True, None, time.perf_counter(), 0.0

@@ -226,6 +226,16 @@ def _suite_version(suite: str) -> str:
         return ""
 
 
+def _suite_coverage(suite: str) -> str | None:
+    """"n of N tasks of <suite>" when ``suite`` names a task subset (``libero-90@covered``)."""
+    from harness.registry import UnknownName, make_suite
+
+    try:
+        return make_suite(suite).coverage()
+    except (UnknownName, ValueError):
+        return None
+
+
 def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool = False,
            preset: str | None = None, fingerprints: set[str] | None = None) -> tuple[str, Path, Path]:
     """Render paper table ``name`` from the evaluations under results root ``root``.
@@ -283,6 +293,9 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
     else:
         out.append(f"Ours: {suite} (stand-in for the paper's {spec['paper_suite_label']}); the "
                    f"\"{paper_head}\" column is the paper's number on {spec['paper_suite_label']}, not a result on {suite}.")
+    cover = _suite_coverage(suite)
+    if cover:
+        out.append(f"Coverage: {cover}; the other tasks have no scripted demonstrator (recorded demos: data.demos).")
     out.append(f"Success: mean over the {len(task_ids)} tasks of per-task success (training seeds pooled), ± std "
                f"across tasks; IQM: interquartile mean of the (seed, task) scores; 95 % CI: stratified bootstrap over "
                f"tasks × seeds (seeds resampled within each task, then their episodes); \"partial (n/N)\": n of N "

@@ -215,5 +215,8 @@ SUITES = Registry(
 
 
 def make_suite(name: str):
-    """Instantiate a registered suite (cheap: simulators load when an env is made)."""
-    return SUITES.load(name)()
+    """Instantiate a registered suite (cheap: simulators load when an env is made). ``<suite>@<selector>``
+    is that suite restricted to some of its tasks (``Suite.subset``: ``@covered`` or ``@id+id``)."""
+    base, _, selector = name.partition("@")
+    suite = SUITES.load(base)()
+    return suite.subset(selector) if selector else suite

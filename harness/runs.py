@@ -43,7 +43,8 @@ def _suite_version(suite: str) -> str | None:
     from harness.registry import SUITES
 
     try:
-        return SUITES.load(suite).version if suite in SUITES else None
+        base = suite.partition("@")[0]  # a task subset has its suite's version
+        return SUITES.load(base).version if base in SUITES else None
     except ImportError:
         return None
 

@@ -152,12 +152,12 @@ class Suite(ABC):
 
         A pure function of (suite, version, task, episode index): independent of batch size, worker
         count and timing. Evaluation starts are drawn from a namespace disjoint from the demos'."""
-        seed = stable_seed(self.name, self.version, "eval", task_id, episode_index)
+        seed = stable_seed(self.seed_name, self.version, "eval", task_id, episode_index)
         return seed, episode_index
 
     def demo_init(self, task_id: str, demo_index: int, seed: int) -> tuple[int, int]:
         """(env seed, initial-state index) of demonstration ``demo_index`` (training namespace)."""
-        return stable_seed(self.name, self.version, "demo", seed, task_id, demo_index), demo_index
+        return stable_seed(self.seed_name, self.version, "demo", seed, task_id, demo_index), demo_index
 
     # ---- what each suite implements ---------------------------------------------------------------
     @abstractmethod
@@ -210,6 +210,55 @@ class Suite(ABC):
 
     def describe(self) -> str:
         return f"{len(self.tasks)} tasks, obs {self.obs_dim}-d, action {self.action_dim}-d, {self.max_steps} steps"
+
+    # ---- task subsets ----------------------------------------------------------------------------------
+    @property
+    def seed_name(self) -> str:
+        """The name every random draw of the suite is keyed by: a task subset draws exactly what its full
+        suite draws (the same starts, the same policy noise), so their episodes pair."""
+        return getattr(self, "parent_name", self.name)
+
+    def demonstrated_tasks(self) -> tuple[str, ...]:
+        """The tasks a scripted demonstrator covers (every task, unless a suite says otherwise)."""
+        return self.task_ids
+
+    def subset(self, selector: str) -> "Suite":
+        """This suite restricted to some of its tasks, named ``<suite>@<selector>`` (its own results and
+        demo cache). ``selector``: ``covered`` (the tasks with a scripted demonstrator) or task ids joined
+        by ``+`` or ``,``, kept in the suite's order. Episodes, versions and random draws are the full
+        suite's (``seed_name``). A bad selector is a ValueError naming it and the valid choices."""
+        import copy
+
+        sel = selector.strip()
+        if sel == "covered":
+            keep, tag = set(self.demonstrated_tasks()), "covered"
+        else:
+            want = [t.strip() for t in sel.replace(",", "+").split("+") if t.strip()]
+            bad = [t for t in want if t not in self.task_ids]
+            if bad or not want:
+                raise ValueError(f"suite {self.name!r}: no task {bad[0] if bad else sel!r} in subset {selector!r}; "
+                                 f"use {self.name}@covered or task ids joined by '+' from: {', '.join(self.task_ids)}")
+            keep = set(want)
+            tag = "+".join(t for t in self.task_ids if t in keep)
+        tasks = tuple(t for t in self.tasks if t.id in keep)
+        if not tasks:
+            raise ValueError(f"suite {self.name!r}: subset {selector!r} has no tasks (no scripted demonstrator "
+                             f"covers any); name task ids joined by '+' or supply recorded demos")
+        out = copy.copy(self)
+        out.parent_name, out.parent_tasks = self.name, self.tasks
+        out.name, out.tasks = f"{self.name}@{tag}", tasks
+        return out
+
+    def coverage(self) -> str | None:
+        """"n of N tasks of <suite>" for a task subset, None for a full suite."""
+        if not hasattr(self, "parent_name"):
+            return None
+        return f"{len(self.tasks)} of {len(self.parent_tasks)} tasks of {self.parent_name} ({self.name})"
+
+    @property
+    def all_tasks(self) -> tuple[Task, ...]:
+        """Every task of the full suite (a subset's envs still check their scene's other tasks: wrong_task)."""
+        return getattr(self, "parent_tasks", self.tasks)
 
 
 class CameraObs:

@@ -390,9 +390,9 @@ class LiberoEnv(gym.Env):
             raise RuntimeError(f"{task_id}: expected {N_INIT_STATES} initial states, LIBERO has {len(self.init_states)}")
         # the other tasks of this scene, whose goals are checked every step (wrong_task)
         scene = suite.task(task_id).group
-        self.siblings = tuple(t.id for t in suite.tasks if t.group == scene)
+        self.siblings = tuple(t.id for t in suite.all_tasks if t.group == scene)
         self._goals = {t: parse(str(folder / f"{t}.bddl"))["goal_state"] for t in self.siblings}
-        np.random.seed(stable_seed(suite.name, "build", task_id) & 0xFFFFFFFF)
+        np.random.seed(stable_seed(suite.seed_name, "build", task_id) & 0xFFFFFFFF)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             self.libero = offscreen_env(
@@ -615,17 +615,23 @@ class LiberoSuite(Suite):
         """(env seed, initial-state index): the init state is ``episode_index mod 50``, whatever the
         batch size, worker count or episode timing; the seed (fixture poses) is a pure function of
         (suite, version, task, episode)."""
-        seed = stable_seed(self.name, self.version, "eval", task_id, episode_index)
+        seed = stable_seed(self.seed_name, self.version, "eval", task_id, episode_index)
         return seed, int(episode_index) % N_INIT_STATES
 
     def demo_init(self, task_id: str, demo_index: int, seed: int) -> tuple[int, int]:
         """Training starts are drawn by LIBERO's own placement sampler from the seed (init index -1),
         never one of the 50 evaluation states."""
-        return stable_seed(self.name, self.version, "demo", seed, task_id, demo_index), -1
+        return stable_seed(self.seed_name, self.version, "demo", seed, task_id, demo_index), -1
 
     def make_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = IMAGE_SIZE) -> LiberoEnv:
         self.task(task_id)  # ValueError for unknown ids
         return LiberoEnv(self, task_id, cameras=cameras, image_size=image_size)
+
+    def demonstrated_tasks(self) -> tuple[str, ...]:
+        """The tasks a scripted demonstrator covers (``suites.libero_demos.COVERED``)."""
+        from .libero_demos import COVERED
+
+        return tuple(t for t in self.task_ids if t in COVERED.get(self.seed_name, ()))
 
     def outcome(self, task_id: str, summary: EpisodeSummary) -> str:
         """As ``Suite.outcome``, with LIBERO's name for an engaged target that missed its goal:

@@ -618,7 +618,7 @@ SCRIPTS = {"libero-goal": goal_script, "libero-90": libero90_script}
 
 
 def has_demonstrator(suite, task_id: str) -> bool:
-    return task_id in COVERED.get(suite.name, ())
+    return task_id in COVERED.get(suite.seed_name, ())
 
 
 # LIBERO-90: the tasks where generic_pick_place reached >= 4 of 5 starts (3 LIBERO-sampler demo starts + eval
@@ -708,14 +708,14 @@ def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tas
     never an evaluation state; ``scripted_demos``, which caps the attempts per task at
     ``suites.base.max_demo_attempts(n)``)."""
     tasks = tuple(tasks or suite.task_ids)
-    missing = [t for t in tasks if t not in COVERED.get(suite.name, ())]
+    missing = [t for t in tasks if t not in COVERED.get(suite.seed_name, ())]
     if missing:
         raise NoDemonstrator(f"{suite.name}: no scripted demonstrator for {len(missing)} of {len(tasks)} tasks "
                              f"({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''}); pass tasks= or "
-                             f"supply recorded demonstrations")
+                             f"supply recorded demonstrations (or train on {suite.seed_name}@covered)")
 
     def attempt(env, tid, s, k):
-        ep = rollout(env, tid, s, k, suite.max_steps, suite_name=suite.name)
+        ep = rollout(env, tid, s, k, suite.max_steps, suite_name=suite.seed_name)
         return Episode(tid, ep["obs"], ep["actions"], True) if ep["success_step"] is not None else None
 
     return scripted_demos(suite, n_per_task, seed, attempt, progress=progress, tasks=tasks)
@@ -737,7 +737,7 @@ def measure(suite, tasks=None, n_demo: int = 5, n_eval: int = 5, seed: int = 0, 
                  [("eval", i, *suite.eval_init(tid, i)) for i in range(n_eval)]
         for kind, i, s, k in starts:
             t = time.perf_counter()
-            ep = rollout(env, tid, s, k, suite.max_steps, tail=None, suite_name=suite.name)
+            ep = rollout(env, tid, s, k, suite.max_steps, tail=None, suite_name=suite.seed_name)
             rows.append({"kind": kind, "i": i, "init_index": k, "first": ep["success_step"], "steps": ep["steps"],
                          "end": ep["end_success"], "achieved": sorted(ep["achieved"]),
                          "s": round(time.perf_counter() - t, 1)})

@@ -478,11 +478,11 @@ class MetaworldGoal(_MetaworldSuite):
     # the same state (paired evaluation, paired demos), still in disjoint "eval" / "demo" namespaces.
     def eval_init(self, task_id: str, episode_index: int) -> tuple[int, int]:
         group = self._group_of(task_id).name
-        return stable_seed(self.name, self.version, "eval", group, episode_index), episode_index
+        return stable_seed(self.seed_name, self.version, "eval", group, episode_index), episode_index
 
     def demo_init(self, task_id: str, demo_index: int, seed: int) -> tuple[int, int]:
         group = self._group_of(task_id).name
-        return stable_seed(self.name, self.version, "demo", seed, group, demo_index), demo_index
+        return stable_seed(self.seed_name, self.version, "demo", seed, group, demo_index), demo_index
 
     def _group_of(self, task_id: str) -> _Group:
         for g in GOAL_GROUPS:

@@ -419,10 +419,10 @@ class RobosuitePick4(RobosuiteSuite):
     # Episode i of every task starts from the same state (paired evaluation and paired demos: the
     # observation never says which object is meant), in disjoint "eval" / "demo" namespaces.
     def eval_init(self, task_id: str, episode_index: int) -> tuple[int, int]:
-        return stable_seed(self.name, self.version, "eval", episode_index), episode_index
+        return stable_seed(self.seed_name, self.version, "eval", episode_index), episode_index
 
     def demo_init(self, task_id: str, demo_index: int, seed: int) -> tuple[int, int]:
-        return stable_seed(self.name, self.version, "demo", seed, demo_index), demo_index
+        return stable_seed(self.seed_name, self.version, "demo", seed, demo_index), demo_index
 
 
 # ---- robosuite-bimanual ------------------------------------------------------------------------------------
