@@ -106,6 +106,18 @@ def libero():
     return {}  # task id -> env, kept for the module (never rebuilt)
 
 
+def model_xml(env) -> str:
+    """The MJCF of ``env``'s scene with its current values (the fixtures' poses), as LIBERO's HDF5 files
+    store it. robosuite's ``sim.model.get_xml()`` is MuJoCo's mj_saveLastXML: the LAST XML parsed in the
+    process, updated from the model it is given, which is another scene's once a second env was built
+    (regression: the loaders test failed after a LIBERO-90 env was built in the same process). Parsing
+    this env's XML again makes it the last one."""
+    import mujoco
+
+    mujoco.MjModel.from_xml_string(env.raw.model.get_xml())
+    return env.raw.sim.model.get_xml()
+
+
 def _env(cache, suite, task_id, cameras=("agentview", "wrist")):
     key = (suite.name, task_id)
     if key not in cache:
@@ -482,7 +494,7 @@ def test_loaders_rebuild_the_suite_state(libero, tmp_path):
     rc.envs[BOWL_STOVE] = env
     seed, k = GOAL.eval_init(BOWL_STOVE, 2)
     states, obs, acts = _record_rollout(env, seed, k)
-    xml = env.raw.sim.model.get_xml()
+    xml = model_xml(env)
     f = _write_hdf5(tmp_path / "demo.hdf5", [{"actions": acts, "states": states}], model_file=xml)
     env.reset(seed=seed + 1, options={"init_index": 5})  # other fixture poses
     (ep,) = list(iter_libero_hdf5(f, GOAL, reconstructor=rc))

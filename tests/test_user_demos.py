@@ -27,6 +27,7 @@ from tests.test_libero import (
     _record_rollout,
     _write_hdf5,
     _write_lerobot,
+    model_xml,
     needs_h5py,
     needs_pyarrow,
 )
@@ -154,7 +155,7 @@ def test_cli_reads_user_demos(libero, tmp_path, capsys, monkeypatch):
     seed, _ = GOAL.eval_init(BOWL_STOVE, 0)
     a = _record_rollout(env, seed, 2, steps=6)  # two rollouts with the same fixture poses (same seed)
     b = _record_rollout(env, seed, 3, steps=8)
-    xml = env.raw.sim.model.get_xml()
+    xml = model_xml(env)
     f = _write_hdf5(tmp_path / "stove.hdf5", [{"actions": r[2], "states": r[0]} for r in (a, b, a)], model_file=xml)
     built = []
 
