@@ -67,6 +67,23 @@ class EpisodeSummary:
     steps: int = 0
 
 
+def checked_action(action, dim: int, who: str) -> np.ndarray:
+    """``action`` as a float64 vector clipped to [-1, 1]; a ValueError naming ``who`` when it does not
+    have ``dim`` values or is not finite (every suite's ``step`` starts with it)."""
+    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    if a.shape != (dim,):
+        raise ValueError(f"{who}: action must have {dim} values, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{who}: non-finite action {a}")
+    return np.clip(a, -1.0, 1.0)
+
+
+def check_diverged(data, who: str, step: int) -> None:
+    """RuntimeError (the evaluator's ``sim_error``) when MuJoCo ``data`` holds a non-finite state."""
+    if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
+        raise RuntimeError(f"{who}: simulation diverged (non-finite state) at step {step}")
+
+
 def stable_seed(*parts: object) -> int:
     """A 31-bit seed that is a pure function of its parts (no Python hash randomisation)."""
     text = "\x1f".join(str(p) for p in parts)

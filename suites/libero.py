@@ -18,7 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import Episode, EpisodeSummary, SelfCheckError, Suite, Task, stable_seed
+from .base import (
+    Episode,
+    EpisodeSummary,
+    SelfCheckError,
+    Suite,
+    Task,
+    check_diverged,
+    checked_action,
+    stable_seed,
+)
 
 try:  # gymnasium is a core dependency of the harness; LIBERO is not
     import gymnasium as gym
@@ -561,16 +570,9 @@ class LiberoEnv(gym.Env):
     def step(self, action):
         if not self._started:
             raise RuntimeError(f"{self.task_id}: call reset() before step()")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (ACTION_DIM,):
-            raise ValueError(f"{self.task_id}: action must have {ACTION_DIM} values, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{self.task_id}: non-finite action {a}")
-        self.libero.step(np.clip(a, -1.0, 1.0))
+        self.libero.step(checked_action(action, ACTION_DIM, self.task_id))
         self._steps += 1
-        d = self.raw.sim.data
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            raise RuntimeError(f"{self.task_id}: simulation diverged (non-finite state) at step {self._steps}")
+        check_diverged(self.raw.sim.data, self.task_id, self._steps)
         info = self._info()
         truncated = self._steps >= self.suite.max_steps
         return self._obs(), float(info["success"]), bool(info["success"]), bool(truncated), info

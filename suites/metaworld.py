@@ -23,7 +23,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Episode, SelfCheckError, Suite, Task, scripted_demos, stable_seed
+from .base import (
+    Episode,
+    SelfCheckError,
+    Suite,
+    Task,
+    checked_action,
+    scripted_demos,
+    stable_seed,
+)
 
 try:  # gymnasium is a core dependency of the harness; metaworld is not
     import gymnasium as gym
@@ -342,12 +350,7 @@ class MetaworldEnv(gym.Env):
     def step(self, action):
         if self.full_obs is None:
             raise RuntimeError(f"{self.env_name}: call reset() before step()")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (self.suite.action_dim,):
-            raise ValueError(f"{self.env_name}: action must have {self.suite.action_dim} values, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{self.env_name}: non-finite action {a}")
-        a = np.clip(a, -1.0, 1.0)
+        a = checked_action(action, self.suite.action_dim, self.env_name)
         full, reward, terminated, truncated, mw_info = self.mw.step(a)
         self._steps += 1
         if not np.all(np.isfinite(full)):

@@ -30,6 +30,8 @@ from .base import (
     SelfCheckError,
     Suite,
     Task,
+    check_diverged,
+    checked_action,
     scripted_demos,
     stable_seed,
 )
@@ -231,16 +233,9 @@ class RobosuiteEnv(gym.Env):
     def step(self, action):
         if not self._started:
             raise RuntimeError(f"{self.task_id}: call reset() before step()")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (self.suite.action_dim,):
-            raise ValueError(f"{self.task_id}: action must have {self.suite.action_dim} values, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{self.task_id}: non-finite action {a}")
-        self.raw.step(self.raw_action(np.clip(a, -1.0, 1.0)))
+        self.raw.step(self.raw_action(checked_action(action, self.suite.action_dim, self.task_id)))
         self._steps += 1
-        d = self.raw.sim.data
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            raise RuntimeError(f"{self.task_id}: simulation diverged (non-finite state) at step {self._steps}")
+        check_diverged(self.raw.sim.data, self.task_id, self._steps)
         info = self._info()
         truncated = self._steps >= self.suite.max_steps
         return self._obs(), float(info["success"]), bool(info["success"]), bool(truncated), info
