@@ -505,12 +505,15 @@ def run_rows(job: EvalJob, path: Path, groups: list, workers: int = 1, progress:
                     results = map(_run_group, args)
                 else:
                     if pool is None:
+                        from concurrent.futures import ProcessPoolExecutor
+
                         from harness.procs import init_worker
 
                         n_groups = sum(map(len, todo))
-                        pool = mp.get_context("spawn").Pool(min(workers, n_groups), init_worker, (_init_worker, *job.init))
+                        pool = ProcessPoolExecutor(min(workers, n_groups), mp.get_context("spawn"), init_worker,
+                                                   (_init_worker, *job.init))
                         spent["processes"] = min(workers, n_groups)
-                    results = pool.imap_unordered(_run_group, args)
+                    results = _completed(pool, args, path)
                 for group, t in results:
                     spent["policy"] += t["policy"]
                     spent["sim"] += t["sim"]
@@ -530,11 +533,28 @@ def run_rows(job: EvalJob, path: Path, groups: list, workers: int = 1, progress:
             bar.close()
             _W.clear()
             if pool is not None:
-                pool.terminate()
-                pool.join()
+                for proc in list(getattr(pool, "_processes", {}).values()):  # stop now, not after the running groups
+                    proc.terminate()
+                pool.shutdown(wait=True, cancel_futures=True)
     if timing is not None:
         timing.update(timing_summary(spent, time.perf_counter() - t_start))
     return rows
+
+
+def _completed(pool, args: list, path: Path):
+    """The results of ``_run_group`` over ``args`` in ``pool``, as they complete. A worker that dies (the
+    OS's out-of-memory killer, a signal) is a one-line error instead of a wait for its groups forever
+    (multiprocessing.Pool's behaviour); the rows already written are kept and a rerun resumes."""
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        for fut in as_completed([pool.submit(_run_group, a) for a in args]):
+            yield fut.result()
+    except BrokenProcessPool:
+        raise RuntimeError(f"an evaluation worker process died (killed by the OS: out of memory?); the finished "
+                           f"episodes are kept in {path}: rerun the command to resume (fewer eval.workers or "
+                           f"--jobs use less memory)") from None
 
 
 def timing_summary(spent: dict, wall: float) -> dict:

@@ -266,3 +266,42 @@ def test_a_batched_evaluation_resumes_with_the_same_groups(tiny_run):
     (out / "episodes.csv").write_text("".join(lines[:8]))  # 7 rows: the second group of 5 is half done
     evaluate(tiny_run, cfg, progress=False)
     assert _rows(out) == full  # its missing rows equal the uninterrupted run's, none duplicated
+
+
+def test_a_killed_worker_is_a_one_line_error_not_a_hang(tiny_run, tmp_path):
+    """Regression: with multiprocessing.Pool, a worker killed by the OOM killer left the evaluation
+    waiting forever for its episodes. Now it stops with one line naming the file that keeps the rows."""
+    import multiprocessing as mp
+    import os
+    import shutil
+    import signal
+    import threading
+    import time
+
+    run = tmp_path / tiny_run.relative_to(tiny_run.parents[3])
+    shutil.copytree(tiny_run, run, ignore=shutil.ignore_patterns("eval"))
+    cfg = _cfg(episodes=60, workers=2)
+    out: dict = {}
+
+    def go():
+        try:
+            evaluate(run, cfg, progress=False)
+        except Exception as exc:  # noqa: BLE001 - the test inspects it
+            out["error"] = exc
+
+    worker = threading.Thread(target=go)
+    worker.start()
+    deadline, killed = time.time() + 120, None
+    while time.time() < deadline and killed is None and worker.is_alive():
+        if list(run.glob("eval/*/episodes.csv")) and read_rows(next(run.glob("eval/*/episodes.csv"))):
+            kids = [p for p in mp.active_children() if p.pid]
+            if kids:
+                killed = kids[0].pid
+                os.kill(killed, signal.SIGKILL)
+        time.sleep(0.01)
+    worker.join(timeout=120)
+    assert killed is not None, "the evaluation finished before a worker could be killed: make it longer"
+    assert not worker.is_alive(), "the evaluation hangs after a worker was killed"
+    msg = str(out["error"])
+    assert "\n" not in msg and "worker process died" in msg and "episodes.csv" in msg
+    assert read_rows(next(run.glob("eval/*/episodes.csv")))  # the finished episodes are kept
