@@ -159,11 +159,7 @@ class _Episode:
             self.observer.step(summary.steps, env, self.obs, action, info)
         self.ret += float(reward)
         self.traj.append(info.get("qpos", info.get("ee_pos")))
-        summary.achieved.update(info.get("achieved", ()))
-        summary.grasped.update(info.get("grasped", ()))
-        summary.engaged |= bool(info.get("engaged", False))
-        if info.get("success"):
-            summary.success = True
+        summary.add(info)
         self.live = not (summary.success or terminated or truncated)
 
     def row(self, base_row: dict) -> dict:

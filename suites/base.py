@@ -66,6 +66,13 @@ class EpisodeSummary:
     sim_error: bool = False
     steps: int = 0
 
+    def add(self, info: dict) -> None:
+        """Fold one step's ``info`` (the env contract above) into the summary (``steps`` aside)."""
+        self.achieved.update(info.get("achieved", ()))
+        self.grasped.update(info.get("grasped", ()))
+        self.engaged |= bool(info.get("engaged", False))
+        self.success |= bool(info.get("success", False))
+
 
 def checked_action(action, dim: int, who: str) -> np.ndarray:
     """``action`` as a float64 vector clipped to [-1, 1]; a ValueError naming ``who`` when it does not

@@ -264,7 +264,6 @@ class RobosuiteEnv(gym.Env):
 
 # ---- robosuite-pick4 ---------------------------------------------------------------------------------------
 PICK4_OBJECTS = ("Milk", "Bread", "Cereal", "Can")  # robosuite's order (env.object_to_id)
-MOVED = 0.02  # m: an object moved this far from its start was disturbed
 
 
 class PickPlaceEnv(RobosuiteEnv):
@@ -293,9 +292,6 @@ class PickPlaceEnv(RobosuiteEnv):
 
     def object_bodies(self) -> list[int]:
         return self._bodies
-
-    def on_reset(self) -> None:
-        self._start = {n: np.array(self.raw.sim.data.body_xpos[b]) for n, b in zip(PICK4_OBJECTS, self._bodies)}
 
     def in_bins(self) -> dict[str, bool]:
         """Each object: in its own bin with the gripper away (robosuite's ``objects_in_bins``)."""
@@ -382,11 +378,9 @@ def expert_rollout(env: RobosuiteEnv, env_seed: int, init_index: int, max_steps:
         act_list.append(a)
         obs, _, _, truncated, info = env.step(a)
         summary.steps += 1
-        summary.achieved.update(info["achieved"])
-        summary.grasped.update(info.get("grasped", ()))
-        summary.engaged |= bool(info["engaged"])
+        summary.add(info)
         if info["success"] and success_step is None:
-            success_step, summary.success = t + 1, True
+            success_step = t + 1
         if success_step is not None and (tail is None or t + 1 >= success_step + tail):
             break
         if env.expert_finished or truncated:

@@ -188,10 +188,7 @@ def _grasp_then_drop(env, task_id: str, seed: int) -> EpisodeSummary:
             a = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)
         _, _, _, _, info = env.step(a)
         summary.steps += 1
-        summary.achieved.update(info["achieved"])
-        summary.grasped.update(info["grasped"])
-        summary.engaged |= info["engaged"]
-        summary.success |= info["success"]
+        summary.add(info)
         if lifted is None and env._expert.phase == "carry":
             lifted = t
         if lifted is not None and t > lifted + 30:
@@ -213,10 +210,7 @@ def test_grasped_and_dropped_is_a_missed_grasp_and_a_wrong_object_is_the_wrong_t
     expert, summary = PickPlaceExpert(env.raw, "Milk"), EpisodeSummary()
     for _ in range(PICK4.max_steps):
         _, _, _, _, info = env.step(expert.act())
-        summary.achieved.update(info["achieved"])
-        summary.grasped.update(info["grasped"])
-        summary.engaged |= info["engaged"]
-        summary.success |= info["success"]
+        summary.add(info)
         if expert.finished:
             break
     assert "milk" in summary.grasped and not summary.success
