@@ -4,7 +4,8 @@ with one camera and with two cameras (128x128, the suite's render flags), plus o
     MUJOCO_GL=egl python bench/libero_costs.py [--suite libero-goal] [--task ID] [--steps 30] [--json out.json]
 
 One env is built per suite (with both cameras) and kept, as the evaluator does (its memory, the
-process's resident-set growth over the build, is printed too: several GB for a few envs in one process); the three observation
+process's resident-set growth over the build, is printed too), then one more state-only env (no offscreen
+renderer: what a state-policy evaluation worker builds per task) and one more with a camera; the three observation
 settings are timed on that env by switching ``env.cameras`` (state-only is exactly the default env's
 step: LIBERO step + info + state vector, no rendering). Steps are random actions in [-0.3, 0.3] with
 the gripper open, from eval init state 0, and the env is reset before each setting. Times are wall
@@ -57,6 +58,13 @@ def measure(suite_name: str, task: str | None, steps: int, resets: int) -> dict:
     env = suite.make_env(tid, cameras=("agentview", "wrist"))
     out["build_s"] = time.perf_counter() - t
     out["env_rss_gb"] = _rss_gb() - rss0
+    # what one more env adds once the first is built (an evaluation worker keeps one per task): state-only
+    # envs have no offscreen renderer, envs with cameras do
+    for label, cams in (("state", ()), ("camera", ("agentview",))):
+        rss1, t = _rss_gb(), time.perf_counter()
+        extra = suite.make_env(tid, cameras=cams)
+        out[f"next_{label}_env"] = {"build_s": time.perf_counter() - t, "rss_gb": _rss_gb() - rss1}
+        out.setdefault("_keep", []).append(extra)  # kept alive, as a worker keeps its envs
     seed, k = suite.eval_init(tid, 0)
     rs = []
     for i in range(resets):
@@ -99,6 +107,7 @@ def measure(suite_name: str, task: str | None, steps: int, resets: int) -> dict:
         env.state()
         ts.append(time.perf_counter() - t)
     out["state_vector_ms"] = _ms(ts)
+    out.pop("_keep")
     return out
 
 
@@ -117,6 +126,9 @@ def main(argv=None) -> None:
     print(f"{'import LIBERO (first)':40s} {r['import_s']:9.1f}s")
     print(f"{'build env (2 cameras)':40s} {r['build_s']:9.1f}s")
     print(f"{'memory of one env (RSS growth)':40s} {r['env_rss_gb']:8.2f}GB")
+    for label in ("state", "camera"):
+        e = r[f"next_{label}_env"]
+        print(f"{'one more env, ' + label + ' (build, RSS)':40s} {e['build_s']:9.1f}s {e['rss_gb']:8.2f}GB")
     print(f"{'harness reset (soft + init + 10 settle)':40s} {r['reset_ms'][0]:8.0f}ms {r['reset_ms'][1]:8.0f}ms")
     print(f"{'set_init_state alone':40s} {r['set_init_state_ms']:8.1f}ms")
     for label, (med, mean) in r["step_ms"].items():

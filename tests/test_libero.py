@@ -172,10 +172,10 @@ import json, os, sys, hashlib, numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 from suites.libero import LiberoGoal
 h = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]
-s = LiberoGoal(); t = sys.argv[1]; env = s.make_env(t)
+s = LiberoGoal(); t = sys.argv[1]; env = s.make_env(t, cameras=("agentview",))
 seed, k = s.eval_init(t, 0)
 obs, _ = env.reset(seed=seed, options={"init_index": k})
-print(json.dumps({"state": h(obs), "sim": h(env.sim_state()), "agentview": h(env.render("agentview"))}))
+print(json.dumps({"state": h(obs["state"]), "sim": h(env.sim_state()), "agentview": h(obs["agentview"])}))
 """
 
 
@@ -187,6 +187,27 @@ def test_same_start_same_observation_in_two_processes(libero):
     out = subprocess.run([sys.executable, "-c", _CHILD, BOWL_STOVE], check=True, cwd=ROOT,
                          capture_output=True, text=True, env=os.environ | {"MUJOCO_GL": "egl"}).stdout
     assert json.loads(out.strip().splitlines()[-1]) == here
+
+
+def test_a_state_only_env_has_no_renderer_and_runs_the_same_episode(libero):
+    """Without cameras the env has no offscreen renderer (0.29 instead of 0.73 GB per env, so an evaluation
+    worker's ten LIBERO-Goal envs fit in about 4 GB) and steps exactly as an env with cameras does; a
+    render() makes the context on demand."""
+    cam = _env(libero, GOAL, BOWL_STOVE)
+    state = GOAL.make_env(BOWL_STOVE)
+    assert state.raw.sim._render_context_offscreen is None and cam.raw.sim._render_context_offscreen is not None
+    seed, k = GOAL.eval_init(BOWL_STOVE, 2)
+    a, _ = cam.reset(seed=seed, options={"init_index": k})
+    b, _ = state.reset(seed=seed, options={"init_index": k})
+    act = np.random.default_rng(0).uniform(-0.5, 0.5, (30, 7))
+    for u in act:
+        a, *_ = cam.step(u)
+        b, *_ = state.step(u)
+    np.testing.assert_array_equal(a["state"], b)
+    np.testing.assert_array_equal(cam.sim_state(), state.sim_state())
+    assert state.raw.sim._render_context_offscreen is None  # stepping never rendered
+    img = state.render("agentview")
+    assert img.shape == (128, 128, 3) and img.std() > 10 and state.raw.sim._render_context_offscreen is not None
 
 
 def test_wrong_task_on_constructed_states(libero):

@@ -34,6 +34,21 @@ def test_resnet18_has_timms_parameter_count_and_image_tokens_have_their_shapes()
         ObsEncoder(4, 1, 32, tokens=3)
 
 
+
+@pytest.mark.parametrize("trunk", ["conv", "resnet18"])
+def test_every_convolution_runs_channels_last(trunk):
+    """The frames arrive as uint8 HWC; their NCHW view is channels-last in memory, so every Conv2d gets
+    and gives channels-last tensors (the layout cuDNN and oneDNN prefer; bench/memory_format.py). A
+    ``.contiguous()`` in ObsEncoder.forward would silently turn that off: this guards it."""
+    enc = ObsEncoder(4, cameras=2, d=32, trunk=trunk)
+    seen = []
+    for m in enc.trunk.modules():
+        if isinstance(m, torch.nn.Conv2d):
+            m.register_forward_hook(lambda m, i, o: seen.append(
+                (i[0].is_contiguous(memory_format=torch.channels_last), o.is_contiguous(memory_format=torch.channels_last))))
+    enc({"state": torch.zeros(2, 4), "images": torch.randint(0, 256, (2, 2, 32, 32, 3), dtype=torch.uint8)})
+    assert len(seen) == (4 if trunk == "conv" else 20) and all(i and o for i, o in seen), seen
+
 def _cfg(*extra, method="vqactflow"):
     return resolve("cpu", suite="pointmass-goal", method=method, overrides=IMG + list(extra))
 
@@ -129,6 +144,24 @@ def test_every_method_trains_and_predicts_on_images(name, img_root):
     obs, _ = env.reset(seed=0, options={"init_index": 0})
     one = {k: np.asarray(v)[None] for k, v in obs.items()}
     a = policy.act(one, ["top-right"], Guidance(euler_steps=3), [torch.Generator().manual_seed(0)])
+    assert a.shape == (1, cfg.data.horizon, 2) and np.isfinite(a).all()
+
+
+def test_bf16_autocast_trains_and_acts_on_images_and_is_in_the_keys(img_root):
+    """The GPU path's mixed precision, exercised on the CPU (torch.autocast bf16 runs there too): training
+    and acting under bf16 give finite results, the weights stay fp32, and bf16 is in the training key."""
+    from harness.pipeline import ensure_policy, load_policy, method_class
+
+    cfg = _cfg("obs.mode=image+state", "train.autocast=\"bf16\"")
+    policy = load_policy(ensure_policy(cfg, img_root, progress=False)).to("cpu", "bf16")
+    assert all(p.dtype == torch.float32 for p in policy.method.parameters())
+    cls = method_class(cfg)
+    assert store.train_preimage(cfg, cls)["train"]["autocast"] == "bf16"
+    assert "autocast" not in store.train_preimage(_cfg("obs.mode=image+state"), cls)["train"]
+    env = make_suite("pointmass-goal").make_camera_env("top-right", ("top",), 32)
+    obs, _ = env.reset(seed=0, options={"init_index": 0})
+    one = {k: np.asarray(v)[None] for k, v in obs.items()}
+    a = policy.act(one, ["top-right"], Guidance(cfg_weight=2.0, euler_steps=3), [torch.Generator().manual_seed(0)])
     assert a.shape == (1, cfg.data.horizon, 2) and np.isfinite(a).all()
 
 
