@@ -55,7 +55,7 @@ class VQVAE(nn.Module):
         zq, idx, commit = self.vq(z)
         recon = self.decode(zq)
         rec = F.l1_loss(recon, a)
-        return rec + commit, {"recon_l1": rec.item(), "commit": commit.item()}
+        return rec + commit, {"recon_l1": rec.detach(), "commit": commit.detach()}
 
     def freeze(self) -> "VQVAE":
         self.frozen = True

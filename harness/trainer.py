@@ -1,7 +1,8 @@
 """The one trainer every stage and method uses: AdamW, linear warm-up + cosine decay, gradient
 clipping, fenced seeding, a progress bar, ``train.csv``, resumable checkpoints.
 
-A model only provides ``loss(batch) -> (loss, metrics)``. Checkpoints hold tensors and plain Python
+A model only provides ``loss(batch) -> (loss, metrics)``; metrics are detached 0-d tensors (or floats),
+read on the host only at logging steps, so a GPU step does not wait for them. Checkpoints hold tensors and plain Python
 values only, so they load with ``torch.load(weights_only=True)``; they are written atomically, and an
 unreadable one is moved aside and training restarts from step 0 (``store.load_artefact``).
 
@@ -178,7 +179,7 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
                 loss = loss / n_proc
             row = {"step": step, "loss": f"{loss.item():.6g}", "lr": f"{lr_at(step - 1, cfg):.3g}",
                    "grad_norm": f"{float(gnorm):.4g}", "wall_s": f"{time.perf_counter() - t0:.2f}"}
-            row.update({k: f"{v:.6g}" for k, v in metrics.items()})
+            row.update({k: f"{float(v):.6g}" for k, v in metrics.items()})
             rows.append(row)
             _write_csv(log_path, rows)
             bar.set_postfix(loss=f"{loss.item():.4f}")
@@ -189,7 +190,7 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
     bar.close()
     _write_csv(log_path, rows)
     model.eval()
-    return {"step": step, "loss": float(loss.item()) if cfg.steps else None, **metrics,
+    return {"step": step, "loss": float(loss.item()) if cfg.steps else None, **{k: float(v) for k, v in metrics.items()},
             "train_s": time.perf_counter() - t0}
 
 

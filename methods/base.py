@@ -63,8 +63,10 @@ class Method(nn.Module):
         super().__init__()
         self.spec = spec
 
-    def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        """Training loss on one batch: obs (B, D), text (B, Dt), actions (B, H, A), task, episode, t."""
+    def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor | float]]:
+        """Training loss on one batch: obs (B, D), text (B, Dt), actions (B, H, A), task, episode, t.
+        Metrics: name -> a detached 0-d tensor (no ``.item()``: the trainer reads them on the host only when
+        it logs, so a GPU step does not wait) or a float."""
         raise NotImplementedError
 
     def predict_chunk(self, obs: torch.Tensor, text: torch.Tensor, guidance: Guidance,

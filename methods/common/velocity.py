@@ -41,7 +41,7 @@ def velocity_loss(net: nn.Module, x1: torch.Tensor, ctx: torch.Tensor) -> tuple[
     xt = ot_path(x0, x1, t)  # (B, L, d)
     v = net(xt, t, ctx)  # (B, L, d)
     loss = (v - (x1 - x0)).pow(2).mean()
-    return loss, {"mse": loss.item()}
+    return loss, {"mse": loss.detach()}
 
 
 @torch.no_grad()
@@ -68,7 +68,7 @@ def endpoint_loss(net: nn.Module, x1: torch.Tensor, ctx: torch.Tensor) -> tuple[
     xt = ot_path(x0, x1, t)  # (B, L, d)
     x1_hat = net(xt, t, ctx)  # (B, L, d)
     sq = (x1_hat - x1).pow(2)
-    return sq.flatten(1).sum(1).mean(), {"sq_err": sq.mean().item()}
+    return sq.flatten(1).sum(1).mean(), {"sq_err": sq.detach().mean()}
 
 
 @torch.no_grad()

@@ -168,7 +168,7 @@ class MTACT(Method):
         l1 = (a - self.decode(z, obs, text)).abs().mean()
         kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(-1).mean()
         loss = l1 + self.opts.kl_weight * kl
-        return loss, {"l1": l1.item(), "kl": kl.item()}
+        return loss, {"l1": l1.detach(), "kl": kl.detach()}
 
     # ---- inference: z = prior mean ---------------------------------------------------------------------
     @torch.no_grad()

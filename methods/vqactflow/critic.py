@@ -110,7 +110,7 @@ class Critic(nn.Module):
         loss = F.cross_entropy(logits, torch.zeros(len(s), dtype=torch.long, device=s.device))
         with torch.no_grad():
             beats = (s[:, :1] > s[:, 1:]) | ~valid[:, 1:]  # (B, 7)
-            metrics = {"loss": loss.item(), "top1": beats.all(1).float().mean().item()}
+            metrics = {"loss": loss.detach(), "top1": beats.all(1).float().mean()}
         return loss, metrics
 
     # ---- guidance: Eqs. 11-12 -----------------------------------------------------------------------

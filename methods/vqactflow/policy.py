@@ -62,7 +62,7 @@ class VQActFlow(Method):
         ce = F.cross_entropy(logits.transpose(1, 2), k_star, reduction="none")  # (B, L)
         loss = ce.sum(1).mean()
         acc = (logits.argmax(-1) == k_star).float().mean()
-        return loss, {"ce": loss.item(), "code_acc": acc.item()}
+        return loss, {"ce": loss.detach(), "code_acc": acc}
 
     # ---- inference: Eqs. 7-10 (+ 11-12 via the critic) -------------------------------------------
     @torch.no_grad()

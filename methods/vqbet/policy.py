@@ -156,7 +156,7 @@ class VQBeT(Method):
             z_q, codes, commit = self.quantise(a, freeze=False)
             recon = (a - self.decode(z_q)).abs().mean()
             loss = recon + self.opts.commitment * commit.sum()
-            return loss, {"vq_l1": recon.item(), "vq_commit": commit.sum().item(), "stage": 1.0}
+            return loss, {"vq_l1": recon.detach(), "vq_commit": commit.detach().sum(), "stage": 1.0}
         o = self.opts
         with torch.no_grad():
             _, k, _ = self.quantise(a, freeze=True)  # target codes (B, G)
@@ -168,9 +168,8 @@ class VQBeT(Method):
         secondary = focal_loss(logits[:, 1], k[:, 1], o.focal_gamma)
         loss = o.primary_weight * primary + o.secondary_weight * secondary + o.offset_weight * offset_l1
         acc = (logits.argmax(-1) == k).float().mean(0)
-        return loss, {"focal_primary": primary.item(), "focal_secondary": secondary.item(),
-                      "offset_l1": offset_l1.item(), "acc_primary": acc[0].item(), "acc_secondary": acc[1].item(),
-                      "stage": 2.0}
+        return loss, {"focal_primary": primary.detach(), "focal_secondary": secondary.detach(),
+                      "offset_l1": offset_l1.detach(), "acc_primary": acc[0], "acc_secondary": acc[1], "stage": 2.0}
 
     # ---- inference ---------------------------------------------------------------------------------
     @torch.no_grad()
