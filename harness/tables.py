@@ -382,10 +382,14 @@ def summary_table(cells: list[Cell], labels: list[str] | None = None, task_ids: 
     """One row per cell: success mean ± std over tasks, 95 % CI, IQM, seeds, episodes, status."""
     header = ["cell", "success % (mean ± std over tasks)", "95% CI", "IQM", "seeds", "episodes", "status"]
     rows = []
+    if labels is None:
+        labels = [c.label for c in cells]
+        if len({c.K for c in cells}) > 1:  # a codebook sweep: cells that differ only in K get it in the label
+            labels = [f"{lab} K={c.K}" if c.K else lab for lab, c in zip(labels, cells)]
     for i, c in enumerate(cells):
         tasks = task_ids or tuple(sorted({r["task"] for r in c.rows}))
         s = summarise(c, tasks)
-        rows.append([labels[i] if labels else c.label, f"{pct(s.mean)} ± {pct(s.std)}" if s.ok else s.status,
+        rows.append([labels[i], f"{pct(s.mean)} ± {pct(s.std)}" if s.ok else s.status,
                      f"[{pct(s.lo)}, {pct(s.hi)}]" if s.ok else "–", pct(s.iqm) if s.ok else "–",
                      str(len(c.evals)), str(len(c.rows)), "done" if c.complete else "partial"])
     return {"header": header, "rows": rows, "notes": []}

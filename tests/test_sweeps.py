@@ -156,3 +156,19 @@ weights = [1.0, 2.0]
     again = capsys.readouterr().out
     assert again.split("figure cfg-sweep:")[0] == first.split("figure cfg-sweep:")[0]  # the same tables
     assert png.stat().st_mtime_ns == stamp
+
+
+def test_a_codebook_sweeps_summary_names_each_cells_K():
+    """Regression: `harness sweep codebook` printed four rows all labelled "vqactflow w=1"."""
+    from pathlib import Path
+
+    from harness.tables import Cell, Evaluation, summary_table
+
+    def cell(K):
+        rows = [{"task": t, "episode": str(e), "success": str(int(e < 2)), "outcome": "success" if e < 2 else "timeout"}
+                for t in ("a", "b") for e in range(3)]
+        return Cell([Evaluation("vqactflow", 1.0, 0.0, "eq11", K, 0, rows, "f", {}, True, 3, Path("."), "k" + K)])
+
+    table = summary_table([cell("128"), cell("512")], task_ids=("a", "b"))
+    assert [r[0] for r in table["rows"]] == ["vqactflow w=1 K=128", "vqactflow w=1 K=512"]
+    assert [r[0] for r in summary_table([cell("128")], task_ids=("a", "b"))["rows"]] == ["vqactflow w=1"]
