@@ -43,6 +43,26 @@ def stack() -> dict:
             "metaworld": _version("metaworld") or "", "cpu_kernels": kernels + (f" ({pins})" if pins else "")}
 
 
+def cpu_vendor() -> str:
+    """The CPU vendor (``vendor_id`` of /proc/cpuinfo: GenuineIntel, AuthenticAMD, ...; "" if unknown)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("vendor_id"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
+
+
+def vendor_note(vendor: str) -> str:
+    """Why rows can differ with an identical stack on a non-Intel CPU ('' on Intel or unknown)."""
+    if vendor in ("", "GenuineIntel"):
+        return ""
+    return (f"this CPU is {vendor}: MKL's and oneDNN's kernel pins (MKL_CBWR, ONEDNN_MAX_CPU_ISA) give the same "
+            f"bits across Intel CPUs only, so a reference made on an Intel machine can differ here in every row "
+            f"with no change to the code (docs/reliability.md); compare against a reference made on this kind of CPU")
+
+
 def run(root: Path, jobs: int | None = None, progress: bool = False) -> dict[str, list[dict]]:
     """Run the repro plan under ``root``; returns {suite: rows} (reference columns, sorted)."""
     from harness.plans import load_plan, plan_cells
@@ -141,6 +161,9 @@ def cmd_repro(args) -> None:
     problems, total = diff(rows, reference)
     if problems:
         log("harness repro: the episode rows differ from the reference (timing columns aside):")
+        note = vendor_note(cpu_vendor())
+        if note:
+            log(f"  note: {note}")
         for p in problems:
             log(f"  {p}")
         raise ReproMismatch(f"{total} difference(s) from {reference}; if the change is intended, run "

@@ -33,3 +33,14 @@ def test_equal_rows_pass_and_every_kind_of_difference_is_named(tmp_path):
     assert "'task': 'b', 'episode': '1'} is in the reference but was not produced" in text
     assert "'task': 'c', 'episode': '0'} was produced but is not in the reference" in text
     assert diff({}, tmp_path)[1] == 1 and "produced no rows" in diff({}, tmp_path)[0][0]
+
+
+def test_a_non_intel_cpu_is_named_when_rows_differ():
+    """Measured 2026-12-17: on an AMD EPYC every one of the 184 reference rows differed, at the commit the
+    reference passed CI with, under the same pins and versions: the note says why."""
+    from harness.repro import cpu_vendor, vendor_note
+
+    assert vendor_note("GenuineIntel") == "" and vendor_note("") == ""
+    note = vendor_note("AuthenticAMD")
+    assert "AuthenticAMD" in note and "Intel CPUs only" in note and "\n" not in note
+    assert isinstance(cpu_vendor(), str)
