@@ -5,7 +5,9 @@
 #      1.40x, both 2.26x);
 #   2. one short paper-preset training of VQActFlow on the GPU (pointmass-goal: its demos take seconds);
 #   3. one batched evaluation of that policy on the GPU (eval.batch_envs = 8);
-#   4. a costs file for `harness reproduce --preset paper --backend ray --dry-run --costs FILE`.
+#   4. a costs file for `harness reproduce --preset paper --backend ray --dry-run --costs FILE`;
+#   5. the image trunks' memory layouts (bench/memory_format.py: channels-last input, NCHW, channels-last
+#      weights too), fp32 and bf16, into RESULTS/memory_format-*.txt (docs/vision.md, "On a GPU").
 #
 #   bash bench/gpu_check.sh [RESULTS]          # default RESULTS: results/gpu-check
 #
@@ -30,20 +32,23 @@ if [ "${DEV%%:*}" = cuda ]; then
   "$PY" -c "import torch; print('device:', torch.cuda.get_device_name(0), '| torch', torch.__version__, '| CUDA', torch.version.cuda)"
 fi
 
-log "1/4 latency, paper preset, $DEV, fp32 and bf16 ($REPS rounds each)"
+log "1/5 latency, paper preset, $DEV, fp32 and bf16 ($REPS rounds each)"
 "$PY" -m harness bench latency --preset paper --device "$DEV" --repeats "$REPS" --results "$R" --quiet
 "$PY" -m harness bench latency --preset paper --device "$DEV" --autocast bf16 --repeats "$REPS" --results "$R" --quiet
 
 COMMON=(--suite pointmass-goal --preset paper --results "$R" --quiet --set "train.steps=$STEPS"
         --set "tokenizer.steps=$STEPS" --set train.ckpt_every=100000 --set "train.device=$DEV"
         --set data.n_demos=20)
-log "2/4 training VQActFlow at the paper preset's sizes, $STEPS steps (tokenizer $STEPS steps), on $DEV"
+log "2/5 training VQActFlow at the paper preset's sizes, $STEPS steps (tokenizer $STEPS steps), on $DEV"
 "$PY" -m harness train --method vqactflow "${COMMON[@]}"
 
-log "3/4 batched evaluation on $DEV (eval.batch_envs=8, 8 episodes per task, CFG w=2)"
+log "3/5 batched evaluation on $DEV (eval.batch_envs=8, 8 episodes per task, CFG w=2)"
 "$PY" -m harness eval --method vqactflow "${COMMON[@]}" --set "eval.device=$DEV" --set eval.batch_envs=8 \
   --episodes 8 --cfg-weight 2
 
-log "4/4 the costs file and the ratios against the paper's Table V"
+log "4/5 the costs file and the ratios against the paper's Table V"
 "$PY" bench/gpu_costs.py --results "$R" --device "$DEV" --out "$R/costs.json"
+log "5/5 memory layouts of the image trunks, $DEV, fp32 and bf16"
+"$PY" bench/memory_format.py --device "$DEV" --repeats 10 | tee "$R/memory_format-fp32.txt"
+"$PY" bench/memory_format.py --device "$DEV" --repeats 10 --autocast bf16 | tee "$R/memory_format-bf16.txt"
 log "done: $R/costs.json (harness reproduce --preset paper --backend ray --dry-run --costs $R/costs.json)"
