@@ -58,8 +58,8 @@ def vendor_note(vendor: str) -> str:
     """Why rows can differ with an identical stack on a non-Intel CPU ('' on Intel or unknown)."""
     if vendor in ("", "GenuineIntel"):
         return ""
-    return (f"this CPU is {vendor}: MKL's and oneDNN's kernel pins (MKL_CBWR, ONEDNN_MAX_CPU_ISA) give the same "
-            f"bits across Intel CPUs only, so a reference made on an Intel machine can differ here in every row "
+    return (f"this CPU is {vendor}: the kernel pins (MKL_CBWR, ONEDNN_MAX_CPU_ISA) are made for the same bits "
+            f"across Intel CPUs, and a reference made on an Intel machine can differ here in every row "
             f"with no change to the code (docs/reliability.md); compare against a reference made on this kind of CPU")
 
 

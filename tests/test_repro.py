@@ -42,5 +42,5 @@ def test_a_non_intel_cpu_is_named_when_rows_differ():
 
     assert vendor_note("GenuineIntel") == "" and vendor_note("") == ""
     note = vendor_note("AuthenticAMD")
-    assert "AuthenticAMD" in note and "Intel CPUs only" in note and "\n" not in note
+    assert "AuthenticAMD" in note and "across Intel CPUs" in note and "\n" not in note
     assert isinstance(cpu_vendor(), str)
