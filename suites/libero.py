@@ -405,7 +405,7 @@ class LiberoEnv(gym.Env):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             # OffScreenRenderEnv's settings, with the offscreen renderer only when images are asked for
-            # (a state-only env without one: 0.29 GB instead of 0.73 GB, the same episodes)
+            # (one more state-only env: 0.39 GB instead of 0.68 GB, the same episodes; bench/libero_costs.py)
             self.libero = control_env(
                 bddl_file_name=self.bddl, camera_heights=self.image_size, camera_widths=self.image_size,
                 use_camera_obs=False, hard_reset=HARD_RESET, ignore_done=True, control_freq=CONTROL_FREQ,
