@@ -2,15 +2,19 @@
 
 It runs the fixed plan ``harness/specs/reproduce/repro-ci.toml`` in a results root of its own and
 compares every episode row it produced, the timing columns aside, with the reference rows committed
-under ``reference/repro/<suite>.csv``. Any difference fails with a readable diff: which evaluation,
-task and episode, which column, the reference value and the value now. ``--update`` rewrites the
-reference files instead (commit them with the reason in the message).
+under ``reference/repro/<cpu family>/<suite>.csv``. Any difference fails with a readable diff: which
+evaluation, task and episode, which column, the reference value and the value now. ``--update``
+rewrites this CPU family's reference files instead (commit them with the reason in the message).
 
 Bit-identity only holds within one software and kernel stack, so every reference row also records
 the torch, numpy, mujoco and metaworld versions and the CPU kernel path (``cpu_kernels``); when they
 differ from this machine's the diff says so first. ``.ci/repro`` pins the kernel path to AVX2
 (ATEN_CPU_CAPABILITY, MKL_CBWR, ONEDNN_MAX_CPU_ISA) so that the reference does not depend on whether
-the CI machine has AVX-512.
+the CI machine has AVX-512. Those pins give the same bits across Intel CPUs only (MKL's reproducibility
+mode is documented for Intel processors; on others it falls back to its automatic branch), so there is
+one reference per CPU family (``intel``, ``amd``), chosen from /proc/cpuinfo's vendor_id. Measured
+2026-12-17: the rows of an AMD EPYC CI machine and of another AMD EPYC machine were equal, and both
+differed from the Intel reference in all 184 rows (docs/reliability.md).
 """
 from __future__ import annotations
 
@@ -54,13 +58,43 @@ def cpu_vendor() -> str:
     return ""
 
 
-def vendor_note(vendor: str) -> str:
-    """Why rows can differ with an identical stack on a non-Intel CPU ('' on Intel or unknown)."""
-    if vendor in ("", "GenuineIntel"):
-        return ""
-    return (f"this CPU is {vendor}: the kernel pins (MKL_CBWR, ONEDNN_MAX_CPU_ISA) are made for the same bits "
-            f"across Intel CPUs, and a reference made on an Intel machine can differ here in every row "
-            f"with no change to the code (docs/reliability.md); compare against a reference made on this kind of CPU")
+FAMILIES = {"GenuineIntel": "intel", "AuthenticAMD": "amd"}
+
+
+def cpu_family(vendor: str) -> str:
+    """The reference folder's name for a CPU vendor: intel, amd, else the vendor id in lower case."""
+    return FAMILIES.get(vendor, vendor.lower() or "unknown")
+
+
+def reference_folder(root: Path, family: str) -> Path:
+    """The folder of reference CSVs to compare with: ``root`` itself when it holds CSVs (a folder given
+    on purpose), else ``root/<family>``."""
+    root = Path(root)
+    return root if any(root.glob("*.csv")) else root / family
+
+
+def missing_reference(folder: Path, family: str, root: Path) -> str:
+    """The one-line error when this CPU family has no reference yet."""
+    others = sorted(p.name for p in Path(root).iterdir() if p.is_dir()) if Path(root).is_dir() else []
+    return (f"no reference rows for {family} CPUs in {folder} (there are for: {', '.join(others) or 'none'}); "
+            f"bit-identity holds within one CPU family (docs/reliability.md), so make this family's "
+            f"reference on such a machine at a commit whose rows are trusted: `.ci/repro --update`, then commit it")
+
+
+def success_summary(rows: dict[str, list[dict]], root: Path, family: str) -> list[str]:
+    """Per suite, the successes here next to those in the other families' references: the rows differ
+    in their bits across families, and this says by how much the outcomes do."""
+    out = []
+    for other in sorted(p for p in Path(root).iterdir() if p.is_dir() and p.name != family) if Path(root).is_dir() else []:
+        for suite, rs in sorted(rows.items()):
+            ref = other / f"{suite}.csv"
+            if not ref.exists():
+                continue
+            with ref.open(newline="") as f:
+                theirs = [r.get("success") == "1" for r in csv.DictReader(f)]
+            mine = sum(r.get("success") == "1" for r in rs)
+            out.append(f"{suite}: {mine}/{len(rs)} successes here, {sum(theirs)}/{len(theirs)} in the {other.name} reference")
+    return out
 
 
 def run(root: Path, jobs: int | None = None, progress: bool = False) -> dict[str, list[dict]]:
@@ -146,7 +180,11 @@ def cmd_repro(args) -> None:
 
     from harness.pipeline import log
 
-    reference = Path(args.reference)
+    refs = Path(args.reference)
+    family = cpu_family(cpu_vendor())
+    reference = reference_folder(refs, family)
+    if not args.update and not any(reference.glob("*.csv")):
+        raise SystemExit(f"harness repro: {missing_reference(reference, family, refs)}")
     if args.results:
         root = Path(args.results)
         rows = run(root, args.jobs, progress=not args.quiet)
@@ -160,22 +198,24 @@ def cmd_repro(args) -> None:
         return
     problems, total = diff(rows, reference)
     if problems:
-        log("harness repro: the episode rows differ from the reference (timing columns aside):")
-        note = vendor_note(cpu_vendor())
-        if note:
-            log(f"  note: {note}")
+        log(f"harness repro: the episode rows differ from the {family} reference (timing columns aside):")
         for p in problems:
             log(f"  {p}")
         raise ReproMismatch(f"{total} difference(s) from {reference}; if the change is intended, run "
                             f"`harness repro --update` and commit the new reference with the reason")
     print(f"harness repro: all {n} episode rows equal the reference in {reference}")
+    for line in success_summary(rows, refs, family):
+        print(f"  {line}")
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("repro", help="the reproducibility check: run a fixed small plan, diff every episode row "
-                                     "against reference/repro/ (--update rewrites the reference)")
-    p.add_argument("--reference", default="reference/repro", help="folder of the reference CSVs (default reference/repro)")
-    p.add_argument("--update", action="store_true", help="write the reference files from this run instead of comparing")
+                                     "against reference/repro/<cpu family>/ (--update rewrites it)")
+    p.add_argument("--reference", default="reference/repro",
+                   help="the references' root, one folder per CPU family (intel, amd), or a folder of CSVs "
+                        "(default reference/repro)")
+    p.add_argument("--update", action="store_true",
+                   help="write this CPU family's reference files from this run instead of comparing")
     p.add_argument("--results", help="results root to run in (default: a temporary folder, deleted afterwards)")
     p.add_argument("--jobs", type=int, help="processes (default: the plan's; rows do not depend on it)")
     p.add_argument("--quiet", action="store_true")

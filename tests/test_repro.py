@@ -35,12 +35,41 @@ def test_equal_rows_pass_and_every_kind_of_difference_is_named(tmp_path):
     assert diff({}, tmp_path)[1] == 1 and "produced no rows" in diff({}, tmp_path)[0][0]
 
 
-def test_a_non_intel_cpu_is_named_when_rows_differ():
-    """Measured 2026-12-17: on an AMD EPYC every one of the 184 reference rows differed, at the commit the
-    reference passed CI with, under the same pins and versions: the note says why."""
-    from harness.repro import cpu_vendor, vendor_note
+def test_each_cpu_family_has_its_own_reference_and_a_missing_one_is_a_one_line_error(tmp_path):
+    """Measured 2026-12-17: on AMD EPYC machines (CI's and another) every one of the 184 rows differed
+    from the Intel reference under the same pins and versions, and the two AMD machines gave equal rows.
+    So the references are kept per CPU family, and the committed ones cover the families CI runs on."""
+    from pathlib import Path
 
-    assert vendor_note("GenuineIntel") == "" and vendor_note("") == ""
-    note = vendor_note("AuthenticAMD")
-    assert "AuthenticAMD" in note and "across Intel CPUs" in note and "\n" not in note
+    from harness.repro import cpu_family, cpu_vendor, missing_reference, reference_folder, success_summary
+
+    assert cpu_family("GenuineIntel") == "intel" and cpu_family("AuthenticAMD") == "amd"
+    assert cpu_family("HygonGenuine") == "hygongenuine" and cpu_family("") == "unknown"
+    committed = Path(__file__).resolve().parents[1] / "reference" / "repro"
+    for family in ("intel", "amd"):
+        folder = reference_folder(committed, family)
+        assert folder == committed / family and sorted(p.name for p in folder.glob("*.csv")) == [
+            "metaworld-goal.csv", "pointmass-goal.csv"]
     assert isinstance(cpu_vendor(), str)
+    # a folder of CSVs given on purpose is used as it is
+    write_reference(_rows(), tmp_path / "flat")
+    assert reference_folder(tmp_path / "flat", "amd") == tmp_path / "flat"
+    write_reference(_rows(), tmp_path / "root" / "intel")
+    msg = missing_reference(reference_folder(tmp_path / "root", "amd"), "amd", tmp_path / "root")
+    assert "no reference rows for amd CPUs" in msg and "there are for: intel" in msg
+    assert "`.ci/repro --update`" in msg and "\n" not in msg
+    mine = _rows()
+    mine["s"][0] = mine["s"][0] | {"success": "0"}
+    assert success_summary(mine, tmp_path / "root", "amd") == ["s: 3/4 successes here, 4/4 in the intel reference"]
+
+
+def test_the_cli_stops_before_running_when_this_cpu_family_has_no_reference(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "refs").mkdir()
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "repro", "--reference", str(tmp_path / "refs"),
+                        "--results", str(tmp_path / "runs")], capture_output=True, text=True, timeout=120)
+    assert p.returncode != 0
+    assert "no reference rows for" in p.stderr and "`.ci/repro --update`" in p.stderr
+    assert not (tmp_path / "runs").exists()  # nothing was trained
