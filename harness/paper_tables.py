@@ -295,7 +295,9 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
                    f"\"{paper_head}\" column is the paper's number on {spec['paper_suite_label']}, not a result on {suite}.")
     cover = _suite_coverage(suite)
     if cover:
-        out.append(f"Coverage: {cover}; the other tasks have no scripted demonstrator (recorded demos: data.demos).")
+        why = ("the other tasks have no scripted demonstrator (recorded demos: data.demos)" if suite.endswith("@covered")
+               else "the other tasks are not in this task subset")
+        out.append(f"Coverage: {cover}; {why}.")
     out.append(f"Success: mean over the {len(task_ids)} tasks of per-task success (training seeds pooled), ± std "
                f"across tasks; IQM: interquartile mean of the (seed, task) scores; 95 % CI: stratified bootstrap over "
                f"tasks × seeds (seeds resampled within each task, then their episodes); \"partial (n/N)\": n of N "

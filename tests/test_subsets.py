@@ -63,3 +63,6 @@ def test_train_and_evaluate_a_subset_through_the_cli(tmp_path):
         assert (int(r["env_seed"]), int(r["init_index"])) == FULL.eval_init(r["task"], int(r["episode"]))
     md, _, _ = pt.render("libero90", tmp_path, suite=name)
     assert "Coverage: 2 of 4 tasks of pointmass-goal" in md
+    # a hand-picked subset is not a coverage gap: the line says which it is (regression: it said "no scripted
+    # demonstrator" for two hand-picked LIBERO-90 tasks that have one)
+    assert "the other tasks are not in this task subset" in md and "no scripted demonstrator" not in md
