@@ -13,8 +13,8 @@ differ from this machine's the diff says so first. ``.ci/repro`` pins the kernel
 the CI machine has AVX-512. Those pins give the same bits across Intel CPUs only (MKL's reproducibility
 mode is documented for Intel processors; on others it falls back to its automatic branch), so there is
 one reference per CPU family (``intel``, ``amd``), chosen from /proc/cpuinfo's vendor_id. Measured
-2026-12-17: the rows of an AMD EPYC CI machine and of another AMD EPYC machine were equal, and both
-differed from the Intel reference in all 184 rows (docs/reliability.md).
+2026-12-17: an AMD EPYC CI machine and another AMD EPYC machine both differed from the Intel reference
+in all 184 rows, and the 40 differences CI's log prints were identical on both (docs/reliability.md).
 """
 from __future__ import annotations
 

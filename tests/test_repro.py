@@ -37,7 +37,8 @@ def test_equal_rows_pass_and_every_kind_of_difference_is_named(tmp_path):
 
 def test_each_cpu_family_has_its_own_reference_and_a_missing_one_is_a_one_line_error(tmp_path):
     """Measured 2026-12-17: on AMD EPYC machines (CI's and another) every one of the 184 rows differed
-    from the Intel reference under the same pins and versions, and the two AMD machines gave equal rows.
+    from the Intel reference under the same pins and versions, and the 40 differences CI printed were
+    identical on the two AMD machines.
     So the references are kept per CPU family, and the committed ones cover the families CI runs on."""
     from pathlib import Path
 
