@@ -97,12 +97,13 @@ def success_summary(rows: dict[str, list[dict]], root: Path, family: str) -> lis
     return out
 
 
-def run(root: Path, jobs: int | None = None, progress: bool = False) -> dict[str, list[dict]]:
-    """Run the repro plan under ``root``; returns {suite: rows} (reference columns, sorted)."""
+def run(root: Path, jobs: int | None = None, progress: bool = False, plan_name: str = PLAN) -> dict[str, list[dict]]:
+    """Run the repro plan (``plan_name``: a shipped plan or a TOML file) under ``root``; returns {suite: rows}
+    (reference columns, sorted)."""
     from harness.plans import load_plan, plan_cells
     from harness.sweeps import run_configs
 
-    plan = load_plan(PLAN)
+    plan = load_plan(plan_name)
     planned = plan_cells(plan, plan["suite"])
     results = run_configs([pc.cell for pc in planned], [pc.cfg for pc in planned], root,
                           jobs=jobs or plan.get("jobs", 1), progress=progress)
@@ -187,10 +188,10 @@ def cmd_repro(args) -> None:
         raise SystemExit(f"harness repro: {missing_reference(reference, family, refs)}")
     if args.results:
         root = Path(args.results)
-        rows = run(root, args.jobs, progress=not args.quiet)
+        rows = run(root, args.jobs, progress=not args.quiet, plan_name=args.plan)
     else:
         with tempfile.TemporaryDirectory(prefix="harness-repro-") as tmp:
-            rows = run(Path(tmp), args.jobs, progress=not args.quiet)
+            rows = run(Path(tmp), args.jobs, progress=not args.quiet, plan_name=args.plan)
     n = sum(len(r) for r in rows.values())
     if args.update:
         paths = write_reference(rows, reference)
@@ -218,5 +219,8 @@ def add_parser(sub) -> None:
                    help="write this CPU family's reference files from this run instead of comparing")
     p.add_argument("--results", help="results root to run in (default: a temporary folder, deleted afterwards)")
     p.add_argument("--jobs", type=int, help="processes (default: the plan's; rows do not depend on it)")
+    p.add_argument("--plan", default=PLAN,
+                   help=f"the plan whose rows are compared: a shipped plan or a TOML file (default {PLAN}, the "
+                        "one the committed references were made with)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(fn=cmd_repro)

@@ -81,6 +81,29 @@ def atomic_write(path: Path, write) -> Path:
     return path
 
 
+def remove_stale_temporaries(folder: Path) -> list[Path]:
+    """Delete the temporary files of ``atomic_write`` (``.NAME.PID.tmp``) under ``folder`` whose writer
+    process is gone: what a kill -9 mid-write leaves behind. A live writer's file is kept. Returns them."""
+    gone = []
+    for tmp in Path(folder).rglob(".*.tmp"):
+        pid = tmp.name[:-4].rsplit(".", 1)[-1]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue  # its writer is alive (another process of this run)
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        try:
+            tmp.unlink()
+            gone.append(tmp)
+        except OSError:
+            pass
+    return gone
+
+
 def write_text(path: Path, text: str) -> Path:
     return atomic_write(path, lambda tmp: tmp.write_text(text))
 

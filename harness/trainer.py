@@ -23,6 +23,7 @@ import contextlib
 import csv
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,6 +128,8 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
         _init_distributed(device)
         ddp = DistributedDataParallel(_Loss(model), find_unused_parameters=True)
     step, rows = 0, []
+    if rank == 0 and run_dir.exists():
+        store.remove_stale_temporaries(run_dir)  # a killed run's half-written files
     state = store.load_artefact(ckpt, _read_ckpt, "training checkpoint")
     if state is not None:
         model.load_state_dict(state["model"])
@@ -135,6 +138,8 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
         ranks = state.get("torch_rng_ranks")
         torch.set_rng_state(ranks[rank] if ranks and len(ranks) == n_proc else state["torch_rng"])
         step = state["step"]
+        if rank == 0:
+            print(f"[{desc}] resuming at step {step} of {cfg.steps} from {ckpt}", file=sys.stderr, flush=True)
     # train.csv keeps only rows up to the resumed step, so a resumed run has no duplicated rows
     if log_path.exists():
         with log_path.open() as f:

@@ -1,12 +1,16 @@
 """Shared fixtures: one tiny VQActFlow trained once per test session on pointmass-goal, through the CLI."""
 from __future__ import annotations
 
+import fcntl
 import os
+import shutil
 from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+pytest_plugins = ["tests.ci_plugin"]  # CI's skip accounting (.ci/readme, .ci/extras)
 
 # A tiny configuration that learns pointmass-goal in about a minute on 2 cores.
 TINY = [
@@ -30,15 +34,28 @@ def results_root(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def tiny_run(results_root) -> Path:
-    """Train the tiny VQActFlow through the CLI once; returns its run directory."""
+def tiny_run(results_root, tmp_path_factory) -> Path:
+    """Train the tiny VQActFlow through the CLI once; returns its run directory.
+
+    Under xdist it is trained once per test run, not once per worker: the first worker to take the lock
+    trains it into a root shared by this run's workers (the parent of their temporary folders, new for
+    every run), and each worker copies that root into its own, so no test sees another worker's writes."""
     from harness import store
     from harness.cli import main
     from harness.config import resolve
     from harness.pipeline import method_class
 
-    assert main(["train", "--results", str(results_root), *tiny_args()]) == 0
     cfg = resolve("cpu", suite="pointmass-goal", overrides=TINY)
+    if not os.environ.get("PYTEST_XDIST_WORKER"):  # one process: train into its own root
+        assert main(["train", "--results", str(results_root), *tiny_args()]) == 0
+    else:
+        shared = tmp_path_factory.getbasetemp().parent / "tiny-run-root"
+        with open(shared.with_suffix(".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+            if not (shared / "TRAINED").exists():
+                assert main(["train", "--results", str(shared), *tiny_args()]) == 0
+                (shared / "TRAINED").touch()
+        shutil.copytree(shared, results_root, dirs_exist_ok=True, ignore=shutil.ignore_patterns("TRAINED"))
     run = store.run_dir(results_root, cfg, method_class(cfg))
     assert (run / "model.pt").exists()
     return run

@@ -197,3 +197,29 @@ def success_rate(results: Path, method: str, w: float) -> float:
 
 
 # Learning above chance through the CLI is tests/test_all_methods.py's default-run check, for every method.
+
+
+@pytest.mark.parametrize("name", METHOD_NAMES)
+def test_cfg_at_w_2_5_equals_a_hand_integration_of_eq_4(trained, data, name):
+    """At w != 1: Euler on v~ = v_null + w (v_c - v_null) (Eq. 4) for CFM, and on
+    v = (x~_1 - x) / (1 - t) with x~_1 = x_null + w (x_c - x_null) for Discrete Policy's endpoint
+    network, written out with two separate forward passes."""
+    model = trained[name][0]
+    obs, text = obs_text(data)
+    B, N, w = obs.shape[0], 5, 2.5
+    got = model.predict_chunk(obs, text, Guidance(cfg_weight=w, euler_steps=N), gens(B))
+    with torch.no_grad():
+        ctx, ctx_null = model.conditioner(obs, text), model.conditioner.null_context(obs, text)
+        shape = ((data.spec.horizon, data.spec.action_dim) if name == "cfm"
+                 else (model.tokenizer.seq_len, model.tokenizer.embed_dim))
+        x = randn_rows(gens(B), shape)
+        for i in range(N):
+            t = i / N
+            tb = torch.full((B,), t)
+            out_c, out_null = model.net(x, tb, ctx), model.net(x, tb, ctx_null)
+            guided = out_null + w * (out_c - out_null)
+            x = x + (guided if name == "cfm" else (guided - x) / (1 - t)) / N
+        want = x if name == "cfm" else model.tokenizer.decode(model.tokenizer.embed(model.tokenizer.nearest(x)))
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
+    plain = model.predict_chunk(obs, text, Guidance(cfg_weight=1.0, euler_steps=N), gens(B))
+    assert not torch.allclose(plain, got, atol=1e-4)

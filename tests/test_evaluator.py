@@ -85,7 +85,19 @@ def test_cli_train_and_eval_beats_chance(tiny_run, results_root, capsys):
     rows = read_rows(_latest(tiny_run, 10))
     rate = sum(int(r["success"]) for r in rows) / len(rows)
     assert len(rows) == 40
-    assert rate >= 0.55, f"success {rate:.2f} is not clearly above chance 0.25"
+    assert rate >= 0.8, f"success {rate:.2f}: measured 0.93-1.0 for this policy, chance is 0.25"
+
+
+def test_the_same_policy_without_its_instruction_scores_at_most_chance(tiny_run, results_root):
+    """The negative control of the learning check above: at w = 0 the policy acts on its null
+    (instruction-dropped) context only, and the observation does not say which corner is meant, so it
+    cannot beat chance (25 %); a success check or an evaluator that leaked the goal would let it."""
+    out = evaluate(tiny_run, _cfg(workers=1, episodes=10, cfg_weight=0.0), progress=False)
+    rows = read_rows(out / "episodes.csv")
+    assert len(rows) == 40 and {r["cfg_weight"] for r in rows} == {"0.0"}
+    blind = sum(int(r["success"]) for r in rows) / len(rows)
+    per_task = {t: sum(int(r["success"]) for r in rows if r["task"] == t) for t in {r["task"] for r in rows}}
+    assert blind <= 0.45, f"instruction-blind success {blind:.2f} (per task {per_task}): chance is 0.25"
 
 
 def _latest(run, episodes):

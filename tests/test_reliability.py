@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import hashlib
 import os
+import shutil
 
 import pytest
 
@@ -44,10 +45,38 @@ def _run_dir(root, *extra):
     return store.run_dir(root, cfg, method_class(cfg))
 
 
+@pytest.fixture(scope="module")
+def evaluated_root(tmp_path_factory):
+    """One root where the FAST policy is trained and evaluated, made once for the module; a test that
+    damages files works on its own copy (``_copy``), so the battery trains it once instead of per case."""
+    root = tmp_path_factory.mktemp("evaluated")
+    assert main(["eval", "--results", str(root), *_args()]) == 0
+    return root
+
+
+def _copy(evaluated_root, dst):
+    shutil.copytree(evaluated_root, dst)
+    return dst
+
+
+def _same_content(a, b) -> bool:
+    """Checkpoints equal in every tensor (bit for bit) and value. Their bytes may differ between
+    processes (torch.save's storage layout), so a checkpoint written by another process is compared so."""
+    import torch
+
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same_content(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same_content(x, y) for x, y in zip(a, b))
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b)
+    return a == b
+
+
 # ---- 1. a broken artefact is never a cache hit ---------------------------------------------------------
-def test_a_training_killed_at_the_artefact_rename_rebuilds_to_the_same_bytes(tmp_path, monkeypatch, capsys):
-    assert main(["train", "--results", str(tmp_path / "a"), *_args()]) == 0
-    want = _sha(_run_dir(tmp_path / "a") / "model.pt")
+def test_a_training_killed_at_the_artefact_rename_rebuilds_to_the_same_bytes(tmp_path, monkeypatch, capsys,
+                                                                             evaluated_root):
+    want = _sha(_run_dir(evaluated_root) / "model.pt")
 
     real = os.replace
 
@@ -68,9 +97,8 @@ def test_a_training_killed_at_the_artefact_rename_rebuilds_to_the_same_bytes(tmp
 
 
 @pytest.mark.parametrize("damage", ["zero bytes", "truncated", "garbage"])
-def test_a_damaged_checkpoint_is_moved_aside_and_rebuilt(tmp_path, capsys, damage):
-    root = tmp_path / "r"
-    assert main(["train", "--results", str(root), *_args()]) == 0
+def test_a_damaged_checkpoint_is_moved_aside_and_rebuilt(tmp_path, capsys, damage, evaluated_root):
+    root = _copy(evaluated_root, tmp_path / "r")
     run = _run_dir(root)
     good = _sha(run / "model.pt")
     data = (run / "model.pt").read_bytes()
@@ -156,9 +184,8 @@ def _eval_dir(root):
 
 
 @pytest.mark.parametrize("cut", ["within the first fields", "near the end"])
-def test_a_torn_last_row_is_dropped_with_a_warning_and_resume_completes(tmp_path, capsys, cut):
-    root = tmp_path / "r"
-    assert main(["eval", "--results", str(root), *_args()]) == 0
+def test_a_torn_last_row_is_dropped_with_a_warning_and_resume_completes(tmp_path, capsys, cut, evaluated_root):
+    root = _copy(evaluated_root, tmp_path / "r")
     ev = _eval_dir(root)
     full = [{k: v for k, v in r.items() if k not in ("policy_ms", "wall_s")} for r in read_rows(ev / "episodes.csv")]
     lines = (ev / "episodes.csv").read_text().splitlines(keepends=True)
@@ -173,9 +200,8 @@ def test_a_torn_last_row_is_dropped_with_a_warning_and_resume_completes(tmp_path
     assert resumed == full and all(r["task"] and r["episode"] != "" for r in resumed)
 
 
-def test_a_malformed_row_before_the_last_is_an_error_naming_the_line(tmp_path, capsys):
-    root = tmp_path / "r"
-    assert main(["eval", "--results", str(root), *_args()]) == 0
+def test_a_malformed_row_before_the_last_is_an_error_naming_the_line(tmp_path, capsys, evaluated_root):
+    root = _copy(evaluated_root, tmp_path / "r")
     ev = _eval_dir(root)
     lines = (ev / "episodes.csv").read_text().splitlines(keepends=True)
     lines[2] = ",".join(["x"] * 3) + "\n"
@@ -232,3 +258,46 @@ def test_empty_root_tables_missing_spec_files_and_the_checkpoint_after_training(
     assert not (_run_dir(tmp_path) / "ckpt").exists()
     assert main(["train", "--results", str(tmp_path), *_args("train.keep_ckpt=true")]) == 0
     assert _run_dir(tmp_path) == _run_dir(tmp_path, "train.keep_ckpt=true")  # not part of the key: a cache hit
+
+
+def test_a_training_killed_by_sigkill_resumes_to_the_same_weights(tmp_path, evaluated_root):
+    """A real kill -9 of the training process, right after its first resumable checkpoint: the rerun
+    resumes from the checkpoint (not from step 0), deletes what a kill mid-write leaves (a temporary file
+    of a dead process, planted here), and its final weights and train.csv rows equal the uninterrupted
+    run's (no row past the checkpoint survives twice)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import torch
+
+    root = tmp_path / "r"
+    run = _run_dir(root)
+    cmd = [sys.executable, "-m", "harness", "train", "--results", str(root), *_args()]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300
+    while not (run / "ckpt" / "last.pt").exists():
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "no checkpoint within 300 s"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait(timeout=60) == -signal.SIGKILL
+    assert not (run / "model.pt").exists()  # killed before the end (ckpt_every=20 of 60 steps)
+    resumed_from = torch.load(run / "ckpt" / "last.pt", weights_only=True)["step"]
+    assert resumed_from in (20, 40)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = run / "ckpt" / f".last.pt.{int(dead.stdout)}.tmp"
+    stale.write_bytes(b"half a checkpoint")  # as a kill during the checkpoint's write leaves it
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"resuming at step {resumed_from} of 60" in done.stderr  # from the checkpoint, not from step 0
+    assert not [p for p in root.rglob("*") if p.name.endswith(".tmp")]
+    assert _same_content(torch.load(run / "model.pt", weights_only=True),
+                         torch.load(_run_dir(evaluated_root) / "model.pt", weights_only=True))
+
+    def logged(path):
+        import csv
+
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(path.open())]
+    assert logged(run / "train.csv") == logged(_run_dir(evaluated_root) / "train.csv")

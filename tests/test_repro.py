@@ -74,3 +74,44 @@ def test_the_cli_stops_before_running_when_this_cpu_family_has_no_reference(tmp_
     assert p.returncode != 0
     assert "no reference rows for" in p.stderr and "`.ci/repro --update`" in p.stderr
     assert not (tmp_path / "runs").exists()  # nothing was trained
+
+
+def test_the_cli_fails_on_a_changed_row_and_update_round_trips(tiny_run, results_root, tmp_path, capsys):
+    """`harness repro` end to end on a tiny plan whose policy is tiny_run's (so nothing trains): --update
+    writes this family's reference, a rerun equals it (exit 0), and one changed value in the reference is a
+    non-zero exit that names the episode and the column."""
+    import csv
+    import shutil
+
+    from harness.cli import main
+    from harness.repro import cpu_family, cpu_vendor
+    from tests.conftest import TINY
+
+    plan = tmp_path / "tiny.toml"
+    plan.write_text("\n".join([
+        'name = "repro-tiny"', 'suite = "pointmass-goal"', 'preset = "cpu"',
+        "overrides = [" + ", ".join(f'"{o}"' for o in TINY + ["eval.episodes=2"]) + "]",
+        "seeds = [0]", "jobs = 1", "latency_repeats = 0",
+        "[[sweeps]]", 'name = "cfg"', 'methods = ["vqactflow"]', "weights = [1.0]", ""]))
+    root = tmp_path / "root"
+    shutil.copytree(results_root, root)
+    args = ["repro", "--plan", str(plan), "--reference", str(tmp_path / "refs"), "--results", str(root), "--quiet"]
+    assert main(args + ["--update"]) == 0
+    ref = tmp_path / "refs" / cpu_family(cpu_vendor()) / "pointmass-goal.csv"
+    written = ref.read_text()
+    assert len(written.splitlines()) == 1 + 4 * 2  # a header and one row per episode
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "all 8 episode rows equal the reference" in capsys.readouterr().out
+    assert ref.read_text() == written  # a comparison never rewrites the reference
+    rows = list(csv.DictReader(ref.open()))
+    rows[3]["success"] = str(1 - int(rows[3]["success"]))
+    with ref.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    assert main(args) != 0
+    err = capsys.readouterr().err
+    assert f"task={rows[3]['task']} episode={rows[3]['episode']}" in err and "success" in err
+    assert "1 difference(s)" in err
+    assert main(args + ["--update"]) == 0 and ref.read_text() == written  # --update restores it exactly

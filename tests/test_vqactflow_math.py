@@ -123,3 +123,31 @@ def test_frozen_tokenizer_never_updates_its_codebook():
     batch = {"obs": torch.randn(8, 4), "text": torch.randn(8, 384), "actions": torch.rand(8, 16, 2)}
     policy.loss(batch)[0].backward()
     assert torch.equal(before, policy.tokenizer.codebook)
+
+
+def test_cfg_at_w_3_equals_a_hand_integration_of_eq_9_on_the_logits():
+    """At w != 1 the sampler combines the LOGITS, h~ = h_null + w (h_c - h_null) (Eq. 9), then p = softmax
+    (Eq. 10), mu = p E (Eq. 7), v = (mu - x) / (1 - t) (Eq. 8): written out here with two separate
+    forward passes (the sampler batches them), so a sampler that guided the probabilities, the velocity,
+    or used (1 + w) would differ."""
+    policy = tiny_policy()
+    obs, text = torch.randn(3, 4), torch.randn(3, 384)
+    w, N = 3.0, 5
+    out = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N), gens(3))
+    ctx, ctx_null = policy.context(obs, text), policy.conditioner.null_context(obs, text)
+    E = policy.tokenizer.codebook
+    x = torch.stack([torch.randn(4, policy.tokenizer.embed_dim, generator=g) for g in gens(3)])
+    probs = []
+    with torch.no_grad():
+        for i in range(N):
+            t = i / N
+            h_c = policy.net(x, torch.full((3,), t), ctx)
+            h_null = policy.net(x, torch.full((3,), t), ctx_null)
+            p = torch.softmax(h_null + w * (h_c - h_null), dim=-1)
+            probs.append(p)
+            x = x + ((p @ E) - x) / (1 - t) / N
+    torch.testing.assert_close(out.probs, torch.stack(probs, dim=1), rtol=1e-4, atol=1e-5)
+    assert torch.equal(policy.tokenizer.nearest(x), out.codes)
+    # and the guided probabilities are not the conditional ones: w acts
+    cond = policy.sample(obs, text, Guidance(cfg_weight=1.0, euler_steps=N), gens(3))
+    assert not torch.allclose(cond.probs, out.probs, atol=1e-3)
