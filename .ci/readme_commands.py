@@ -11,7 +11,6 @@ blocks are not found is a one-line error (exit 2): CI must never fall back to a 
 """
 from __future__ import annotations
 
-import re
 import shlex
 import sys
 from pathlib import Path

@@ -337,6 +337,21 @@ def sim_fingerprint(suite, root: Path) -> dict | None:
     return cached
 
 
+def protocol_fields(cfg, suite, digests: dict, root: Path) -> dict:
+    """The fingerprint fields of an evaluation of ``cfg`` on ``suite`` (DESIGN.md §5): the matched-protocol
+    fields (``store.fingerprint_fields``), the installed versions of the suite's simulator packages
+    (``simulators``; none for pointmass-goal, which is numpy only), and the suite's own simulator
+    fingerprint where it declares one (``sim``: LIBERO's rendered frame and initial states)."""
+    fields = store.fingerprint_fields(cfg, suite.version, digests, init_states_digest(suite, cfg.eval.episodes))
+    simulators = suite.simulator_versions()
+    if simulators:  # a table never mixes cells run under other simulator versions silently
+        fields["simulators"] = simulators
+    sim = sim_fingerprint(suite, root)
+    if sim is not None:
+        fields["sim"] = store.key_of(sim)
+    return fields
+
+
 def init_states_digest(suite, episodes: int) -> str:
     """A hash of every evaluation episode's (task, episode, env seed, initial-state index)."""
     return store.key_of([[t, e, *suite.eval_init(t, e)] for t in suite.task_ids for e in range(episodes)])
@@ -414,11 +429,7 @@ def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None =
     if policy.step != step:
         raise store.ArtefactError(f"{run_dir / 'model.pt'} holds step {policy.step} but its summary.json says {step}; "
                                   f"delete the run directory to retrain it")
-    fields = store.fingerprint_fields(dataclasses.replace(policy.cfg, eval=ev), suite.version, policy.digests,
-                                      init_states_digest(suite, ev.episodes))
-    sim = sim_fingerprint(suite, run_dir.parents[3])
-    if sim is not None:  # suites that declare one (LIBERO): simulator versions, init states, a rendered frame
-        fields["sim"] = store.key_of(sim)
+    fields = protocol_fields(dataclasses.replace(policy.cfg, eval=ev), suite, policy.digests, run_dir.parents[3])
     fp = store.key_of(fields)
     train_pre = store.read_json(run_dir / "config.json")
     train_pre.pop("resolved", None)

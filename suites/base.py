@@ -232,6 +232,23 @@ class Suite(ABC):
             return "wrong_task"
         return "timeout"
 
+    #: distributions whose versions an episode depends on (the simulator and what it runs on); their
+    #: installed versions go into every evaluation's protocol fingerprint (``simulator_versions``)
+    simulator_packages: tuple[str, ...] = ()
+
+    def simulator_versions(self) -> dict:
+        """{distribution: installed version or None} of ``simulator_packages``, read from the package
+        metadata (nothing is imported). A table refuses, or footnotes, cells run under other versions."""
+        from importlib import metadata
+
+        out = {}
+        for p in self.simulator_packages:
+            try:
+                out[p] = metadata.version(p)
+            except metadata.PackageNotFoundError:
+                out[p] = None
+        return out
+
     def describe(self) -> str:
         return f"{len(self.tasks)} tasks, obs {self.obs_dim}-d, action {self.action_dim}-d, {self.max_steps} steps"
 

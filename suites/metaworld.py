@@ -405,6 +405,7 @@ class _MetaworldSuite(Suite):
     extra = "metaworld"
     cameras = ("corner2", "corner", "topview", "behindGripper")
     version = "1"
+    simulator_packages = ("mujoco", "metaworld")
     control_dt = 0.0125  # metaworld: frame_skip 5 x timestep 0.0025 s (checked against env.dt in tests)
 
     def _group_of(self, task_id: str) -> _Group | None:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import os
 import time
-from importlib import metadata
 
 import numpy as np
 
@@ -80,17 +79,6 @@ def import_robosuite(suite_name: str):
     if not robosuite.__version__.startswith("1.5."):
         raise ImportError(f"{suite_name} needs robosuite 1.5.2, found {robosuite.__version__}: {INSTALL_HINT}")
     return robosuite
-
-
-def sim_versions() -> dict:
-    """The versions a robosuite result depends on."""
-    out = {}
-    for p in ("mujoco", "robosuite", "numpy"):
-        try:
-            out[p] = metadata.version(p)
-        except metadata.PackageNotFoundError:
-            out[p] = None
-    return out
 
 
 def reseed(raw, seed: int) -> None:
@@ -340,11 +328,13 @@ class RobosuiteSuite(Suite):
         self.task(task_id)  # ValueError for unknown ids
         return self.env_classes[task_id](self, task_id, cameras=cameras, image_size=image_size)
 
+    simulator_packages = ("mujoco", "robosuite", "numpy")
+
     def protocol(self) -> dict:
         """What an episode depends on besides the policy, for manifests and fingerprints (no sim)."""
         return {"suite": self.name, "version": self.version, "max_steps": self.max_steps,
                 "control_freq": CONTROL_FREQ, "hard_reset": False, "obs_dim": self.obs_dim,
-                "render_flags_off": list(RENDER_FLAGS_OFF), "versions": sim_versions()}
+                "render_flags_off": list(RENDER_FLAGS_OFF), "versions": self.simulator_versions()}
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """``n_per_task`` successful demos per task from ``demo_init`` starts (``scripted_demos``: failed

@@ -97,25 +97,30 @@ def test_guidance_capabilities(name, short_runs):
     assert any(not torch.equal(before, g) for g in guided)
 
 
-# Small enough that all five train and evaluate in about 100 s on 2 cores; each still learns the task.
-LEARN = ["data.n_demos=20", "model.d_model=64", "model.layers=2", "model.heads=2", "tokenizer.codebook_size=32",
-         "tokenizer.channels=32", "tokenizer.steps=300", "train.batch_size=64", "train.lr=1e-3", "train.warmup=50",
-         "eval.episodes=10", "eval.workers=1", "methods.vqbet.gpt_width=64", "methods.mtact.d_model=64",
-         "methods.mtact.dim_ff=128", "methods.mtact.vae_layers=1", "methods.mtact.enc_layers=1",
-         "methods.mtact.dec_layers=1"]
+# The tiny configuration (tests/conftest.py) with small baselines; each method still learns the task.
+LEARN = [s for s in TINY if not s.startswith("train.steps=")] + [
+    "eval.workers=1", "methods.vqbet.gpt_width=64", "methods.mtact.d_model=64", "methods.mtact.dim_ff=128",
+    "methods.mtact.vae_layers=1", "methods.mtact.enc_layers=1", "methods.mtact.dec_layers=1"]
 LEARN_STEPS = {"vqactflow": 500, "discrete_policy": 500, "cfm": 1000, "vqbet": 500, "mtact": 400}
 
 
 @pytest.fixture(scope="module")
-def learn_root(tmp_path_factory):
-    return tmp_path_factory.mktemp("learn")  # shared: VQActFlow and Discrete Policy share one tokenizer
+def learn_root(tmp_path_factory, tiny_run, results_root):
+    """A root of its own holding a copy of the session's (demos, text, the tokenizer VQActFlow and
+    Discrete Policy share, and the tiny VQActFlow, which is LEARN's VQActFlow: trained once)."""
+    import shutil
+
+    root = tmp_path_factory.mktemp("learn") / "root"
+    shutil.copytree(results_root, root)
+    return root
 
 
 @pytest.mark.parametrize("name", ALL)
 def test_each_method_learns_pointmass_well_above_chance(name, learn_root):
     """Every method, trained through the CLI, picks the instructed corner of pointmass-goal in at least
-    half of 40 episodes (4 tasks x 10). Chance is 25 %: a policy at chance reaches 20/40 with
-    probability 6e-4, so this cannot pass by luck; the measured rates are 95-100 %."""
+    32 of 40 episodes (4 tasks x 10): the measured rates are 95-100 %, so a method that lost a fifth of
+    its success fails here. Chance is 25 % (the negative controls in tests/test_pointmass.py and
+    tests/test_evaluator.py measure it)."""
     args = ["eval", "--results", str(learn_root), "--method", name, "--suite", "pointmass-goal", "--quiet"]
     for item in LEARN + [f"train.steps={LEARN_STEPS[name]}"]:
         args += ["--set", item]
@@ -123,4 +128,4 @@ def test_each_method_learns_pointmass_well_above_chance(name, learn_root):
     (ev,) = (learn_root / "runs" / "pointmass-goal" / name).glob("*/eval/*/episodes.csv")
     rows = read_rows(ev)
     rate = sum(int(r["success"]) for r in rows) / len(rows)
-    assert len(rows) == 40 and rate >= 0.5, f"{name}: success {rate:.2f}"
+    assert len(rows) == 40 and rate >= 0.8, f"{name}: success {rate:.2f} (measured 0.95-1.0)"

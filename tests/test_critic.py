@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from methods.common.simplex import entropy_weight, project_simplex, tangent
+from tests.conftest import TINY
 
 
 # ---- simplex pieces ---------------------------------------------------------------------------------
@@ -72,20 +73,23 @@ def test_entropy_weight():
 
 
 # ---- a trained tiny critic ----------------------------------------------------------------------------
-SETS = ["tokenizer.steps=200", "tokenizer.batch_size=128", "tokenizer.channels=32", "model.layers=1",
-        "model.d_model=64", "train.steps=50", "train.batch_size=32", "train.threads=1", "critic.layers=2",
-        "critic.d_model=64", "critic.steps=500", "critic.batch_size=32"]
+# the tiny policy (tests/conftest.py: trained once per test run) and a small critic on top of it
+SETS = TINY + ["critic.layers=2", "critic.d_model=64", "critic.steps=500", "critic.batch_size=32"]
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def trained(tmp_path_factory, tiny_run, results_root):
+    import shutil
+
     from harness.config import resolve
     from harness.pipeline import ensure_critic, load_critic, load_policy
 
     torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("critic-results")
+    root = tmp_path_factory.mktemp("critic-results") / "root"
+    shutil.copytree(results_root, root)  # the tiny policy is a cache hit: only the critic trains
     cfg = resolve("cpu", None, SETS, method="vqactflow", suite="pointmass-goal")
     folder = ensure_critic(cfg, root, progress=False)
+    assert folder.parent.parent.name == tiny_run.name
     policy = load_policy(folder.parent.parent)
     return cfg, root, folder, policy, load_critic(folder, policy)
 
@@ -173,7 +177,9 @@ def test_lambda_zero_gives_exactly_the_unguided_trajectory(trained):
     # row 1 alone gives the same guided chunk as inside the batch (rows never interact)
     alone = policy.method.sample(obs[1:2], text[1:2], Guidance(euler_steps=6, critic_lambda=5.0, critic=critic),
                                  [torch.Generator().manual_seed(11)])
-    torch.testing.assert_close(alone.probs[0], guided.probs[1], atol=1e-5, rtol=0)
+    # (float32 kernels of batch 1 and batch 3 differ in the last bits, which the critic's step amplifies;
+    # a row mixed with another would differ by far more)
+    torch.testing.assert_close(alone.probs[0], guided.probs[1], atol=5e-5, rtol=0)
 
 
 def test_guidance_step_follows_eqs_11_12(trained):
@@ -209,3 +215,35 @@ def test_unit_step_normalises_the_tangent_gradient_per_position(trained):
     assert ((got - p).norm(dim=-1) <= 0.3 + 1e-5).all()
     scaled = critic.guide(p, 0.7, obs, text, 0.3, "eq11")
     assert not torch.allclose(scaled, got)
+
+
+def test_cfg_weight_and_critic_lambda_reach_the_workers_sampler(trained, capsys):
+    """Through the CLI with a pool of two worker processes: the episode rows record the w and lambda
+    asked for, and the actions the workers executed change with each (jerk and return are functions of
+    the executed actions), so neither setting is dropped on its way to the sampler in the worker."""
+    from harness.cli import main
+    from harness.evaluator import read_rows
+
+    cfg, root, folder, _, _ = trained
+    run_dir = folder.parent.parent
+
+    def rows(*flags):
+        before = set((run_dir / "eval").iterdir()) if (run_dir / "eval").exists() else set()
+        args = ["eval", "--results", str(root), "--suite", "pointmass-goal", "--method", "vqactflow", "--quiet"]
+        for s in SETS + ["eval.episodes=2", "eval.workers=2", "eval.seed=11"]:  # evaluations no other test made
+            args += ["--set", s]
+        assert main(args + list(flags)) == 0
+        (new,) = set((run_dir / "eval").iterdir()) - before
+        return read_rows(new / "episodes.csv")
+
+    def executed(rs):
+        return [(r["task"], r["episode"], r["steps"], r["return"], r["peak_jerk"], r["rms_jerk"]) for r in rs]
+
+    plain = rows()
+    cfg3 = rows("--cfg-weight", "3")
+    critic = rows("--critic-lambda", "5")
+    assert {(r["cfg_weight"], r["critic_lambda"]) for r in plain} == {("1.0", "0.0")}
+    assert {(r["cfg_weight"], r["critic_lambda"]) for r in cfg3} == {("3.0", "0.0")}
+    assert {(r["cfg_weight"], r["critic_lambda"]) for r in critic} == {("1.0", "5.0")}
+    assert len(plain) == len(cfg3) == len(critic) == 8
+    assert executed(cfg3) != executed(plain) and executed(critic) != executed(plain)

@@ -50,12 +50,42 @@ def test_same_seed_same_rows_and_workers_do_not_matter(tiny_run):
     assert len(rows1) == 4 * 3 and {r["cfg_weight"] for r in rows1} == {"2.0"}
     other = evaluate(tiny_run, _cfg(workers=1, cfg_weight=2.0, seed=1), progress=False)
     assert other != one
-    # where the time went (performance goal 4), recorded in DONE: its parts add up to the time held
-    for out, procs in ((other, 1), (two, 2)):
-        t = json.loads((out / "DONE").read_text())["timing"]
-        assert t["episodes"] == 12 and t["processes"] == procs
-        assert t["policy_s"] > 0 and t["sim_s"] > 0 and 0 < t["policy_sim_share"] <= 1
-        assert t["policy_s"] + t["sim_s"] + t["harness_s"] == pytest.approx(procs * t["wall_s"], abs=0.01)
+    # where the time went (performance goal 4), recorded in DONE: what it records for two processes
+    t = json.loads((two / "DONE").read_text())["timing"]
+    assert t["episodes"] == 12 and t["processes"] == 2 and 0 < t["policy_sim_share"] <= 1
+
+
+def test_the_timing_split_is_measured_not_derived(tiny_run, monkeypatch):
+    """DONE's policy / simulator split checked against independent measurements: every env step made 4 ms
+    slower must show up as simulator time, the policy time must equal what the rows' policy_ms say
+    (ms per plan x plans, one plan per n_exec steps), and the wall time is bounded by a clock around the
+    call. (The harness share is the remainder by definition, so only these can fail.)"""
+    import math
+    import time
+
+    from suites.pointmass import PointmassEnv
+
+    real_step = PointmassEnv.step
+
+    def slow_step(self, action):
+        time.sleep(0.004)
+        return real_step(self, action)
+
+    monkeypatch.setattr(PointmassEnv, "step", slow_step)
+    cfg = _cfg(workers=1, episodes=2, cfg_weight=2.5)  # an evaluation no other test makes
+    t0 = time.perf_counter()
+    out = evaluate(tiny_run, cfg, progress=False)
+    outer = time.perf_counter() - t0
+    t = json.loads((out / "DONE").read_text())["timing"]
+    rows = read_rows(out / "episodes.csv")
+    steps = [int(r["steps"]) for r in rows]
+    assert t["processes"] == 1 and t["episodes"] == len(rows) == 8
+    assert 0.004 * sum(steps) <= t["sim_s"] <= outer
+    plans = [math.ceil(s / cfg.eval.n_exec) for s in steps]
+    from_rows = sum(float(r["policy_ms"]) * n for r, n in zip(rows, plans)) / 1000
+    assert t["policy_s"] == pytest.approx(from_rows, rel=0.02, abs=0.005)
+    assert t["policy_s"] + t["sim_s"] <= t["wall_s"] <= outer
+    assert t["policy_sim_share"] == pytest.approx((t["policy_s"] + t["sim_s"]) / t["wall_s"], abs=0.002)
 
 
 def test_finished_eval_is_cache_hit_and_interrupted_eval_resumes(tiny_run):

@@ -23,7 +23,10 @@ from suites.libero import (
     SETTLE_STEPS,
     SUITES,
     TASK_NAMES,
+    Libero10,
     LiberoGoal,
+    LiberoObject,
+    LiberoSpatial,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,7 +122,9 @@ def model_xml(env) -> str:
 
 
 def _env(cache, suite, task_id, cameras=("agentview", "wrist")):
-    key = (suite.name, task_id)
+    """The module's env of (suite, task, cameras), built once: a state-only env (cameras=()) and a camera env
+    of one task are different envs (the state-only one has no renderer)."""
+    key = (suite.name, task_id, tuple(cameras))
     if key not in cache:
         cache[key] = suite.make_env(task_id, cameras=cameras)
     return cache[key]
@@ -536,3 +541,67 @@ def test_loaders_rebuild_the_suite_state(libero, tmp_path):
     g = _write_hdf5(tmp_path / "bad.hdf5", [{"actions": acts, "states": np.zeros((12, 80))}])
     with pytest.raises(DemoFileError, match="states have 80 values"):
         list(iter_libero_hdf5(g, GOAL, reconstructor=rc))
+
+
+def test_settling_runs_its_no_op_steps_after_loading_the_state(libero):
+    """reset() loads the initial state, then steps the simulator SETTLE_STEPS times with the no-op
+    action (counted here on the LIBERO env itself), and the episode's own step count starts at 0."""
+    from suites.libero import NOOP_ACTION
+
+    env = _env(libero, GOAL, BOWL_STOVE)
+    real, seen = env.libero.step, []
+
+    def counting(action):
+        seen.append(np.asarray(action).copy())
+        return real(action)
+
+    env.libero.step = counting
+    try:
+        seed, k = GOAL.eval_init(BOWL_STOVE, 1)
+        env.reset(seed=seed, options={"init_index": k})
+        assert len(seen) == SETTLE_STEPS and all(np.array_equal(a, NOOP_ACTION) for a in seen)
+        env.step(np.asarray(NOOP_ACTION))
+        assert len(seen) == SETTLE_STEPS + 1 and env._steps == 1
+    finally:
+        env.libero.step = real
+
+
+def _drop_objects_on_their_goals(env, offset=(0.0, 0.0)) -> dict:
+    """Every object goal of the env's task ('X in/on Y') done by hand: each object set upright 5 cm above
+    its goal place (shifted by ``offset`` in x, y), then 30 no-op steps to fall and settle; the last info."""
+    raw = env.raw
+    for i, (kind, obj, place) in enumerate(env.targets):
+        assert kind == "object"
+        joint = raw.objects_dict[obj].joints[-1]
+        # two objects bound for one place (both in the basket) are set side by side, one above the other
+        same = sum(t[2] == place for t in env.targets[:i])
+        xyz = env._place(place) + np.array([offset[0] + 0.04 * same, offset[1], 0.05 + 0.06 * same])
+        raw.sim.data.set_joint_qpos(joint, np.concatenate([xyz, [1.0, 0, 0, 0]]))
+        raw.sim.data.qvel[:] = 0
+        raw.sim.forward()
+    for _ in range(30):
+        _, _, _, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, -1.0]))
+    return info
+
+
+@pytest.mark.parametrize("cls", [Libero10, LiberoSpatial, LiberoObject], ids=lambda c: c.name)
+def test_success_detection_on_libero_10_spatial_and_object(libero, cls):
+    """One task of each suite whose goal places objects: its objects dropped on their goals is a success,
+    the same drop 15 cm beside them is not (the BDDL predicates are read, not a position guessed)."""
+    suite = cls()
+    task = next(t for t in suite.task_ids if _object_goals_only(libero, suite, t))
+    env = _env(libero, suite, task, cameras=())
+    seed, k = suite.eval_init(task, 0)
+    env.reset(seed=seed, options={"init_index": k})
+    beside = _drop_objects_on_their_goals(env, offset=(0.15, 0.15))
+    assert beside["success"] is False and not env.libero.check_success()
+    env.reset(seed=seed, options={"init_index": k})
+    on = _drop_objects_on_their_goals(env)
+    assert on["success"] is True and task in on["achieved"] and env.libero.check_success()
+
+
+def _object_goals_only(cache, suite, task) -> bool:
+    words = suite.task(task).instruction.split()
+    if not ({"put", "place", "pick"} & set(words)) or {"turn", "open", "close"} & set(words):
+        return False
+    return all(t[0] == "object" for t in _env(cache, suite, task, cameras=()).targets)

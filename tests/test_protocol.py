@@ -162,14 +162,24 @@ def test_thread_counts_are_in_the_keys():
 
 
 def test_parallel_sweeps_keep_the_configured_thread_count(tmp_path):
-    """Regression: sweeps with --jobs > 1 trained with 1 thread into a directory keyed by another count."""
+    """Regression: sweeps with --jobs > 1 trained with 1 thread into a directory keyed by another count.
+    Also: --jobs 2 gives the weights of a serial run."""
     from harness.sweeps import prepare
 
-    cfgs = [_cfg("train.steps=4", "tokenizer.steps=4", "train.threads=2", f"train.seed={s}") for s in (0, 1)]
-    runs = prepare(cfgs, tmp_path, jobs=2, progress=False)
+    cfgs = [_cfg("train.steps=12", "tokenizer.steps=4", "train.threads=2", f"train.seed={s}") for s in (0, 1)]
+    runs = prepare(cfgs, tmp_path / "parallel", jobs=2, progress=False)
     for cfg, (run, _) in zip(cfgs, runs):
-        assert run == store.run_dir(tmp_path, cfg, method_class(cfg))
+        assert run == store.run_dir(tmp_path / "parallel", cfg, method_class(cfg))
         assert json.loads((run / "config.json").read_text())["resolved"]["train"]["threads"] == 2
+    # and the two trainings in parallel processes give the weights of the same two trained one after another
+    serial = prepare(cfgs, tmp_path / "serial", jobs=1, progress=False)
+    for (p_run, _), (s_run, _) in zip(runs, serial):
+        a = torch.load(p_run / "model.pt", weights_only=True)["model"]
+        b = torch.load(s_run / "model.pt", weights_only=True)["model"]
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    a0 = torch.load(runs[0][0] / "model.pt", weights_only=True)["model"]
+    a1 = torch.load(runs[1][0] / "model.pt", weights_only=True)["model"]
+    assert not all(torch.equal(a0[k], a1[k]) for k in a0)  # the seeds differ, so a swap would show
 
 
 def test_training_is_bit_reproducible_at_a_fixed_thread_count(tmp_path):
@@ -228,3 +238,38 @@ def test_cfg_changes_the_code_probabilities_of_a_trained_model(tiny_run):
     p1, p3 = probs(1.0), probs(3.0)
     tv = 0.5 * (p3 - p1).abs().sum(-1)  # (B, N, L) total variation per step and position
     assert tv.mean() > 0.05, float(tv.mean())
+
+
+def test_simulator_versions_are_in_every_suites_fingerprint_and_a_mixed_table_says_so(tmp_path, capsys, monkeypatch):
+    """Every suite with a simulator puts the installed versions of its packages (mujoco and metaworld,
+    robosuite or LIBERO) into each evaluation's fingerprint; two cells run under two mujoco versions are
+    refused side by side, and tabulated with --allow-mismatch only under a footnote naming both."""
+    from importlib import metadata
+
+    from harness.cli import main
+    from harness.evaluator import protocol_fields
+    from harness.registry import SUITES
+    from harness.tables import TableError, check_fingerprints, collect
+
+    for name in SUITES.names():
+        suite = make_suite(name)
+        versions = suite.simulator_versions()
+        assert set(versions) == set(suite.simulator_packages), name
+        assert name == "pointmass-goal" or "mujoco" in versions, f"{name}: no simulator version in its fingerprint"
+    mw = make_suite("metaworld-goal")
+    cfg = resolve("cpu", suite="metaworld-goal", overrides=["eval.episodes=2"])
+    digests = {"data": "d", "split": "s", "normalisation": "n", "text": "t"}
+    here = protocol_fields(cfg, mw, digests, tmp_path)
+    assert here["simulators"] == {"mujoco": metadata.version("mujoco"), "metaworld": metadata.version("metaworld")}
+    monkeypatch.setattr(type(mw), "simulator_versions", lambda self: {"mujoco": "3.3.7", "metaworld": "3.1.1"})
+    there = protocol_fields(cfg, mw, digests, tmp_path)
+    assert store.key_of(here) != store.key_of(there)
+    write_eval(tmp_path, "metaworld-goal", "vqactflow", mw.task_ids, K=32, fields=here)
+    write_eval(tmp_path, "metaworld-goal", "discrete_policy", mw.task_ids, K=32, fields=there)
+    with pytest.raises(TableError, match="simulators"):
+        check_fingerprints(collect(tmp_path, "metaworld-goal"), allow_mismatch=False)
+    assert main(["table", "metaworld-goal", "--results", str(tmp_path)]) == 2
+    assert "different protocols (simulators" in capsys.readouterr().err
+    assert main(["table", "metaworld-goal", "--results", str(tmp_path), "--allow-mismatch"]) == 0
+    note = [ln for ln in capsys.readouterr().out.splitlines() if "Protocol mismatch allowed" in ln]
+    assert note and "simulators" in note[0] and "3.3.7" in note[0] and metadata.version("mujoco") in note[0]

@@ -6,6 +6,7 @@ import errno
 import hashlib
 import os
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -59,6 +60,13 @@ def _copy(evaluated_root, dst):
     return dst
 
 
+def _inputs(evaluated_root, dst):
+    """A root with the module's demos, text embeddings and tokenizer but no policy: a training there
+    trains only the policy (the artefacts under test), not its inputs again."""
+    shutil.copytree(evaluated_root, dst, ignore=lambda d, names: ["runs"] if Path(d) == evaluated_root else [])
+    return dst
+
+
 def _same_content(a, b) -> bool:
     """Checkpoints equal in every tensor (bit for bit) and value. Their bytes may differ between
     processes (torch.save's storage layout), so a checkpoint written by another process is compared so."""
@@ -86,6 +94,7 @@ def test_a_training_killed_at_the_artefact_rename_rebuilds_to_the_same_bytes(tmp
         return real(src, dst)
 
     monkeypatch.setattr(store.os, "replace", killed_at_rename)
+    _inputs(evaluated_root, tmp_path / "b")
     assert main(["train", "--results", str(tmp_path / "b"), *_args()]) == 130
     run = _run_dir(tmp_path / "b")
     assert not (run / "model.pt").exists() and not (run / "summary.json").exists()
@@ -111,8 +120,8 @@ def test_a_damaged_checkpoint_is_moved_aside_and_rebuilt(tmp_path, capsys, damag
     assert (run / "model.pt.corrupt").exists() and _sha(run / "model.pt") == good
 
 
-def test_a_corrupt_tokenizer_and_training_checkpoint_are_rebuilt(tmp_path, capsys):
-    root = tmp_path / "r"
+def test_a_corrupt_tokenizer_and_training_checkpoint_are_rebuilt(tmp_path, capsys, evaluated_root):
+    root = _inputs(evaluated_root, tmp_path / "r")
     assert main(["train", "--results", str(root), *_args("train.keep_ckpt=true")]) == 0
     run = _run_dir(root, "train.keep_ckpt=true")
     cfg = resolve("cpu", suite="pointmass-goal", overrides=FAST)
@@ -223,7 +232,7 @@ def test_an_unwritable_results_root_is_one_line(tmp_path, capsys):
 
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS])
 def test_a_full_or_read_only_disk_during_a_write_is_one_line_and_leaves_no_partial_file(tmp_path, monkeypatch,
-                                                                                        capsys, code):
+                                                                                        capsys, code, evaluated_root):
     import torch
 
     real = torch.save
@@ -236,7 +245,7 @@ def test_a_full_or_read_only_disk_during_a_write_is_one_line_and_leaves_no_parti
         return real(obj, f, *a, **k)
 
     monkeypatch.setattr(torch, "save", full_disk)
-    root = tmp_path / "r"
+    root = _inputs(evaluated_root, tmp_path / "r")
     assert main(["train", "--results", str(root), *_args()]) == 2
     run = _run_dir(root)
     _one_line_error(capsys, f"cannot write {run / 'model.pt'}: {os.strerror(code)}")
@@ -272,7 +281,7 @@ def test_a_training_killed_by_sigkill_resumes_to_the_same_weights(tmp_path, eval
 
     import torch
 
-    root = tmp_path / "r"
+    root = _inputs(evaluated_root, tmp_path / "r")
     run = _run_dir(root)
     cmd = [sys.executable, "-m", "harness", "train", "--results", str(root), *_args()]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

@@ -12,7 +12,8 @@ from harness.cli import main
 from harness.registry import make_suite
 from tests.fixtures.rows import write_paper_grid
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+# Debian's chromium (this project's machines), or the Google Chrome that GitHub's Ubuntu runners ship
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--virtual-time-budget=5000"]

@@ -326,3 +326,28 @@ def test_one_camera_on_request(envs):
         env.close()
     with pytest.raises(ValueError, match="no camera"):
         PICK4.make_camera_env("can", ("no-such-camera",))
+
+
+def test_a_peg_at_the_hole_but_not_inserted_is_no_success(envs):
+    """The bimanual negative: the peg-in-hole expert brings the peg's tip within 5 cm of the hole (the
+    target engaged) some steps before robosuite's insertion check holds; at those steps the env reports
+    no success, and an episode cut there is 'missed_grasp' (engaged, not achieved), not a success."""
+    from suites.base import EpisodeSummary
+
+    env = _env(envs, BIMANUAL, "peg-in-hole")
+    s, k = BIMANUAL.eval_init("peg-in-hole", DEMO_EPISODES[0])
+    env.reset(seed=s, options={"init_index": k})
+    summary, near_not_in, success_at = EpisodeSummary(), [], None
+    for t in range(BIMANUAL.max_steps):
+        _, _, _, _, info = env.step(env.expert_action())
+        if info["success"]:
+            success_at = t
+            break
+        summary.add(info)
+        if info["engaged"]:
+            near_not_in.append(t)
+            assert not env.raw._check_success()
+    assert near_not_in and success_at is not None and near_not_in[0] < success_at
+    summary.steps = len(near_not_in)
+    assert summary.engaged and not summary.success
+    assert BIMANUAL.outcome("peg-in-hole", summary) == "missed_grasp"

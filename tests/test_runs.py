@@ -17,7 +17,7 @@ def test_runs_lists_stages_with_status_and_prunes_stale(tiny_run, results_root, 
     (stale / "model.pt").write_bytes(b"x" * 2048)
     assert main(["runs", "--results", str(root)]) == 0
     out = capsys.readouterr().out
-    assert f"| training | pointmass-goal | {tiny_run.name} | vqactflow seed=0 steps=1200 | done |" in out
+    assert f"| training | pointmass-goal | {tiny_run.name} | vqactflow seed=0 steps=500 | done |" in out
     assert "| tokenizer | pointmass-goal |" in out and "| evaluation | pointmass-goal |" in out
     assert "| training | pointmass-goal | 0123456789abcdef | vqactflow seed=0 steps=10 | stale | 2.1 KB |" in out
     assert main(["runs", "--results", str(root), "--status", "stale", "--prune-stale"]) == 0

@@ -180,3 +180,44 @@ def test_detectable_difference_and_plan_power():
     assert S1[3] == 17 and all(m <= 0.10 for _, _, m in plan)  # 2.8 sqrt(0.5 / (24 E)) <= 0.1 first at E = 17
     # between-seed spread: some seed counts can never reach the target
     assert len(stats.plan_power(0.05, tasks=2, seed_sd=0.2, max_seeds=3)) == 0
+
+
+@pytest.mark.parametrize("s, n, look, lo, hi", [
+    # alpha_k = 0.05 / (k (k + 1)); half-width sqrt(ln(2 / alpha_k) / (2 n)), worked by hand:
+    (30, 40, 3, 0.75 - 0.277799, 1.0),    # a = 1/240: ln 480 = 6.173786, / 80 -> 0.077172, sqrt 0.277799
+    (120, 400, 10, 0.3 - 0.102405, 0.3 + 0.102405),  # a = 1/2200: ln 4400 = 8.389360, / 800, sqrt 0.102405
+    (0, 8, 2, 0.0, 0.585269),             # a = 1/120: ln 240 = 5.480639, / 16 -> 0.342540, sqrt 0.585269
+])
+def test_the_anytime_interval_against_a_hand_computation(s, n, look, lo, hi):
+    from harness.stats import anytime_interval
+
+    m, got_lo, got_hi = anytime_interval(s, n, look)
+    assert m == s / n and got_lo == pytest.approx(lo, abs=2e-6) and got_hi == pytest.approx(hi, abs=2e-6)
+
+
+def test_the_anytime_interval_covers_the_truth_at_every_look_and_at_the_stop():
+    """Coverage by simulation, as the evaluator uses it (--until-ci W: one episode per task per round,
+    a check after every round, stop once the half-width is <= W): over 2000 simulated sequences per
+    true rate, the chance that the interval misses the true rate at ANY of 40 looks is at most alpha
+    (5 %); so is the miss rate at the stopping look. And it is not vacuous: it narrows as n grows."""
+    from harness.stats import anytime_interval
+
+    rng = np.random.default_rng(0)
+    tasks, looks, sims = 4, 40, 2000
+    for p in (0.1, 0.5, 0.85):
+        outcomes = rng.random((sims, looks * tasks)) < p
+        ever_missed = stop_missed = 0
+        for seq in outcomes:
+            cum = np.cumsum(seq)
+            missed, stopped = False, False
+            for k in range(1, looks + 1):
+                n = k * tasks
+                m, lo, hi = anytime_interval(int(cum[n - 1]), n, k)
+                miss = not (lo <= p <= hi)
+                missed |= miss
+                if not stopped and max(m - lo, hi - m) <= 0.3:
+                    stopped, stop_missed = True, stop_missed + miss
+            ever_missed += missed
+        assert ever_missed / sims <= 0.05, (p, ever_missed / sims)
+        assert stop_missed / sims <= 0.05, (p, stop_missed / sims)
+    assert anytime_interval(80, 160, 40)[2] - anytime_interval(80, 160, 40)[1] < 0.4

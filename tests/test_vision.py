@@ -178,9 +178,9 @@ def test_the_image_protocol_is_in_the_keys_and_the_fingerprint_only_when_used():
 
 
 def test_a_tiny_image_policy_learns_pointmass_through_the_cli(tmp_path):
-    """Images only (32 x 32 top view, no state): the instructed corner in at least half of 40 episodes
-    (chance 25 %: 20/40 by luck has probability 6e-4). 500 training steps gave 37/40 here (800: 40/40,
-    36 s more; 2026-12-17)."""
+    """Images only (32 x 32 top view, no state): the instructed corner in at least 28 of 40 episodes
+    (chance 25 %; 500 training steps gave 37/40 on this kind of machine, 800 gave 40/40, 2026-12-17), so
+    an image path that lost a quarter of its success fails."""
     args = ["eval", "--results", str(tmp_path), "--suite", "pointmass-goal", "--quiet"]
     for s in ["obs.mode=image", "obs.image_size=32", "data.n_demos=20", "model.d_model=64", "model.layers=2",
               "model.heads=2", "tokenizer.codebook_size=32", "tokenizer.channels=32", "tokenizer.steps=300",
@@ -191,4 +191,4 @@ def test_a_tiny_image_policy_learns_pointmass_through_the_cli(tmp_path):
     (ev,) = (tmp_path / "runs" / "pointmass-goal" / "vqactflow").glob("*/eval/*/episodes.csv")
     rows = read_rows(ev)
     rate = sum(int(r["success"]) for r in rows) / len(rows)
-    assert len(rows) == 40 and rate >= 0.5, rate
+    assert len(rows) == 40 and rate >= 0.7, rate
