@@ -177,18 +177,21 @@ def test_the_image_protocol_is_in_the_keys_and_the_fingerprint_only_when_used():
     assert store.fingerprint_fields(_cfg("obs.encoder=\"resnet18\""), "1", dig, "i") != store.fingerprint_fields(image, "1", dig, "i")
 
 
-def test_a_tiny_image_policy_learns_pointmass_through_the_cli(tmp_path):
+def test_a_tiny_image_policy_learns_pointmass_through_the_cli(tmp_path, tiny_run, results_root):
     """Images only (32 x 32 top view, no state): the instructed corner in at least 28 of 40 episodes
     (chance 25 %; 500 training steps gave 37/40 on this kind of machine, 800 gave 40/40, 2026-12-17), so
     an image path that lost a quarter of its success fails."""
-    args = ["eval", "--results", str(tmp_path), "--suite", "pointmass-goal", "--quiet"]
-    for s in ["obs.mode=image", "obs.image_size=32", "data.n_demos=20", "model.d_model=64", "model.layers=2",
-              "model.heads=2", "tokenizer.codebook_size=32", "tokenizer.channels=32", "tokenizer.steps=300",
-              "train.steps=500", "train.batch_size=64", "train.lr=1e-3", "train.warmup=50", "eval.episodes=10",
-              "eval.workers=1"]:
+    import shutil
+
+    from tests.conftest import TINY
+
+    root = tmp_path / "root"
+    shutil.copytree(results_root, root, ignore=shutil.ignore_patterns("runs"))  # demos, text, the tokenizer
+    args = ["eval", "--results", str(root), "--suite", "pointmass-goal", "--quiet"]
+    for s in TINY + ["obs.mode=image", "obs.image_size=32", "eval.workers=1"]:  # the tiny policy, from images
         args += ["--set", s]
     assert main(args) == 0
-    (ev,) = (tmp_path / "runs" / "pointmass-goal" / "vqactflow").glob("*/eval/*/episodes.csv")
+    (ev,) = (root / "runs" / "pointmass-goal" / "vqactflow").glob("*/eval/*/episodes.csv")
     rows = read_rows(ev)
     rate = sum(int(r["success"]) for r in rows) / len(rows)
     assert len(rows) == 40 and rate >= 0.7, rate
