@@ -22,7 +22,7 @@ jobs:
         with:
           python-version: "3.11"
       - name: EGL and OSMesa for headless MuJoCo rendering
-        run: sudo apt-get update -qq && sudo apt-get install -y -qq libegl1 libgl1 libosmesa6
+        run: sudo apt-get update -qq && sudo apt-get install -y -qq libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6
       - name: "phase 1: README's install and test command"
         run: .ci/readme
       - name: "phase 2: the extras README documents, the tests that need them, the slow tests"
