@@ -1,5 +1,6 @@
 """The exceptions the CLI reports as one line (bad input, missing prerequisites), never as a traceback."""
 from harness.backends import BackendError
+from harness.ceiling import ForkError
 from harness.config import ConfigError
 from harness.evaluator import PolicyError, RowsError
 from harness.registry import PluginError, UnknownName
@@ -12,4 +13,4 @@ from suites.libero_data import DemoFileError
 
 USER_ERRORS = (ConfigError, TableError, TextEncoderError, GuidanceError, FileNotFoundError, ImportError, UnknownName,
                ArtefactError, PolicyError, RowsError, ReproMismatch, PluginError,
-               BackendError, DemoFileError)
+               BackendError, DemoFileError, ForkError)

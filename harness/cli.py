@@ -1,4 +1,4 @@
-"""``harness`` command line: suites, methods, config, demos, train, train-critic, eval, table, figure,
+"""``harness`` command line: suites, methods, config, demos, ceiling, train, train-critic, eval, table, figure,
 sweep, compare, plan, bench, reproduce, quickstart."""
 from __future__ import annotations
 
@@ -88,6 +88,43 @@ def cmd_demos(args) -> None:
             rate = f", demonstrator {len(ls)}/{attempts[t.id]} = {100 * len(ls) / attempts[t.id]:.0f} %"
         print(f"  {t.id:28s} {len(ls):3d} demos, length {min(ls, default=0)}–{max(ls, default=0)}{rate}  "
               f"\"{t.instruction}\"")
+    if args.ambiguity:
+        from harness.data import ambiguity
+        from harness.pipeline import build_data
+
+        data = build_data(cfg, _root(args), progress=not args.quiet)
+        obs_tol, act_tol = args.obs_tol, args.act_tol
+        amb = ambiguity(data.train, obs_tol, act_tol)
+        n = sum(v["n"] for v in amb.values())
+        print(f"training samples with a twin observation (rms distance <= {obs_tol:g}, normalised) whose target "
+              f"differs by > {act_tol:g} rms (normalised actions), H = {cfg.data.horizon}:")
+        for tid, v in amb.items():
+            print(f"  {tid:28s} {v['n']:6d} samples: next action {100 * v['next_action']:5.1f} %, chunk {100 * v['chunk']:5.1f} %")
+        print(f"  {'all tasks':28s} {n:6d} samples: next action "
+              f"{100 * sum(v['next_action'] * v['n'] for v in amb.values()) / n:5.1f} %, chunk "
+              f"{100 * sum(v['chunk'] * v['n'] for v in amb.values()) / n:5.1f} %")
+
+
+def cmd_ceiling(args) -> None:
+    from harness.ceiling import MODES, ceiling_table, run_ceiling
+
+    cfg = _cfg(args)
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    bad = [m for m in modes if m not in MODES]
+    if bad or not modes:
+        raise SystemExit(f"harness ceiling: unknown mode {bad[0] if bad else args.modes!r}; --modes takes a "
+                         f"comma-separated subset of {','.join(MODES)}")
+    tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip()) if args.tasks else None
+    t0 = time.perf_counter()
+    folder, rows = run_ceiling(cfg, _root(args), args.episodes or cfg.eval.episodes, modes, tasks,
+                               workers=args.workers or cfg.eval.workers, progress=not args.quiet)
+    from harness.registry import make_suite
+
+    suite = make_suite(cfg.data.suite)
+    text = ceiling_table(rows, cfg, tasks or suite.task_ids)
+    (folder / "table.md").write_text(text)
+    print(text, end="")
+    print(f"rows: {folder / 'episodes.csv'}  ({time.perf_counter() - t0:.1f} s)")
 
 
 def cmd_train(args) -> None:
@@ -170,7 +207,8 @@ def cmd_table(args) -> None:
                          f"run `harness eval --suite {suite_name}` first")
     cells.sort(key=lambda c: (c.method, c.cfg_weight, c.critic_lambda))
     note = check_fingerprints(cells, args.allow_mismatch)
-    table = per_task(cells, suite.task_ids, note)
+    table = per_task(cells, suite.task_ids, note, collect(root, suite_name, args.methods.split(",") if args.methods else None,
+                                                          starts="train"))
     title = f"{suite.name} v{suite.version}: success % per task"
     print(markdown(table, title))
     md, cs = write(table, f"{suite_name}-per-task", root, title)
@@ -354,7 +392,24 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demos", help="generate (or find cached) scripted-expert demos and describe them")
     _common(p, method=False)
     p.add_argument("--n", type=int, help="demos per task (overrides data.n_demos)")
+    p.add_argument("--ambiguity", action="store_true",
+                   help="also print, per task, the share of training samples whose observation has a near-twin "
+                        "with a clearly different target (a demonstrator acting on state the policy cannot see)")
+    p.add_argument("--obs-tol", type=float, default=0.02, help="--ambiguity: twin observations are within this "
+                                                                 "rms distance (normalised units); default 0.02")
+    p.add_argument("--act-tol", type=float, default=0.25, help="--ambiguity: targets differ by more than this rms "
+                                                                 "(normalised actions in [-1, 1]); default 0.25")
     p.set_defaults(fn=cmd_demos, writes=True)
+    p = sub.add_parser("ceiling", help="what a perfect policy reaches through the chunk executor and the tokenizer",
+                       description="The suite's scripted demonstrator on the evaluation starts, closed loop, "
+                                   "as chunks of data.horizon actions run n_exec at a time, and as the same chunks "
+                                   "through the tokenizer (harness/ceiling.py, docs/ceilings.md).")
+    _common(p, method=False)
+    p.add_argument("--episodes", type=int, help="evaluation starts per task (default eval.episodes)")
+    p.add_argument("--modes", default="demonstrator,chunks,tokens", help="rows to run (default all three)")
+    p.add_argument("--tasks", help="comma-separated task ids (default every task)")
+    p.add_argument("--workers", type=int, help="worker processes (default eval.workers; rows do not depend on it)")
+    p.set_defaults(fn=cmd_ceiling, writes=True)
     p = sub.add_parser("train", help="train the tokenizer (if used) and a method; cached by config")
     _common(p)
     p.set_defaults(fn=cmd_train, writes=True)

@@ -77,7 +77,8 @@ class DataConfig:
                                       "to the tasks with a scripted demonstrator or to the tasks named")
     n_demos: int = _f(25, "scripted-expert demonstrations per task (with data.demos: the most read per task)", ge=1)
     demo_seed: int = _f(0, "seed of the demonstration starts (disjoint from evaluation starts)", ge=0)
-    horizon: int = _f(16, "action chunk length H (must be divisible by 2^S)", ge=1)
+    horizon: int = _f(0, "action chunk length H in env steps (divisible by 2^S); 0 = the suite's (Suite.chunk: set "
+                         "per suite in seconds of control, docs/protocol.md); the resolved value is in the keys", ge=0)
     val_every: int = _f(10, "every k-th demo of each task is held out for validation (0 = none)", ge=0)
     demos: str = _f("", "recorded demonstrations instead of the suite's scripted experts (LIBERO suites only; "
                         "\"\" = scripted): a LIBERO HDF5 file, a folder of *.hdf5 files, a glob pattern of them "
@@ -104,7 +105,8 @@ class ObsConfig:
     tokens: int = _f(4, "image tokens per camera: the trunk's feature map average-pooled to a sqrt x sqrt grid "
                         "(a square number)", ge=1)
     aug_shift: int = _f(4, "random-shift augmentation (DrQ): pad by this many pixels and crop back, per sample, "
-                           "training only, the same shifts for every method of a seed (0 = off)", ge=0)
+                           "training only, the same shifts for every method of a seed (0 = off); pixels at obs.image_size, so scale it "
+                           "with the frame (4 at 64 px; 4 at 32 px broke the tiny pointmass image policy: tests/test_vision.py)", ge=0)
 
 
 @dataclass(frozen=True)
@@ -165,7 +167,8 @@ class EvalConfig:
                               "until the anytime-valid 95 % interval of the success rate is at most this many "
                               "points either side, or eval.episodes is reached (0 = off: exactly eval.episodes)",
                          ge=0.0, lt=100.0)
-    n_exec: int = _f(8, "actions executed from each predicted chunk before replanning", ge=1)
+    n_exec: int = _f(0, "actions executed from each predicted chunk before replanning; 0 = the suite's (Suite.chunk, "
+                        "at most data.horizon); the resolved value is in the keys", ge=0)
     cfg_weight: float = _f(1.0, "classifier-free guidance weight w (1 = plain conditional, 0 = unconditional)", ge=0.0)
     critic_lambda: float = _f(0.0, "critic guidance lambda_max (0 = off)", ge=0.0)
     critic_step: str = _f("eq11", "critic update: eq11 = Eq. 11 as written (lambda times the raw tangent gradient); "
@@ -179,6 +182,10 @@ class EvalConfig:
                             "forward can, so it is part of the evaluation key unless 1", ge=1)
     threads: int = _f(1, "torch threads per worker; part of the evaluation key", ge=1)
     seed: int = _f(0, "seed of the policy's sampling noise", ge=0)
+    starts: str = _f("eval", "where episode e of a task starts: eval = the suite's evaluation starts; train = the "
+                             "start of the task's e-th training demo (the training-start check: can the policy "
+                             "reproduce what it was shown?); part of the evaluation key unless eval",
+                     ("eval", "train"))
     device: str = _f("cpu", "torch device for the policy at evaluation; part of the evaluation key unless cpu "
                             "(the sampling noise is drawn on the CPU either way)")
     autocast: str = _f("none", "mixed precision at evaluation: none or bf16; part of the key unless none",
@@ -341,9 +348,28 @@ def resolve(preset: str | None = "cpu", config_file: str | Path | None = None, o
             cur = cur.setdefault(k, {})
         cur[keys[-1]] = value
         data = _deep_merge(data, nested)
-    cfg = from_dict(RunConfig, data)
+    cfg = suite_timing(from_dict(RunConfig, data))
     check(cfg)
     return cfg
+
+
+def suite_timing(cfg: RunConfig) -> RunConfig:
+    """``data.horizon`` and ``eval.n_exec`` at 0 take the suite's chunk timing (``Suite.chunk``, chosen per
+    suite in seconds of control: docs/protocol.md), n_exec at most the horizon. The resolved config holds
+    the numbers, so they are in every key, and a run that names them explicitly gets the same key."""
+    if cfg.data.horizon and cfg.eval.n_exec:
+        return cfg
+    from harness.registry import SUITES, UnknownName
+
+    name = cfg.data.suite.partition("@")[0]
+    try:
+        horizon, n_exec = SUITES.load(name).chunk
+    except UnknownName as e:
+        raise ConfigError(f"data.suite={name!r}: {e}") from None
+    horizon = cfg.data.horizon or horizon
+    n_exec = cfg.eval.n_exec or min(n_exec, horizon)
+    return dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, horizon=horizon),
+                               eval=dataclasses.replace(cfg.eval, n_exec=n_exec))
 
 
 def check(cfg: RunConfig) -> None:

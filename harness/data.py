@@ -253,3 +253,37 @@ class ChunkDataset:
     def action_batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         """Only the action chunks (the tokenizer's batches: no observation is read)."""
         return {"actions": self.actions[idx]}
+
+
+def ambiguity(ds: ChunkDataset, obs_tol: float = 0.02, act_tol: float = 0.25, block: int = 2048) -> dict:
+    """How far the training targets are a function of what the policy observes: per task, the share of
+    samples that have a *twin* (another sample of the same task, any demo, any step) whose normalised
+    observation is within ``obs_tol`` rms of theirs while the target differs by more than ``act_tol``
+    rms (normalised action units, range [-1, 1]), for the next action alone and for the whole chunk.
+
+    A demonstrator that acts on a hidden counter or phase (a grasp held for a fixed number of steps)
+    shows up here: the same observation is labelled "hold" many times and "move on" once. Metaworld's
+    experts, functions of their observation, give about 0 (docs/ceilings.md). Returns {task: {"n",
+    "next_action", "chunk"}} with the shares in [0, 1]."""
+    out = {}
+    D = ds.obs.shape[1]
+    HA = ds.actions.shape[1] * ds.actions.shape[2]
+    for i, tid in enumerate(ds.task_ids):
+        sel = torch.nonzero(ds.task == i).flatten()
+        if len(sel) == 0:
+            continue
+        o = ds.obs[sel].double()
+        a1 = ds.actions[sel, 0].double()
+        ac = ds.actions[sel].reshape(len(sel), -1).double()
+        bad_next = torch.zeros(len(sel), dtype=torch.bool)
+        bad_chunk = torch.zeros(len(sel), dtype=torch.bool)
+        for s in range(0, len(sel), block):
+            near = torch.cdist(o[s:s + block], o) / D ** 0.5 <= obs_tol  # (b, n) rms distance
+            near[torch.arange(near.shape[0]), torch.arange(s, s + near.shape[0])] = False  # not itself
+            far_next = torch.cdist(a1[s:s + block], a1) / a1.shape[1] ** 0.5 > act_tol
+            far_chunk = torch.cdist(ac[s:s + block], ac) / HA ** 0.5 > act_tol
+            bad_next[s:s + block] = (near & far_next).any(1)
+            bad_chunk[s:s + block] = (near & far_chunk).any(1)
+        out[tid] = {"n": len(sel), "next_action": float(bad_next.double().mean()),
+                    "chunk": float(bad_chunk.double().mean())}
+    return out

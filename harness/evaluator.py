@@ -35,7 +35,7 @@ from tqdm import tqdm
 from harness import store
 from harness.metrics import jerk
 from methods.base import Guidance
-from suites.base import EpisodeSummary, SelfCheckError, stable_seed
+from suites.base import EpisodeSummary, SelfCheckError, TrainingStarts, stable_seed
 
 COLUMNS = [
     "suite", "suite_version", "task", "instruction", "episode", "init_index", "env_seed", "method",
@@ -91,14 +91,16 @@ _W: dict = {}
 
 
 def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: str | None, device: str = "cpu",
-                 autocast: str = "none") -> None:
+                 autocast: str = "none", starts: dict | None = None) -> None:
+    """``starts``: the training demos' starts per task (``eval.starts = "train"``), else None."""
     from harness.pipeline import load_critic, load_policy
     from harness.registry import make_suite
 
     torch.set_num_threads(max(1, threads))
     policy = load_policy(Path(run_dir)).to(device, autocast)
     critic = load_critic(Path(critic_dir), policy) if critic_dir else None
-    _W.update(policy=policy, suite=make_suite(policy.cfg.data.suite), envs={},
+    suite = make_suite(policy.cfg.data.suite)
+    _W.update(policy=policy, suite=TrainingStarts(suite, starts) if starts else suite, envs={},
               guidance=Guidance(critic=critic, **guidance_args))
 
 
@@ -426,6 +428,14 @@ def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None =
     if done.exists():
         return out
     policy = load_policy(run_dir)
+    starts = None
+    if ev.starts == "train":  # the training-start check: the policy's own demos' starts
+        from harness.pipeline import training_starts
+
+        starts = training_starts(policy.cfg, run_dir.parents[3])
+        suite = TrainingStarts(suite, starts)
+        for t in suite.task_ids:
+            suite.eval_init(t, ev.episodes - 1)  # enough training demos for every episode: else one line
     if policy.step != step:
         raise store.ArtefactError(f"{run_dir / 'model.pt'} holds step {policy.step} but its summary.json says {step}; "
                                   f"delete the run directory to retrain it")
@@ -454,7 +464,7 @@ def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None =
             f"({len(have)} already done), w={ev.cfg_weight}, lambda={ev.critic_lambda}, {ev.workers} workers"
             + (f", {ev.batch_envs} envs per batch" if ev.batch_envs > 1 else ""))
     init = (str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None,
-            ev.device, ev.autocast)
+            ev.device, ev.autocast, starts)
     return EvalJob(out, ev, list(suite.task_ids), groups, base, init, f"eval {policy.cfg.method} w={ev.cfg_weight}",
                    n_todo, frozenset(have))
 

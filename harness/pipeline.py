@@ -118,6 +118,21 @@ def ensure_recorded_demos(cfg: RunConfig, root: Path, progress: bool = True):
     return suite, episodes, time.perf_counter() - t0
 
 
+def training_starts(cfg: RunConfig, root: Path) -> dict[str, list[tuple[int, int]]]:
+    """{task: [(env seed, init index) of each training demo, in order]} of the demos ``cfg`` trains on
+    (the validation demos left out): the starts of ``eval.starts = "train"``. Demos without recorded
+    starts (recorded files) are a one-line error."""
+    suite, episodes, _ = ensure_demos(cfg, root, progress=False)
+    train, _ = split_episodes(episodes, cfg.data.val_every)
+    if any(e.start is None for e in train):
+        raise ValueError(f"eval.starts=train: the demos of {suite.name} do not record where they started "
+                         f"(recorded demo files carry no env seed); use eval.starts=eval")
+    out: dict[str, list[tuple[int, int]]] = {}
+    for e in train:
+        out.setdefault(e.task_id, []).append(tuple(int(x) for x in e.start))
+    return out
+
+
 def text_table(cfg: RunConfig, suite, root: Path) -> torch.Tensor:
     """(n_tasks, Dt) frozen embeddings of the suite's instructions, in suite task order."""
     vecs = embed([t.instruction for t in suite.tasks], cfg.text.encoder, cfg.text.path, store.cache_dir(root))
@@ -135,6 +150,16 @@ class Data:
     digests: dict  # hashes of what was trained on: data, split, normalisation, text (the fingerprint's)
     aug_shift: int = 0  # image augmentation (obs.aug_shift), training batches only
     aug_seed: int = 0  # the training seed: the same shifts for every method of a seed
+
+    def val_batch(self, n: int = 256) -> dict | None:
+        """Up to ``n`` held-out samples, evenly spaced over the validation demos (no augmentation): the
+        batch whose loss joins train.csv's rows (``trainer.validation``); None without them."""
+        if self.val is None or len(self.val) == 0:
+            return None
+        idx = torch.linspace(0, len(self.val) - 1, min(n, len(self.val))).round().long()
+        b = self.val.batch(idx)
+        b["text"] = self.text[b["task"]]
+        return b
 
     def make_batch(self, idx: torch.Tensor, step: int | None = None) -> dict:
         """A training batch; with images and obs.aug_shift, randomly shifted by offsets drawn from a
@@ -362,7 +387,8 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
     n_params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     log(f"[train] {cfg.method} on {cfg.data.suite}: {n_params / 1e6:.2f} M trainable parameters, "
         f"{len(data.train)} samples, {tr.steps} steps, seed {tr.seed}")
-    summary = train(model, len(data.train), data.make_batch, loop, run, desc=f"train {cfg.method}", progress=progress)
+    summary = train(model, len(data.train), data.make_batch, loop, run, desc=f"train {cfg.method}", progress=progress,
+                    val_batch=data.val_batch())
     if _rank() > 0:  # distributed: rank 0 saves
         return run
     save_policy(model, cfg, data, summary, run)

@@ -165,7 +165,8 @@ METHODS = Registry(
     [
         Entry("vqactflow", "methods.vqactflow.policy:VQActFlow",
               "VQ-VAE action tokens + variational flow matching on a DiT, CFG on logits", guidance="logits",
-              critic="methods.vqactflow.critic", label="VQActFlow"),
+              critic="methods.vqactflow.critic", options="methods.vqactflow.options:VQActFlowOptions",
+              label="VQActFlow"),
         Entry("discrete_policy", "methods.discrete_policy.policy:DiscretePolicy",
               "same VQ-VAE and DiT, L2 regression toward codebook embeddings (flow matching), CFG on the velocity",
               guidance="velocity", options="methods.discrete_policy.options:DiscretePolicyOptions",

@@ -86,12 +86,16 @@ def success_summary(rows: dict[str, list[dict]], root: Path, family: str) -> lis
     in their bits across families, and this says by how much the outcomes do."""
     out = []
     for other in sorted(p for p in Path(root).iterdir() if p.is_dir() and p.name != family) if Path(root).is_dir() else []:
+        stale, _ = read_pending(other)  # rows awaiting regeneration there are not compared with
         for suite, rs in sorted(rows.items()):
             ref = other / f"{suite}.csv"
             if not ref.exists():
                 continue
             with ref.open(newline="") as f:
-                theirs = [r.get("success") == "1" for r in csv.DictReader(f)]
+                theirs = [r.get("success") == "1" for r in csv.DictReader(f) if (suite, r.get("method")) not in stale]
+            rs = [r for r in rs if (suite, r.get("method")) not in stale]
+            if not theirs or not rs:
+                continue
             mine = sum(r.get("success") == "1" for r in rs)
             out.append(f"{suite}: {mine}/{len(rs)} successes here, {sum(theirs)}/{len(theirs)} in the {other.name} reference")
     return out
@@ -135,11 +139,41 @@ def write_reference(rows: dict[str, list[dict]], folder: Path) -> list[Path]:
     return paths
 
 
-def diff(rows: dict[str, list[dict]], folder: Path, limit: int = 40) -> tuple[list[str], int]:
+PENDING = "PENDING"  # in a family's folder: the (suite, method) rows awaiting regeneration on that family
+
+
+def read_pending(folder: Path) -> tuple[set[tuple[str, str]], str]:
+    """The (suite, method) pairs of ``folder/PENDING`` whose reference rows are out of date and are
+    not compared, and the file's comment lines (why, and how to regenerate them). A change that alters
+    results can be made on a machine of one CPU family only; the other family's rows of the methods it
+    changed are listed here until someone runs ``.ci/repro --update`` on a machine of that family.
+    The rest of that family's rows are still compared."""
+    path = Path(folder) / PENDING
+    if not path.exists():
+        return set(), ""
+    pairs, why = set(), []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        line = line.strip()
+        if not line:
+            continue
+        if line.startswith("#"):
+            why.append(line.lstrip("# "))
+            continue
+        parts = line.split()
+        if len(parts) != 2:
+            raise SystemExit(f"harness repro: {path}:{n}: expected '<suite> <method>', got {line!r}")
+        pairs.add((parts[0], parts[1]))
+    return pairs, " ".join(why)
+
+
+def diff(rows: dict[str, list[dict]], folder: Path, limit: int = 40,
+         pending: set[tuple[str, str]] = frozenset()) -> tuple[list[str], int]:
     """Readable differences between ``rows`` and the reference files in ``folder``: (the first ``limit``
-    lines, the total number of differences); ([], 0) when equal."""
+    lines, the total number of differences); ([], 0) when equal. Rows of the (suite, method) pairs in
+    ``pending`` are left out on both sides."""
     folder = Path(folder)
     out: list[str] = []
+    rows = {s: [r for r in rs if (s, r.get("method")) not in pending] for s, rs in rows.items()}
     refs = {p.stem: p for p in sorted(folder.glob("*.csv"))}
     for suite in sorted(set(rows) | set(refs)):
         if suite not in refs:
@@ -149,7 +183,7 @@ def diff(rows: dict[str, list[dict]], folder: Path, limit: int = 40) -> tuple[li
             out.append(f"{suite}: the plan produced no rows, but {refs[suite]} has some")
             continue
         with refs[suite].open(newline="") as f:
-            ref = list(csv.DictReader(f))
+            ref = [r for r in csv.DictReader(f) if (suite, r.get("method")) not in pending]
         now = rows[suite]
         if ref:
             mine = now[0] if now else {}
@@ -195,16 +229,27 @@ def cmd_repro(args) -> None:
     n = sum(len(r) for r in rows.values())
     if args.update:
         paths = write_reference(rows, reference)
+        if (reference / PENDING).exists():
+            (reference / PENDING).unlink()
+            paths.append(reference / PENDING)
+            print(f"removed {reference / PENDING}: every row of this family's reference is current again")
         print(f"wrote {n} reference rows: {', '.join(map(str, paths))} (commit them with the reason for the change)")
         return
-    problems, total = diff(rows, reference)
+    pending, why = read_pending(reference)
+    skipped = sum(1 for s, rs in rows.items() for r in rs if (s, r.get("method")) in pending)
+    if pending:
+        pairs = ", ".join(f"{m} on {s}" for s, m in sorted(pending))
+        log(f"harness repro: NOT COMPARED on {family}: {skipped} rows of {pairs} ({reference / PENDING}: {why}); "
+            f"regenerate them on a machine of this family: .ci/repro --update")
+    problems, total = diff(rows, reference, pending=pending)
     if problems:
         log(f"harness repro: the episode rows differ from the {family} reference (timing columns aside):")
         for p in problems:
             log(f"  {p}")
         raise ReproMismatch(f"{total} difference(s) from {reference}; if the change is intended, run "
                             f"`harness repro --update` and commit the new reference with the reason")
-    print(f"harness repro: all {n} episode rows equal the reference in {reference}")
+    print(f"harness repro: all {n - skipped} episode rows equal the reference in {reference}"
+          + (f" ({skipped} pending rows not compared)" if skipped else ""))
     for line in success_summary(rows, refs, family):
         print(f"  {line}")
 

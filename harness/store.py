@@ -220,7 +220,11 @@ SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)} 
 # values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
 LATER_DEFAULTS = {"data": {"demos": ""},
                   "train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
-                  "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1}}
+                  "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1, "starts": "eval"}}
+
+
+# Method options added after protocol 2's results were made, the same way: {method: {option: default}}.
+LATER_OPTION_DEFAULTS = {"vqactflow": {"latent_scale": "none"}, "discrete_policy": {"latent_scale": "none"}}
 
 
 def _section(d: dict, name: str, drop: tuple = ()) -> dict:
@@ -275,13 +279,17 @@ def tokenizer_preimage(cfg: RunConfig) -> dict:
 
 def train_preimage(cfg: RunConfig, method_cls) -> dict:
     """The training key's preimage; the method's options are the RESOLVED ones (defaults included),
-    so changing an Options default can never silently reuse an old run. ``train.threads`` is in it:
+    so changing an Options default can never silently reuse an old run (options added later are left
+    out at their first default, ``LATER_OPTION_DEFAULTS``, so earlier runs keep their keys). ``train.threads`` is in it:
     float reductions, hence the trained weights, depend on the intra-op thread count."""
     d = to_dict(cfg)
     options = cfg.method_options(method_cls.Options)
+    opts = dataclasses.asdict(options) if options is not None else {}
+    later = LATER_OPTION_DEFAULTS.get(cfg.method, {})
+    opts = {k: v for k, v in opts.items() if not (k in later and v == later[k])}
     pre = {
         "protocol": PROTOCOL_VERSION, "stage": "policy", "method": cfg.method,
-        "options": dataclasses.asdict(options) if options is not None else {}, "data": _data(cfg, d), "text": d["text"],
+        "options": opts, "data": _data(cfg, d), "text": d["text"],
         "model": d["model"], "train": _section(d["train"], "train", ("log_every", "keep_ckpt")),
     }
     if method_cls.uses_tokenizer:

@@ -50,6 +50,7 @@ class Evaluation:
     eval_dir: Path
     cell_key: str
     sequential: dict | None = None  # eval.until_ci > 0: the stopping record of the DONE marker
+    starts: str = "eval"  # eval.starts: "train" = the training-start check (kept out of the ordinary cells)
 
 
 @dataclass
@@ -168,6 +169,7 @@ def _read_evaluation(meta_path: Path) -> Evaluation:
         critic_step=e.get("critic_step", "eq11"), K=rows[0]["K"] if rows else "", seed=seed, rows=rows,
         fingerprint=meta["fingerprint"], fields=meta["fingerprint_fields"], complete=(folder / "DONE").exists(),
         expected=expected, eval_dir=folder, cell_key=_cell_key(meta, folder), sequential=sequential,
+        starts=e.get("starts", "eval"),
     )
 
 
@@ -199,10 +201,14 @@ def evaluations(root: Path, suite: str, methods: list[str] | None = None) -> lis
     return out
 
 
-def collect(root: Path, suite: str, methods: list[str] | None = None) -> list[Cell]:
-    """Every cell of ``suite`` under ``root``: its evaluations grouped by cell key (one per seed)."""
+def collect(root: Path, suite: str, methods: list[str] | None = None, starts: str = "eval") -> list[Cell]:
+    """Every cell of ``suite`` under ``root``: its evaluations grouped by cell key (one per seed). Only
+    the evaluations from ``starts`` (``eval.starts``): the training-start checks (``"train"``) are never
+    mixed with the ordinary cells; ``per_task`` shows them as a row of the cell they check."""
     groups: dict[str, list[Evaluation]] = {}
     for e in evaluations(root, suite, methods):
+        if e.starts != starts:
+            continue
         groups.setdefault(e.cell_key, []).append(e)
     cells = []
     for evs in groups.values():
@@ -308,8 +314,18 @@ def power_note(summaries: list[Summary], tasks: int) -> str | None:
             f"standard error). Smaller differences in this table are not resolved.")
 
 
-def per_task(cells: list[Cell], task_ids: tuple[str, ...], footnote: str | None = None) -> dict:
-    """Rows = tasks + summary rows, columns = cells. Returns {"header", "rows", "notes"}."""
+def _same_policies(a: Cell, b: Cell) -> bool:
+    """The two cells evaluate the same trained policies (run folders) at the same guidance."""
+    runs = lambda c: sorted(str(e.eval_dir.parents[1]) for e in c.evals)  # noqa: E731
+    return runs(a) == runs(b) and (a.cfg_weight, a.critic_lambda, a.critic_step) == (b.cfg_weight, b.critic_lambda, b.critic_step)
+
+
+def per_task(cells: list[Cell], task_ids: tuple[str, ...], footnote: str | None = None,
+             training: list[Cell] | None = None) -> dict:
+    """Rows = tasks + summary rows, columns = cells. Returns {"header", "rows", "notes"}. ``training``:
+    training-start checks (``collect(..., starts="train")``); a cell with one gets the row "from its
+    training demos' starts", the success of the same policies from the starts of their own training
+    demos ("cannot reproduce what it was shown" against "does not generalise")."""
     header = ["task"] + [c.label + ("" if c.complete else " (partial)") for c in cells]
     rows = []
     for task in task_ids:
@@ -326,6 +342,16 @@ def per_task(cells: list[Cell], task_ids: tuple[str, ...], footnote: str | None 
     rows.append(["95% CI of the mean"] + [f"[{pct(s.lo)}, {pct(s.hi)}]" if s.ok else "–" for s in sums])
     rows.append(["IQM [95% CI]"] + [f"{pct(s.iqm)} [{pct(s.iqm_lo)}, {pct(s.iqm_hi)}]" if s.ok else "–" for s in sums])
     rows.append(["seeds × episodes/task"] + [f"{len(c.evals)} × {c.evals[0].expected}" for c in cells])
+    checks = [next((t for t in training or [] if _same_policies(c, t)), None) for c in cells]
+    if any(checks):
+        line = ["from its training demos' starts %"]
+        for t in checks:
+            if t is None:
+                line.append("–")
+                continue
+            s = summarise(t, task_ids)
+            line.append(f"{pct(s.mean)} ({len(t.rows)} ep)" if s.ok else s.status)
+        rows.append(line)
     for outcome in OUTCOMES:
         counts = [sum(r["outcome"] == outcome for r in c.rows) for c in cells]
         if any(counts):

@@ -102,11 +102,32 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+VAL_EVERY_ROWS = 5  # the validation loss joins every 5th row of train.csv and the last one (about 1 % of the training's time)
+
+
+def validation(model: torch.nn.Module, batch: dict, seed: int = 0) -> dict:
+    """``model.loss`` on a fixed held-out ``batch`` with fixed noise (the same at every call, so the rows
+    of train.csv are comparable across steps), in eval mode and without gradients, and WITHOUT touching
+    the training's random streams (``torch.random.fork_rng``): a run with validation trains to the same
+    bits as one without. Returns {"val_loss": ..., "val_<metric>": ...}."""
+    was = model.training
+    model.eval()
+    try:
+        with torch.random.fork_rng(devices=[]), torch.no_grad():
+            torch.manual_seed(seed)
+            loss, metrics = model.loss(batch)
+    finally:
+        model.train(was)
+    return {"val_loss": float(loss), **{f"val_{k}": float(v) for k, v in metrics.items()}}
+
+
 def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Tensor], dict], cfg: LoopConfig,
-          run_dir: Path, desc: str = "train", progress: bool = True) -> dict:
+          run_dir: Path, desc: str = "train", progress: bool = True, val_batch: dict | None = None) -> dict:
     """Train ``model`` in place for ``cfg.steps`` steps; resumes from ``run_dir/ckpt/last.pt``.
 
-    ``make_batch(indices)`` turns (B,) sample indices into the batch dict. Returns the final metrics.
+    ``make_batch(indices)`` turns (B,) sample indices into the batch dict. ``val_batch``: held-out
+    samples whose loss (``validation``) joins every ``VAL_EVERY_ROWS``-th row of train.csv and the
+    last. Returns the final metrics.
     """
     run_dir = Path(run_dir)
     ckpt = run_dir / "ckpt" / "last.pt"
@@ -185,6 +206,9 @@ def train(model: torch.nn.Module, n_samples: int, make_batch: Callable[[torch.Te
             row = {"step": step, "loss": f"{loss.item():.6g}", "lr": f"{lr_at(step - 1, cfg):.3g}",
                    "grad_norm": f"{float(gnorm):.4g}", "wall_s": f"{time.perf_counter() - t0:.2f}"}
             row.update({k: f"{float(v):.6g}" for k, v in metrics.items()})
+            if val_batch is not None and rank == 0 and (step % (VAL_EVERY_ROWS * cfg.log_every) == 0 or step == cfg.steps):
+                with amp():
+                    row.update({k: f"{v:.6g}" for k, v in validation(model, to_device(val_batch, device)).items()})
             rows.append(row)
             _write_csv(log_path, rows)
             bar.set_postfix(loss=f"{loss.item():.4f}")

@@ -156,6 +156,10 @@ class Suite(ABC):
     tasks: tuple[Task, ...]
     extra: str | None = None  # pip extra that provides the simulator, for error messages
     control_dt: float = 0.0125  # seconds per env step (the rate of the jerk metrics)
+    # (H, n_exec): the action-chunk length and the actions run open loop before replanning, in env steps,
+    # that data.horizon = 0 and eval.n_exec = 0 resolve to (harness/config.py suite_timing). In seconds of
+    # control they are H * control_dt and n_exec * control_dt; docs/protocol.md gives each suite's choice.
+    chunk: tuple[int, int] = (16, 8)
     cameras: tuple[str, ...] = ()  # cameras its envs can render (the first is the default); () = none
     native_cameras: bool = False  # make_env(task, cameras=, image_size=) returns image observations itself
 
@@ -214,6 +218,14 @@ class Suite(ABC):
     @abstractmethod
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """Roll out the scripted experts: ``n_per_task`` successful demos of every task."""
+
+    def demonstrator(self, env, task_id: str, env_seed: int):
+        """The scripted demonstrator of one episode: ``env`` (made by ``make_env(task_id)``) has just been
+        reset with ``env_seed``. Returns an object whose ``act()`` gives the next action (suite layout)
+        or None once the demonstrator has finished, called once per env step. It holds ``env`` as an
+        attribute and no other live reference, so ``copy.deepcopy((env, demonstrator))`` forks the two
+        together (``harness/ceiling.py`` rolls a fork ahead to read the demonstrator's next chunk)."""
+        raise NotImplementedError(f"suite {self.name!r} has no scripted demonstrator to measure a ceiling with")
 
     def outcome(self, task_id: str, summary: EpisodeSummary) -> str:
         """Classify one rollout into one of ``OUTCOMES``.
@@ -300,6 +312,25 @@ class Suite(ABC):
     def all_tasks(self) -> tuple[Task, ...]:
         """Every task of the full suite (a subset's envs still check their scene's other tasks: wrong_task)."""
         return getattr(self, "parent_tasks", self.tasks)
+
+
+class TrainingStarts:
+    """``suite`` with its evaluation starts replaced by its training demos' own starts (``eval.starts =
+    "train"``): episode e of a task starts where the task's e-th training demo started. Everything else
+    is the suite's."""
+
+    def __init__(self, suite: Suite, starts: dict[str, list[tuple[int, int]]]):
+        self.suite, self.starts = suite, {t: [tuple(s) for s in v] for t, v in starts.items()}
+
+    def __getattr__(self, name):
+        return getattr(self.suite, name)
+
+    def eval_init(self, task_id: str, episode_index: int) -> tuple[int, int]:
+        have = self.starts.get(task_id, [])
+        if episode_index >= len(have):
+            raise ValueError(f"eval.starts=train: task {task_id!r} has {len(have)} training demos, fewer than the "
+                             f"{episode_index + 1} episodes asked for; lower eval.episodes")
+        return have[episode_index]
 
 
 class CameraObs:

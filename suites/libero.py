@@ -600,6 +600,16 @@ class LiberoEnv(gym.Env):
 
 
 # ---- suites --------------------------------------------------------------------------------------------
+class ScriptDemonstrator:
+    """A LIBERO script (``suites.libero_demos.Script``) as ``Suite.demonstrator``'s ``act()``."""
+
+    def __init__(self, script):
+        self.script = script
+
+    def act(self):
+        return self.script.action()
+
+
 class LiberoSuite(Suite):
     """One LIBERO benchmark (subclasses below). State observations by default; ``make_env(task,
     cameras=("agentview", "wrist"))`` adds upright images to the observation."""
@@ -668,6 +678,14 @@ class LiberoSuite(Suite):
             "versions": self.simulator_versions() | {"MUJOCO_GL": os.environ.get("MUJOCO_GL")}, "render_task": env.task_id, "render_digest": env.render_digest(),
             "init_states_sha": hashlib.sha256(env.init_states.tobytes()).hexdigest()[:16],
         }
+
+    def demonstrator(self, env, task_id: str, env_seed: int):
+        """The task's script (``suites.libero_demos``); a task without one raises NotImplementedError."""
+        from .libero_demos import COVERED, SCRIPTS
+
+        if task_id not in COVERED.get(self.seed_name, ()):
+            raise NotImplementedError(f"{self.name}: no scripted demonstrator for {task_id!r}")
+        return ScriptDemonstrator(SCRIPTS[self.seed_name](env, task_id))
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """Scripted demos (``suites.libero_demos``) for the tasks that have a demonstrator; a task without

@@ -716,7 +716,7 @@ def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tas
 
     def attempt(env, tid, s, k):
         ep = rollout(env, tid, s, k, suite.max_steps, suite_name=suite.seed_name)
-        return Episode(tid, ep["obs"], ep["actions"], True) if ep["success_step"] is not None else None
+        return Episode(tid, ep["obs"], ep["actions"], True, start=(s, k)) if ep["success_step"] is not None else None
 
     return scripted_demos(suite, n_per_task, seed, attempt, progress=progress, tasks=tasks)
 

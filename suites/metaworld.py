@@ -214,9 +214,6 @@ class MetaworldEnv(gym.Env):
         self._env_cls = all_envs[self.env_name]
         self._mw_task_cls = mw_task_cls
         self._policy_map = policy_map
-        import mujoco
-
-        self._mujoco = mujoco
         self.mw = self._env_cls()
         self.mw.max_path_length = MW_MAX_PATH_LENGTH
         self._experts: dict[str, object] = {}
@@ -229,6 +226,13 @@ class MetaworldEnv(gym.Env):
         self._obj_start: np.ndarray | None = None
         self._dist_start: float | None = None
         self._steps = 0
+
+    @property
+    def _mujoco(self):
+        """The mujoco module (a property, not an attribute: an env must deep-copy, harness/ceiling.py)."""
+        import mujoco
+
+        return mujoco
 
     # -- variations -------------------------------------------------------------------------------
     def _check_spaces(self) -> None:
@@ -415,6 +419,9 @@ class _MetaworldSuite(Suite):
         self.task(task_id)  # KeyError for unknown ids
         return MetaworldEnv(self, task_id)
 
+    def demonstrator(self, env: MetaworldEnv, task_id: str, env_seed: int) -> "EnvExpert":
+        return EnvExpert(env)
+
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """``n_per_task`` successful expert demos per task from ``demo_init`` starts (``scripted_demos``),
         each cut ``DEMO_TAIL_STEPS`` steps after its first success."""
@@ -426,6 +433,17 @@ class _MetaworldSuite(Suite):
             return Episode(tid, ep["obs"], ep["actions"], True, start=(env_seed, k))
 
         return scripted_demos(self, n_per_task, seed, attempt, progress=progress)
+
+
+class EnvExpert:
+    """The demonstrator of an env that carries its own (``env.expert_action()``, as the demos use it);
+    None once ``env.expert_finished`` holds, for envs that have that flag."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def act(self):
+        return None if getattr(self.env, "expert_finished", False) else self.env.expert_action()
 
 
 def _expert_rollout(env: MetaworldEnv, env_seed: int, init_index: int, max_steps: int,

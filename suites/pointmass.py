@@ -86,6 +86,17 @@ def expert_action(obs: np.ndarray, goal: np.ndarray, rng: np.random.Generator) -
     return np.clip(a, -1, 1).astype(np.float32)
 
 
+class PointmassDemonstrator:
+    """``expert_action`` on the env's current observation, with the episode's noise stream (the one
+    ``generate_demos`` draws from: ``default_rng(env_seed)``)."""
+
+    def __init__(self, env, env_seed: int):
+        self.env, self.rng = env, np.random.default_rng(env_seed)
+
+    def act(self) -> np.ndarray:
+        return expert_action(self.env._obs(), self.env.goal, self.rng)
+
+
 class PointmassGoal(Suite):
     name = "pointmass-goal"
     version = "1"
@@ -99,6 +110,9 @@ class PointmassGoal(Suite):
     def make_env(self, task_id: str):
         self.task(task_id)
         return PointmassEnv(task_id)
+
+    def demonstrator(self, env, task_id: str, env_seed: int) -> PointmassDemonstrator:
+        return PointmassDemonstrator(env, env_seed)
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         episodes = []

@@ -336,6 +336,11 @@ class RobosuiteSuite(Suite):
                 "control_freq": CONTROL_FREQ, "hard_reset": False, "obs_dim": self.obs_dim,
                 "render_flags_off": list(RENDER_FLAGS_OFF), "versions": self.simulator_versions()}
 
+    def demonstrator(self, env: RobosuiteEnv, task_id: str, env_seed: int):
+        from .metaworld import EnvExpert
+
+        return EnvExpert(env)
+
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """``n_per_task`` successful demos per task from ``demo_init`` starts (``scripted_demos``: failed
         attempts are dropped and counted), each cut ``DEMO_TAIL_STEPS`` after its first success."""

@@ -32,7 +32,9 @@ TINY = [
 
 
 def tiny_cfg(method: str, *extra: str):
-    return resolve("cpu", overrides=[*TINY, *extra], method=method, suite="pointmass-goal")
+    # Discrete Policy in the scaled flow space (s != 1), so the hand integrations check where s enters
+    scaled = ['methods.discrete_policy.latent_scale="codebook_rms"'] if method == "discrete_policy" else []
+    return resolve("cpu", overrides=[*TINY, *scaled, *extra], method=method, suite="pointmass-goal")
 
 
 def gens(n: int, seed: int = 0) -> list[torch.Generator]:
@@ -139,7 +141,7 @@ def test_w1_is_plain_conditional_integration(trained, data, name):
             assert model.target == "endpoint"  # the default
             x0 = randn_rows(gens(B), (model.tokenizer.seq_len, model.tokenizer.embed_dim))
             x1 = euler(x0, lambda x, t: (model.net(x, torch.full((B,), t), ctx) - x) / (1 - t), N)
-        want = x1 if name == "cfm" else model.tokenizer.decode(model.tokenizer.embed(model.tokenizer.nearest(x1)))
+        want = x1 if name == "cfm" else model.tokenizer.decode(model.tokenizer.embed(flow_nearest(model.tokenizer, x1)))
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
 
 
@@ -181,6 +183,15 @@ def test_save_load_same_predictions(root, data, tokenizer, monkeypatch, name):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
+def flow_nearest(tok, x):
+    """The nearest code of flow-space points x, written out: Discrete Policy is trained here with
+    latent_scale = codebook_rms (tiny_cfg), so its flow runs on E / s with s the codebook's rms
+    (methods/common/latent.py) and x is compared with E / s."""
+    E = tok.codebook
+    Es = E / E.pow(2).mean().sqrt()
+    return ((x[..., None, :] - Es) ** 2).sum(-1).argmin(-1)
+
+
 # ---- end to end through the CLI ------------------------------------------------------------------
 def harness(*args: str, results: Path) -> None:
     env = os.environ | {"HARNESS_RESULTS": str(results)}
@@ -219,7 +230,7 @@ def test_cfg_at_w_2_5_equals_a_hand_integration_of_eq_4(trained, data, name):
             out_c, out_null = model.net(x, tb, ctx), model.net(x, tb, ctx_null)
             guided = out_null + w * (out_c - out_null)
             x = x + (guided if name == "cfm" else (guided - x) / (1 - t)) / N
-        want = x if name == "cfm" else model.tokenizer.decode(model.tokenizer.embed(model.tokenizer.nearest(x)))
+        want = x if name == "cfm" else model.tokenizer.decode(model.tokenizer.embed(flow_nearest(model.tokenizer, x)))
     torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
     plain = model.predict_chunk(obs, text, Guidance(cfg_weight=1.0, euler_steps=N), gens(B))
     assert not torch.allclose(plain, got, atol=1e-4)

@@ -42,6 +42,8 @@ def test_bad_preset_and_override_syntax():
 
 def test_method_options_rejected_when_method_has_none():
     with pytest.raises(ConfigError, match="takes no options"):
+        resolve("cpu", overrides=["method=cfm", "methods.cfm.foo=1"])
+    with pytest.raises(ConfigError, match="methods.vqactflow.foo: unknown key"):
         resolve("cpu", overrides=["methods.vqactflow.foo=1"])
     with pytest.raises(ConfigError, match="methods.mtact.bogus: unknown key"):
         resolve("cpu", overrides=["methods.mtact.bogus=1"])  # a table of another method is validated too
@@ -59,3 +61,32 @@ def test_paper_preset_gives_the_baselines_their_reference_sizes():
     assert (act.d_model, act.heads, act.dim_ff, act.vae_layers, act.enc_layers, act.dec_layers) == (512, 8, 3200, 4, 4, 7)
     cpu = resolve("cpu", method="mtact").method_options(METHODS.options("mtact"))
     assert cpu.d_model < act.d_model
+
+
+def test_chunk_timing_comes_from_the_suite_and_is_in_the_keys(monkeypatch):
+    """data.horizon / eval.n_exec at 0 (the presets leave them out) resolve to the suite's ``chunk``; the
+    resolved numbers are in the training and evaluation keys, so a suite whose timing changes gets new
+    keys, and naming the suite's own numbers explicitly gives the same key."""
+    from harness import store
+    from harness.registry import METHODS
+    from suites.pointmass import PointmassGoal
+
+    cls = METHODS.load("vqactflow")
+    mw = resolve("cpu", suite="metaworld-goal")
+    assert (mw.data.horizon, mw.eval.n_exec) == (16, 8)  # protocol 2's numbers: earlier keys stand
+    base = resolve("cpu", suite="pointmass-goal")
+    assert (base.data.horizon, base.eval.n_exec) == PointmassGoal.chunk
+    monkeypatch.setattr(PointmassGoal, "chunk", (8, 4))
+    fast = resolve("cpu", suite="pointmass-goal")
+    assert (fast.data.horizon, fast.eval.n_exec) == (8, 4)
+    explicit = resolve("cpu", suite="pointmass-goal", overrides=["data.horizon=8", "eval.n_exec=4"])
+    assert store.key_of(store.train_preimage(fast, cls)) == store.key_of(store.train_preimage(explicit, cls))
+    assert store.key_of(store.train_preimage(fast, cls)) != store.key_of(store.train_preimage(base, cls))
+    assert store.key_of(store.tokenizer_preimage(fast)) != store.key_of(store.tokenizer_preimage(base))
+    assert store.eval_preimage(fast, "k", "1", 0) != store.eval_preimage(
+        resolve("cpu", suite="pointmass-goal", overrides=["data.horizon=8", "eval.n_exec=2"]), "k", "1", 0)
+    # an explicit horizon shorter than the suite's n_exec caps n_exec (no error about a value not set)
+    short = resolve("cpu", suite="pointmass-goal", overrides=["data.horizon=4"])
+    assert (short.data.horizon, short.eval.n_exec) == (4, 4)
+    with pytest.raises(ConfigError, match="unknown suite"):
+        resolve("cpu", suite="pointmass-gaol")

@@ -347,3 +347,38 @@ def test_a_killed_worker_is_a_one_line_error_not_a_hang(tiny_run, tmp_path):
     msg = str(out["error"])
     assert "\n" not in msg and "worker process died" in msg and "episodes.csv" in msg
     assert read_rows(next(run.glob("eval/*/episodes.csv")))  # the finished episodes are kept
+
+
+def test_the_training_start_check_runs_from_the_training_demos_starts_and_is_a_row_of_its_cell(tiny_run, capsys):
+    """eval.starts=train: episode e of a task starts where that task's e-th training demo started (the
+    validation demos left out); it is its own evaluation (another key), never mixed into the ordinary
+    cells, and `harness table` shows it as a row of the cell whose policy it checks."""
+    from harness.data import split_episodes
+    from harness.pipeline import ensure_demos
+
+    root = tiny_run.parents[3]
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=TINY)
+    _, episodes, _ = ensure_demos(cfg, root, progress=False)
+    train, val = split_episodes(episodes, cfg.data.val_every)
+    assert val  # the held-out demos exist, and their starts are not used
+    want = {}
+    for e in train:
+        want.setdefault(e.task_id, []).append(e.start)
+    plain = evaluate(tiny_run, _cfg(), progress=False)
+    check = evaluate(tiny_run, _cfg(starts="train"), progress=False)
+    assert check != plain and check.parent == plain.parent  # same policy, another evaluation key
+    rows = read_rows(check / "episodes.csv")
+    assert len(rows) == 4 * 3
+    for r in rows:
+        assert (int(r["env_seed"]), int(r["init_index"])) == tuple(want[r["task"]][int(r["episode"])])
+    assert {(r["env_seed"], r["init_index"]) for r in rows}.isdisjoint(
+        {(r["env_seed"], r["init_index"]) for r in read_rows(plain / "episodes.csv")})
+    capsys.readouterr()
+    # (other tests of this session share the root, with cells of other protocols: --allow-mismatch)
+    assert main(["table", "pointmass-goal", "--results", str(root), "--methods", "vqactflow", "--allow-mismatch"]) == 0
+    out = capsys.readouterr().out
+    rate = 100 * sum(int(r["success"]) for r in rows) / len(rows)
+    assert f"| from its training demos' starts % | {rate:.1f} (12 ep) |" in out.replace(" | –", "")
+    # more episodes than training demos: a one-line error before any episode runs
+    with pytest.raises(ValueError, match="has 18 training demos, fewer than the 19 episodes asked for"):
+        evaluate(tiny_run, _cfg(starts="train", episodes=19), progress=False)

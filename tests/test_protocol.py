@@ -273,3 +273,39 @@ def test_simulator_versions_are_in_every_suites_fingerprint_and_a_mixed_table_sa
     assert main(["table", "metaworld-goal", "--results", str(tmp_path), "--allow-mismatch"]) == 0
     note = [ln for ln in capsys.readouterr().out.splitlines() if "Protocol mismatch allowed" in ln]
     assert note and "simulators" in note[0] and "3.3.7" in note[0] and metadata.version("mujoco") in note[0]
+
+
+class _NoisyRegressor(torch.nn.Module):
+    """A loss that draws from the global RNG (as the flow methods' x_0 and t do) and has dropout: a
+    validation pass that consumed the training's random stream would change the trained bits."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = torch.nn.Sequential(torch.nn.Linear(4, 16), torch.nn.Dropout(0.2), torch.nn.Linear(16, 2))
+
+    def loss(self, batch):
+        x = batch["x"] + 0.1 * torch.randn_like(batch["x"])
+        err = (self.net(x) - batch["y"]).pow(2).mean()
+        return err, {"mse": err.detach()}
+
+
+def test_validation_rows_do_not_change_the_trained_bits(tmp_path):
+    """Regression guard for the validation loss in train.csv (trainer.validation): the same weights with
+    and without it, val_loss in every row, and the same val_loss for the same weights (fixed noise)."""
+    from harness.trainer import LoopConfig, train, validation
+
+    g = torch.Generator().manual_seed(0)
+    X, Y = torch.randn(200, 4, generator=g), torch.randn(200, 2, generator=g)
+    val = {"x": torch.randn(32, 4, generator=g), "y": torch.randn(32, 2, generator=g)}
+    loop = LoopConfig(steps=60, batch_size=16, lr=1e-2, warmup=5, log_every=5)
+    weights = []
+    for i, vb in enumerate((None, val)):
+        torch.manual_seed(0)
+        model = _NoisyRegressor()
+        train(model, 200, lambda idx: {"x": X[idx], "y": Y[idx]}, loop, tmp_path / f"run{i}", progress=False, val_batch=vb)
+        weights.append(model.state_dict())
+        header = (tmp_path / f"run{i}" / "train.csv").read_text().splitlines()[0]
+        assert ("val_loss" in header) == (vb is not None) and ("val_mse" in header) == (vb is not None)
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    model.train()
+    assert validation(model, val) == validation(model, val) and model.training  # fixed noise, mode restored

@@ -2,6 +2,8 @@
 missing or extra row and a different software stack are each named in the diff."""
 from __future__ import annotations
 
+import pytest
+
 from harness.repro import ROW_COLUMNS, diff, write_reference
 
 
@@ -76,11 +78,23 @@ def test_the_cli_stops_before_running_when_this_cpu_family_has_no_reference(tmp_
     assert not (tmp_path / "runs").exists()  # nothing was trained
 
 
+def _flip_success(ref, i: int) -> list[dict]:
+    """Flip the success of row ``i`` of the reference file ``ref`` in place; returns the rows written."""
+    import csv
+
+    rows = list(csv.DictReader(ref.open()))
+    rows[i]["success"] = str(1 - int(rows[i]["success"]))
+    with ref.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    return rows
+
+
 def test_the_cli_fails_on_a_changed_row_and_update_round_trips(tiny_run, results_root, tmp_path, capsys):
     """`harness repro` end to end on a tiny plan whose policy is tiny_run's (so nothing trains): --update
     writes this family's reference, a rerun equals it (exit 0), and one changed value in the reference is a
     non-zero exit that names the episode and the column."""
-    import csv
     import shutil
 
     from harness.cli import main
@@ -104,14 +118,25 @@ def test_the_cli_fails_on_a_changed_row_and_update_round_trips(tiny_run, results
     assert main(args) == 0
     assert "all 8 episode rows equal the reference" in capsys.readouterr().out
     assert ref.read_text() == written  # a comparison never rewrites the reference
-    rows = list(csv.DictReader(ref.open()))
-    rows[3]["success"] = str(1 - int(rows[3]["success"]))
-    with ref.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
-        w.writeheader()
-        w.writerows(rows)
+    rows = _flip_success(ref, 3)
     assert main(args) != 0
     err = capsys.readouterr().err
     assert f"task={rows[3]['task']} episode={rows[3]['episode']}" in err and "success" in err
     assert "1 difference(s)" in err
     assert main(args + ["--update"]) == 0 and ref.read_text() == written  # --update restores it exactly
+    # a PENDING file in the family's folder leaves that (suite, method)'s rows out of the comparison, says
+    # so, and compares the rest; --update removes it
+    rows = _flip_success(ref, 3)
+    pending = ref.parent / "PENDING"
+    pending.write_text("# why: a test\npointmass-goal vqactflow\n")
+    capsys.readouterr()
+    assert main(args) == 0
+    out = capsys.readouterr()
+    assert "NOT COMPARED" in out.err and "8 rows of vqactflow on pointmass-goal" in out.err and "why: a test" in out.err
+    assert "all 0 episode rows equal" in out.out and "(8 pending rows not compared)" in out.out
+    pending.write_text("pointmass-goal cfm\n")  # another method pending: vqactflow's changed row is compared
+    assert main(args) != 0
+    pending.write_text("pointmass-goal\n")
+    with pytest.raises(SystemExit, match="PENDING:1: expected '<suite> <method>'"):
+        main(args)
+    assert main(args + ["--update"]) == 0 and ref.read_text() == written and not pending.exists()

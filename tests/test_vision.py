@@ -178,9 +178,11 @@ def test_the_image_protocol_is_in_the_keys_and_the_fingerprint_only_when_used():
 
 
 def test_a_tiny_image_policy_learns_pointmass_through_the_cli(tmp_path, tiny_run, results_root):
-    """Images only (32 x 32 top view, no state): the instructed corner in at least 28 of 40 episodes
-    (chance 25 %; 500 training steps gave 37/40 on this kind of machine, 800 gave 40/40, 2026-12-17), so
-    an image path that lost a quarter of its success fails."""
+    """Images only (32 x 32 top view, no state): the instructed corner in at least 32 of 40 episodes
+    (chance 25 %), so an image path that lost a fifth of its success fails. The random shift is 2 px, the
+    cpu preset's 4 px at 64 px scaled to this frame: at 4 px on 32 px (an eighth of the frame, and the
+    point's position IS the state) the same 500 steps gave 37/40 on an AMD machine and 21/40 on an Intel
+    one (final loss 4.46); at 2 px, 40/40 (loss 1.65) and at 0 px 40/40 (Intel, 2026-12-17)."""
     import shutil
 
     from tests.conftest import TINY
@@ -188,10 +190,10 @@ def test_a_tiny_image_policy_learns_pointmass_through_the_cli(tmp_path, tiny_run
     root = tmp_path / "root"
     shutil.copytree(results_root, root, ignore=shutil.ignore_patterns("runs"))  # demos, text, the tokenizer
     args = ["eval", "--results", str(root), "--suite", "pointmass-goal", "--quiet"]
-    for s in TINY + ["obs.mode=image", "obs.image_size=32", "eval.workers=1"]:  # the tiny policy, from images
+    for s in TINY + ["obs.mode=image", "obs.image_size=32", "obs.aug_shift=2", "eval.workers=1"]:  # from images
         args += ["--set", s]
     assert main(args) == 0
     (ev,) = (root / "runs" / "pointmass-goal" / "vqactflow").glob("*/eval/*/episodes.csv")
     rows = read_rows(ev)
     rate = sum(int(r["success"]) for r in rows) / len(rows)
-    assert len(rows) == 40 and rate >= 0.7, rate
+    assert len(rows) == 40 and rate >= 0.8, rate

@@ -12,15 +12,25 @@ SPEC = PolicySpec(obs_dim=4, action_dim=2, horizon=16, text_dim=384, task_ids=("
 
 
 def tiny_policy(seed=0):
+    # the scaled flow space (s != 1), so the hand computations below check where s enters
     cfg = resolve("cpu", overrides=["model.d_model=32", "model.layers=1", "model.heads=2",
-                                    "tokenizer.codebook_size=16", "tokenizer.channels=16"])
+                                    "tokenizer.codebook_size=16", "tokenizer.channels=16",
+                                    'methods.vqactflow.latent_scale="codebook_rms"'])
     torch.manual_seed(seed)
     tok = VQVAE(SPEC.action_dim, SPEC.horizon, cfg.tokenizer)
+    set_codebook(tok, 0.16 * torch.randn(16, cfg.tokenizer.embed_dim))  # a trained codebook's scale
     policy = VQActFlow(SPEC, cfg, tok).eval()
     # give the zero-initialised output layers weights, so guidance has something to act on
     for p in policy.net.parameters():
         torch.nn.init.normal_(p, std=0.2)
     return policy
+
+
+def set_codebook(tok, E):
+    """Give an untrained VQ-VAE the codebook E (K, d_e), as k-means initialisation would."""
+    tok.vq._codebook.embed.data.copy_(E[None])
+    tok.vq._codebook.initted.fill_(True)
+    assert torch.equal(tok.codebook, E)
 
 
 def gens(n, seed=0):
@@ -89,13 +99,14 @@ def test_w1_prediction_equals_conditional_integration():
     policy = tiny_policy()
     obs, text = torch.randn(2, 4), torch.randn(2, 384)
     out = policy.sample(obs, text, Guidance(cfg_weight=1.0, euler_steps=6), gens(2))
-    # manual conditional-only integration of Eqs. 7-8
+    # manual conditional-only integration of Eqs. 7-8, on the codes in flow space E / s
+    E = policy.tokenizer.codebook / policy.tokenizer.codebook.pow(2).mean().sqrt()
     ctx = policy.context(obs, text)
     x = torch.stack([torch.randn(4, policy.tokenizer.embed_dim, generator=g) for g in gens(2)])
     for t in time_grid(6):
         p = policy.net(x, torch.full((2,), t), ctx).softmax(-1)
-        x = x + ((p @ policy.tokenizer.codebook) - x) / (1 - t) / 6
-    assert torch.equal(policy.tokenizer.nearest(x), out.codes)
+        x = x + ((p @ E) - x) / (1 - t) / 6
+    assert torch.equal(torch.cdist(x.reshape(-1, x.shape[-1]), E).argmin(-1).view(2, -1), out.codes)
 
 
 def test_vfm_loss_is_cross_entropy_summed_over_positions():
@@ -105,7 +116,8 @@ def test_vfm_loss_is_cross_entropy_summed_over_positions():
     torch.manual_seed(0)
     loss, metrics = policy.loss(batch)
     torch.manual_seed(0)
-    x1, k = policy.tokenizer.codes(batch["actions"])
+    zq, k = policy.tokenizer.codes(batch["actions"])
+    x1 = zq / policy.tokenizer.codebook.pow(2).mean().sqrt()  # the flow runs on z_q / s, s = the codebook's rms
     x0, t = torch.randn_like(x1), torch.rand(5)
     drop = torch.rand(5) < policy.cond_drop
     h = policy.net((1 - t)[:, None, None] * x0 + t[:, None, None] * x1, t,
@@ -136,6 +148,7 @@ def test_cfg_at_w_3_equals_a_hand_integration_of_eq_9_on_the_logits():
     out = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N), gens(3))
     ctx, ctx_null = policy.context(obs, text), policy.conditioner.null_context(obs, text)
     E = policy.tokenizer.codebook
+    E = E / E.pow(2).mean().sqrt()  # the codes in flow space (latent_scale = codebook_rms, the default)
     x = torch.stack([torch.randn(4, policy.tokenizer.embed_dim, generator=g) for g in gens(3)])
     probs = []
     with torch.no_grad():
@@ -147,7 +160,58 @@ def test_cfg_at_w_3_equals_a_hand_integration_of_eq_9_on_the_logits():
             probs.append(p)
             x = x + ((p @ E) - x) / (1 - t) / N
     torch.testing.assert_close(out.probs, torch.stack(probs, dim=1), rtol=1e-4, atol=1e-5)
-    assert torch.equal(policy.tokenizer.nearest(x), out.codes)
+    assert torch.equal(torch.cdist(x.reshape(-1, x.shape[-1]), E).argmin(-1).view(3, -1), out.codes)
     # and the guided probabilities are not the conditional ones: w acts
     cond = policy.sample(obs, text, Guidance(cfg_weight=1.0, euler_steps=N), gens(3))
     assert not torch.allclose(cond.probs, out.probs, atol=1e-3)
+
+
+def test_latent_scale_round_trip_returns_the_exact_codes():
+    """Every code's flow-space embedding maps back to that code exactly, in both modes; the default
+    scale gives the flow-space codebook unit rms; a one-hot posterior mean over the sampler's codebook
+    is exactly the training target of that code (one scale in training and sampling)."""
+    from methods.common.latent import CodeLatent
+    from methods.common.latent_options import LATENT_SCALES
+    from methods.vqactflow.options import VQActFlowOptions
+
+    tok = tiny_policy().tokenizer
+    k = torch.arange(16).view(2, 8)  # every code, as a (B, L) batch
+    for mode in LATENT_SCALES:
+        lat = CodeLatent(tok, mode)
+        assert torch.equal(lat.nearest(lat.target(tok.embed(k))), k), mode
+        p = torch.nn.functional.one_hot(k, 16).float()
+        torch.testing.assert_close(p @ lat.codebook(), lat.target(tok.embed(k)), rtol=0, atol=1e-7)
+    rms = CodeLatent(tok, "codebook_rms")
+    torch.testing.assert_close(rms.codebook().pow(2).mean(), torch.tensor(1.0))
+    assert 0.12 < float(rms.scale()) < 0.2  # the codebook set by tiny_policy: 0.16 N(0, 1)
+    assert float(CodeLatent(tok, "none").scale()) == 1.0
+    # the policy's sampler and loss use the method's option; the default is s = 1 (docs/protocol.md)
+    assert tiny_policy().latent.mode == "codebook_rms"
+    assert resolve("cpu").method_options(VQActFlowOptions).latent_scale == "none"
+
+
+def test_latent_scale_is_in_the_training_key_and_an_untrained_codebook_is_a_clear_error():
+    import pytest
+
+    from harness.store import train_preimage
+    from methods.common.latent import CodeLatent
+
+    from harness.registry import METHODS
+    from harness.store import key_of
+
+    for name in ("vqactflow", "discrete_policy"):
+        pre = {m: train_preimage(resolve("cpu", overrides=[f"method={name}", f'methods.{name}.latent_scale="{m}"']),
+                                 METHODS.load(name)) for m in ("codebook_rms", "none")}
+        assert pre["codebook_rms"]["options"]["latent_scale"] == "codebook_rms"
+        assert key_of(pre["codebook_rms"]) != key_of(pre["none"])
+        # s = 1 was the only behaviour before the option existed: at that value it is left out of the
+        # key, so every earlier run keeps its key (and stays a cache hit)
+        assert "latent_scale" not in pre["none"]["options"]
+        assert pre["none"] == train_preimage(resolve("cpu", overrides=[f"method={name}"]), METHODS.load(name))
+    cfg = resolve("cpu", overrides=["model.d_model=32", "model.layers=1", "model.heads=2",
+                                    "tokenizer.codebook_size=16", "tokenizer.channels=16"])
+    untrained = VQVAE(SPEC.action_dim, SPEC.horizon, cfg.tokenizer)  # k-means init has not run: E = 0
+    with pytest.raises(ValueError, match="codebook is all zeros"):
+        CodeLatent(untrained, "codebook_rms").scale()
+    with pytest.raises(ValueError, match="latent_scale 'x' is not one of"):
+        CodeLatent(untrained, "x")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from harness.config import setting as _o
+from methods.common.latent_options import LATENT_SCALE_HELP, LATENT_SCALES
 
 
 @dataclass(frozen=True)
@@ -15,3 +16,4 @@ class DiscretePolicyOptions:
                                  "(the paper's 'L2 regression toward codebook embeddings'; velocity (x^_1 - x) / (1 - t) "
                                  "at inference), velocity = the OT velocity x_1 - x_0 (protocol 1's default)",
                      ("endpoint", "velocity"))
+    latent_scale: str = _o("none", LATENT_SCALE_HELP, LATENT_SCALES)

@@ -4,10 +4,11 @@ The SAME frozen VQ-VAE and the SAME DiT as VQActFlow; only the objective and the
 differ. Discrete Policy generates in the continuous codebook-embedding space and returns to the
 discrete codes only at the very end:
 
-Training: the frozen tokenizer gives x_1 = z_q (B, L, d_e); x_0 ~ N(0, I), t ~ U(0, 1),
+Training: the frozen tokenizer gives z_q (B, L, d_e) and the flow runs on x_1 = z_q / s (``latent_scale``,
+methods/common/latent.py, the same as VQActFlow's; s = the codebook's rms by default); x_0 ~ N(0, I), t ~ U(0, 1),
 x_t = (1 - t) x_0 + t x_1 (Eq. 3); the language condition is dropped to the null embedding with
 probability ``train.cond_drop``. The DiT (out_dim = d_e) regresses, in L2,
-  - ``target = "endpoint"`` (default): the codebook embedding itself, ||x^_1 - z_q||^2 (the paper's
+  - ``target = "endpoint"`` (default): the codebook embedding itself, ||x^_1 - z_q / s||^2 (the paper's
     "L2 regression toward codebook embeddings", Sec. IV-B), so that Discrete Policy and VQActFlow
     differ only by L2 versus cross-entropy;
   - ``target = "velocity"``: the OT velocity x_1 - x_0 (Eq. 2; protocol 1's default).
@@ -15,7 +16,7 @@ probability ``train.cond_drop``. The DiT (out_dim = d_e) regresses, in L2,
 Inference: Euler integration from x_0 ~ N(0, I) of v = (x~_1 - x) / (1 - t) (endpoint; VQActFlow's
 velocity of Eq. 8 with the regressed end point in place of the posterior mean), resp. of v~ (velocity),
 with CFG on the network output, one batched forward per step (Eq. 4); the end point is quantised
-position-wise to the nearest code (Eq. 1) and decoded by the tokenizer. (The original uses latent
+position-wise to the nearest code of E / s (Eq. 1) and decoded by the tokenizer. (The original uses latent
 *diffusion*; the paper's re-implementation, followed here, uses flow matching on the shared backbone.)
 """
 from __future__ import annotations
@@ -27,6 +28,7 @@ from methods.common.dit import DiT, Conditioner
 from methods.common.vision import make_obs_encoder
 from methods.common.flow import randn_rows
 from methods.common.velocity import fm_loss, fm_sample
+from methods.common.latent import CodeLatent
 from methods.discrete_policy.options import DiscretePolicyOptions
 
 
@@ -40,6 +42,7 @@ class DiscretePolicy(Method):
         super().__init__(spec, cfg)
         self.target = cfg.method_options(DiscretePolicyOptions).target
         self.tokenizer = tokenizer.freeze()
+        self.latent = CodeLatent(self.tokenizer, cfg.method_options(DiscretePolicyOptions).latent_scale)
         self.cond_drop = cfg.train.cond_drop
         L, d_e = tokenizer.seq_len, tokenizer.embed_dim
         self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model,
@@ -52,7 +55,8 @@ class DiscretePolicy(Method):
     # ---- training: L2 toward z_q (or Eq. 2) in codebook-embedding space ---------------------------
     def loss(self, batch):
         with torch.no_grad():
-            x1, _ = self.tokenizer.codes(batch["actions"])  # z_q (B, L, d_e)
+            zq, _ = self.tokenizer.codes(batch["actions"])  # z_q (B, L, d_e)
+            x1 = self.latent.target(zq)  # z_q / s (methods/common/latent.py)
         B = x1.shape[0]
         ctx = self.context(batch["obs"], batch["text"], Conditioner.drop_mask(B, self.cond_drop, batch["text"].device))
         return fm_loss(self.target, self.net, x1, ctx)
@@ -65,5 +69,5 @@ class DiscretePolicy(Method):
         ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
         x0 = randn_rows(generators, (tok.seq_len, tok.embed_dim), text.device)  # (B, L, d_e)
         x1 = fm_sample(self.target, self.net, ctx, ctx_null, x0, guidance)  # (B, L, d_e), continuous
-        codes = tok.nearest(x1)  # (B, L): the only discrete step
+        codes = self.latent.nearest(x1)  # (B, L): the only discrete step (nearest code of E / s)
         return tok.decode(tok.embed(codes))  # (B, H, A)

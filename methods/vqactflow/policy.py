@@ -1,13 +1,14 @@
 """VQActFlow: variational flow matching over VQ-VAE action tokens (paper Sec. IV-B, IV-C).
 
-Training (Eqs. 3, 5, 6): the frozen tokenizer gives x_1 = z_q (B, L, d_e) and indices k* (B, L);
+Training (Eqs. 3, 5, 6): the frozen tokenizer gives z_q (B, L, d_e) and indices k* (B, L); the flow runs
+on x_1 = z_q / s (``latent_scale``, methods/common/latent.py: s = the codebook's rms by default);
 x_0 ~ N(0, I), t ~ U(0, 1), x_t = (1 - t) x_0 + t x_1; the DiT predicts logits h (B, L, K) and the
 loss is the cross-entropy to k*, summed over the L positions.
 
 Inference (Eqs. 7-10): at each Euler step p = softmax(h~) with h~ = h_null + w (h_c - h_null)
 (CFG on logits, one batched forward); optional critic guidance (Eqs. 11-12) adjusts p; the posterior
-mean mu = p @ E gives the velocity v = (mu - x) / (1 - t). The end point is quantised position-wise
-to the nearest code and decoded by the tokenizer.
+mean mu = p @ (E / s) gives the velocity v = (mu - x) / (1 - t). The end point is quantised position-wise
+to the nearest code of E / s and decoded by the tokenizer.
 """
 from __future__ import annotations
 
@@ -20,7 +21,9 @@ from methods.base import Guidance, Method, PolicySpec
 from methods.common.dit import DiT, Conditioner
 from methods.common.vision import make_obs_encoder
 from methods.common.flow import guided_parts, ot_path, randn_rows, time_grid
+from methods.common.latent import CodeLatent
 from methods.common.simplex import entropy_weight
+from methods.vqactflow.options import VQActFlowOptions
 
 
 @dataclass
@@ -36,10 +39,12 @@ class VQActFlow(Method):
     guidance = "logits"
     supports_critic = True
     uses_tokenizer = True
+    Options = VQActFlowOptions
 
     def __init__(self, spec: PolicySpec, cfg, tokenizer):
         super().__init__(spec, cfg)
         self.tokenizer = tokenizer.freeze()
+        self.latent = CodeLatent(self.tokenizer, cfg.method_options(VQActFlowOptions).latent_scale)
         self.cond_drop = cfg.train.cond_drop
         L, d_e, K = tokenizer.seq_len, tokenizer.embed_dim, tokenizer.codebook_size
         self.conditioner = Conditioner(spec.obs_dim, spec.text_dim, cfg.model,
@@ -52,7 +57,8 @@ class VQActFlow(Method):
     # ---- training: Eq. 6 -------------------------------------------------------------------------
     def loss(self, batch):
         with torch.no_grad():
-            x1, k_star = self.tokenizer.codes(batch["actions"])  # (B, L, d_e), (B, L)
+            zq, k_star = self.tokenizer.codes(batch["actions"])  # (B, L, d_e), (B, L)
+            x1 = self.latent.target(zq)  # z_q / s
         B = x1.shape[0]
         x0 = torch.randn_like(x1)
         t = torch.rand(B, device=x1.device)
@@ -71,7 +77,7 @@ class VQActFlow(Method):
         the probabilities after CFG and before the critic, their entropy, lambda(t) and the critic's
         score (the same arithmetic as without trace, so the same actions)."""
         tok = self.tokenizer
-        E = tok.codebook  # (K, d_e)
+        E = self.latent.codebook()  # (K, d_e): E / s, the codes in flow space
         B, N = text.shape[0], guidance.euler_steps
         ctx = self.context(obs, text)
         ctx_null = self.conditioner.null_context(obs, text) if guidance.cfg_weight != 1.0 else None
@@ -96,7 +102,7 @@ class VQActFlow(Method):
             mu = p @ E  # posterior mean, Eq. 7: (B, L, d_e)
             v = (mu - x) / (1 - t)  # Eq. 8
             x = x + v / N
-        codes = tok.nearest(x)  # (B, L)
+        codes = self.latent.nearest(x)  # (B, L)
         actions = tok.decode(tok.embed(codes))
         out = ChunkSample(actions, codes, torch.stack(probs, dim=1))
         if trace:
