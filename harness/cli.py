@@ -94,10 +94,11 @@ def cmd_demos(args) -> None:
 
         data = build_data(cfg, _root(args), progress=not args.quiet)
         obs_tol, act_tol = args.obs_tol, args.act_tol
-        amb = ambiguity(data.train, obs_tol, act_tol)
+        amb = ambiguity(data.train, obs_tol, act_tol, skip_adjacent=args.skip_adjacent)
         n = sum(v["n"] for v in amb.values())
         print(f"training samples with a twin observation (rms distance <= {obs_tol:g}, normalised) whose target "
-              f"differs by > {act_tol:g} rms (normalised actions), H = {cfg.data.horizon}:")
+              f"differs by > {act_tol:g} rms (normalised actions), H = {cfg.data.horizon}"
+              f"{', adjacent steps of a demo not twins' if args.skip_adjacent else ''}:")
         for tid, v in amb.items():
             print(f"  {tid:28s} {v['n']:6d} samples: next action {100 * v['next_action']:5.1f} %, chunk {100 * v['chunk']:5.1f} %")
         print(f"  {'all tasks':28s} {n:6d} samples: next action "
@@ -399,6 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                                  "rms distance (normalised units); default 0.02")
     p.add_argument("--act-tol", type=float, default=0.25, help="--ambiguity: targets differ by more than this rms "
                                                                  "(normalised actions in [-1, 1]); default 0.25")
+    p.add_argument("--skip-adjacent", action="store_true",
+                   help="--ambiguity: a sample's twins leave out the steps just before and after it in its demo "
+                        "(a switch on an observed threshold is not hidden state)")
     p.set_defaults(fn=cmd_demos, writes=True)
     p = sub.add_parser("ceiling", help="what a perfect policy reaches through the chunk executor and the tokenizer",
                        description="The suite's scripted demonstrator on the evaluation starts, closed loop, "

@@ -255,7 +255,8 @@ class ChunkDataset:
         return {"actions": self.actions[idx]}
 
 
-def ambiguity(ds: ChunkDataset, obs_tol: float = 0.02, act_tol: float = 0.25, block: int = 2048) -> dict:
+def ambiguity(ds: ChunkDataset, obs_tol: float = 0.02, act_tol: float = 0.25, block: int = 2048,
+              skip_adjacent: bool = False) -> dict:
     """How far the training targets are a function of what the policy observes: per task, the share of
     samples that have a *twin* (another sample of the same task, any demo, any step) whose normalised
     observation is within ``obs_tol`` rms of theirs while the target differs by more than ``act_tol``
@@ -264,7 +265,13 @@ def ambiguity(ds: ChunkDataset, obs_tol: float = 0.02, act_tol: float = 0.25, bl
     A demonstrator that acts on a hidden counter or phase (a grasp held for a fixed number of steps)
     shows up here: the same observation is labelled "hold" many times and "move on" once. Metaworld's
     experts, functions of their observation, give about 0 (docs/ceilings.md). Returns {task: {"n",
-    "next_action", "chunk"}} with the shares in [0, 1]."""
+    "next_action", "chunk"}} with the shares in [0, 1].
+
+    ``skip_adjacent``: a sample's twins exclude the steps just before and after it in its own demo. A
+    demonstrator that switches when an observed quantity crosses a threshold (a finger velocity falling
+    under 0.01 m/s) has near-identical observations with different actions at the one step of the switch:
+    a discontinuous function of the observation, not hidden state. A hidden counter that holds k steps
+    at rest still shows, in the twins 2…k steps apart (tests/test_observable.py)."""
     out = {}
     D = ds.obs.shape[1]
     HA = ds.actions.shape[1] * ds.actions.shape[2]
@@ -280,6 +287,9 @@ def ambiguity(ds: ChunkDataset, obs_tol: float = 0.02, act_tol: float = 0.25, bl
         for s in range(0, len(sel), block):
             near = torch.cdist(o[s:s + block], o) / D ** 0.5 <= obs_tol  # (b, n) rms distance
             near[torch.arange(near.shape[0]), torch.arange(s, s + near.shape[0])] = False  # not itself
+            if skip_adjacent:
+                ep, t = ds.episode[sel], ds.t[sel]
+                near &= ~((ep[s:s + block, None] == ep[None]) & ((t[s:s + block, None] - t[None]).abs() <= 1))
             far_next = torch.cdist(a1[s:s + block], a1) / a1.shape[1] ** 0.5 > act_tol
             far_chunk = torch.cdist(ac[s:s + block], ac) / HA ** 0.5 > act_tol
             bad_next[s:s + block] = (near & far_next).any(1)

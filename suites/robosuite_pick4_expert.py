@@ -4,9 +4,18 @@ OSC_POSE delta control, all four objects in bin 1).
 Design (measured in ../shared/notes/robosuite-and-libero.md §1.4, reimplemented here):
 
 - phases: above the target (+10 cm, gripper yaw aligned with the object) → descend to the grasp height
-  → close (12 steps) → lift to z = 1.05 → carry over the target's own bin → lower to z = 0.90 →
-  open (10 steps) → retreat to z = 1.15 (robosuite counts an object as placed only once the gripper
-  is about 7 cm away from it);
+  → close until the fingers have closed and stopped → lift to z = 1.05 → carry over the target's own
+  bin → lower to z = 0.90 → open until the fingers are opening → retreat to z = 1.15 (robosuite counts
+  an object as placed only once the gripper is about 7 cm away from it);
+- every phase change reads what the policy observes (suite version 2): the grip site's position and
+  velocity, the finger joints' positions and velocities, the objects' poses. Version 1 closed for 12
+  and opened for 10 counted steps and detected a stall from the previous step's position, so a state
+  policy saw one observation labelled "hold" several times and "move on" once (measured: the fingers
+  stop 1-4 steps before the counted close ends; they hardly move in the first 6 steps of the open);
+  the lift, once the fingers stop, and the retreat, once they are opening, make both decisions
+  functions of the observation. What is left hidden: the attempt's grasp point and yaw (fixed when an
+  attempt starts, from the object's pose, which does not move before it is touched), the retry count,
+  an 8-step guard before a stall counts and the 80-step give-up of a move phase;
 - position: P-control ``clip(10 (target − site), −1, 1)``; orientation: ``clip(2 axisangle(R* Rᵀ))``
   towards a top-down gripper whose closing axis (the grip site's x axis) makes the object's yaw plus
   a per-object offset (``GRASP_YAW``: across each box's narrow side), taken modulo
@@ -26,12 +35,16 @@ import numpy as np
 GRASP_YAW = {"Milk": 0.0, "Bread": np.pi / 2, "Cereal": np.pi / 2, "Can": np.pi / 2}
 HOVER = 0.10  # m above the grasp point before descending
 LIFT_Z, LOWER_Z, RETREAT_Z = 1.05, 0.90, 1.15
-CLOSE_STEPS, OPEN_STEPS = 12, 10
+FINGER_STILL = 0.01  # m/s: both finger joints slower than this have stopped
+CLOSED_BELOW = 0.035  # m: finger joint 0 below this has left the open position (0.04)
+OPENING = 0.06  # m/s: the fingers separate faster than this once an open is under way
+OPEN_GAP = 0.075  # m: finger separation (joint 0 − joint 1) of a fully open gripper
+OPEN_STOP = 0.037  # m: a finger joint beyond this is at its open stop (0.04)
 RETRIES = 2
 POS_GAIN, ROT_GAIN = 10.0, 2.0
 TOL = 0.01  # m: a waypoint is reached within this distance
 PHASE_STEPS = 80  # a move phase gives up waiting for its waypoint after this many steps
-STALL = 0.001  # m per step: a move phase that moves less than this has stalled (blocked by contact)
+STALL = 0.001  # m per step: a move phase slower than this (observed velocity × step) has stalled (contact)
 
 
 def _axisangle(R: np.ndarray) -> np.ndarray:
@@ -68,6 +81,8 @@ class PickPlaceExpert:
         self.body = env.obj_body_id[target]
         self.bin = np.asarray(env.target_bin_placements[env.object_to_id[target.lower()]], dtype=np.float64)
         self.site = self.robot.eef_site_id["right"]
+        self.gq = self.robot._ref_gripper_joint_pos_indexes["right"][:2]
+        self.gv = self.robot._ref_gripper_joint_vel_indexes["right"][:2]
         self.retries = 0
         self.finished = False
         self._start("hover")
@@ -82,11 +97,28 @@ class PickPlaceExpert:
         R = np.array(d.body_xmat[self.body]).reshape(3, 3)
         return np.array(d.body_xpos[self.body]), float(np.arctan2(R[1, 0], R[0, 0]))
 
+    def _fingers(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two finger joints' positions and velocities (both in the observation)."""
+        d = self.env.sim.data
+        return np.array(d.qpos[self.gq]), np.array(d.qvel[self.gv])
+
+    def _closed(self) -> bool:
+        """The fingers have left the open position and stopped (on the object, or on nothing)."""
+        q, v = self._fingers()
+        return bool(q[0] < CLOSED_BELOW and np.all(np.abs(v) < FINGER_STILL))
+
+    def _opening(self) -> bool:
+        """An open is under way (the fingers separate fast) or done: fully open, or one finger back at
+        its open stop while the other is held by the object (both still; measured on the can)."""
+        q, v = self._fingers()
+        return bool(v[0] - v[1] > OPENING or q[0] - q[1] > OPEN_GAP
+                    or (max(q[0], -q[1]) > OPEN_STOP and np.all(np.abs(v) < FINGER_STILL)))
+
     def grasped(self) -> bool:
         return bool(self.env._check_grasp(gripper=self.robot.gripper["right"], object_geoms=self.obj.contact_geoms))
 
     def _start(self, phase: str) -> None:
-        self.phase, self.t, self._last = phase, 0, None
+        self.phase, self.t = phase, 0
         pos, yaw = self._object()
         if phase == "hover":  # fix the grasp yaw and point from the object's pose at the start of an attempt
             _, R = self._site()
@@ -101,8 +133,9 @@ class PickPlaceExpert:
         a[:3] = np.clip(POS_GAIN * (goal - pos), -1.0, 1.0)
         a[3:6] = np.clip(ROT_GAIN * _axisangle(topdown(self.yaw) @ R.T), -1.0, 1.0)
         a[6] = grip
-        moved = np.inf if self._last is None else float(np.linalg.norm(pos - self._last))
-        self._last = pos
+        from .robosuite_suites import site_velocity
+
+        moved = float(np.linalg.norm(site_velocity(self.env.sim, self.site))) * self.env.control_timestep
         # reached, or stalled against contact (moved under STALL m in a step, after a few steps)
         return a, bool(np.linalg.norm(goal - pos) < TOL or (self.t > 8 and moved < STALL))
 
@@ -118,7 +151,7 @@ class PickPlaceExpert:
             nxt = "close"
         elif p == "close":
             a, _ = self._move(self.grasp, 1.0)
-            done, nxt = self.t >= CLOSE_STEPS, "lift"
+            done, nxt = self._closed(), "lift"
         elif p == "lift":
             pos, _ = self._site()
             a, done = self._move(np.array([pos[0], pos[1], LIFT_Z]), 1.0)
@@ -132,7 +165,7 @@ class PickPlaceExpert:
                 done, nxt = True, ("release_retry" if self.retries <= RETRIES else "give_up")
         elif p == "release_retry":
             a, _ = self._move(self._site()[0], -1.0)
-            done, nxt = self.t >= OPEN_STEPS, "hover"
+            done, nxt = self._opening(), "hover"
         elif p == "carry":
             a, done = self._move(np.array([self.bin[0], self.bin[1], LIFT_Z]), 1.0)
             nxt = "lower"
@@ -141,7 +174,7 @@ class PickPlaceExpert:
             nxt = "release"
         elif p == "release":
             a, _ = self._move(np.array([self.bin[0], self.bin[1], LOWER_Z]), -1.0)
-            done, nxt = self.t >= OPEN_STEPS, "retreat"
+            done, nxt = self._opening(), "retreat"
         elif p in ("retreat", "give_up"):
             pos, _ = self._site()
             a, done = self._move(np.array([pos[0], pos[1], RETREAT_Z]), -1.0)

@@ -13,8 +13,11 @@ Common protocol (part of each suite's version):
   ``env.rng`` and every placement sampler's rng are replaced by ``default_rng(env seed)`` before
   ``reset()``, so the object placement and the initial joint noise are a pure function of the seed;
 - state observations: per arm the grip site's position and rotation (first two columns of its matrix),
-  the gripper's finger joints and the seven arm joints (18 values), then every object's position and
-  rotation (9 values each), zero-padded to the suite's object slots (``object_slots``).
+  the gripper's finger joints and the seven arm joints (18 values), on suites with ``arm_velocities``
+  then the grip site's linear velocity (m/s) and the finger joints' velocities (5 more: what the
+  demonstrator's close / release / stall decisions read, so that they are functions of the
+  observation), then every object's position and rotation (9 values each), zero-padded to the
+  suite's object slots (``object_slots``).
 """
 from __future__ import annotations
 
@@ -43,6 +46,7 @@ except ImportError as e:  # pragma: no cover - core dependency
 INSTALL_HINT = "pip install -c constraints-cpu.txt -e '.[robosuite]'  (robosuite==1.5.2, mujoco==3.3.0)"
 CONTROL_FREQ = 20  # Hz
 ARM_DIM = 18  # per arm: grip site position 3, rotation 6, finger joints 2, arm joints 7
+VEL_DIM = 5  # per arm on suites with arm_velocities: grip site linear velocity 3, finger joint velocities 2
 POSE_DIM = 9  # per object: position 3, rotation 6
 DEMO_TAIL_STEPS = 10  # demos keep this many steps after the first success
 IMAGE_SIZE = 128
@@ -54,6 +58,16 @@ def _rot6(mat) -> np.ndarray:
     """A continuous rotation feature: the first two columns of the 3x3 rotation matrix (Zhou et al. 2019)."""
     m = np.asarray(mat, dtype=np.float64).reshape(3, 3)
     return np.concatenate([m[:, 0], m[:, 1]])
+
+
+def site_velocity(sim, site: int) -> np.ndarray:
+    """The linear velocity (m/s, world frame) of MuJoCo site ``site`` of a robosuite ``sim``."""
+    import mujoco
+
+    m, d = sim.model._model, sim.data._data
+    jacp = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, None, site)
+    return jacp @ d.qvel
 
 
 def import_robosuite(suite_name: str):
@@ -164,7 +178,7 @@ class RobosuiteEnv(gym.Env):
     def state(self) -> np.ndarray:
         d = self.raw.sim.data
         out = np.zeros(self.suite.obs_dim, dtype=np.float64)
-        i = 0
+        i, vel = 0, self.suite.arm_velocities
         for arm, site in zip(self.arms, self.sites):
             out[i:i + 3] = d.site_xpos[site]
             out[i + 3:i + 9] = _rot6(d.site_xmat[site])
@@ -172,8 +186,13 @@ class RobosuiteEnv(gym.Env):
             if g is not None and len(g):
                 out[i + 9:i + 11] = d.qpos[g][:2]
             out[i + 11:i + 18] = d.qpos[arm._ref_joint_pos_indexes]
-            i += ARM_DIM
-        i = ARM_DIM * self.suite.n_arms
+            if vel:
+                out[i + 18:i + 21] = site_velocity(self.raw.sim, site)
+                gv = arm._ref_gripper_joint_vel_indexes.get("right") if arm.gripper["right"].dof else None
+                if gv is not None and len(gv):
+                    out[i + 21:i + 23] = d.qvel[gv][:2]
+            i += self.suite.arm_dim
+        i = self.suite.arm_dim * self.suite.n_arms
         bodies = self.object_bodies()
         if len(bodies) > self.suite.object_slots:
             raise SelfCheckError(f"{self.task_id}: {len(bodies)} objects do not fit {self.suite.object_slots} slots")
@@ -317,12 +336,14 @@ class RobosuiteSuite(Suite):
     native_cameras = True
     n_arms: int = 1
     object_slots: int = 1
+    arm_velocities: bool = False  # the grip site's and the fingers' velocities join each arm's observation
     env_classes: dict[str, type] = {}
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
         if getattr(cls, "n_arms", None) and getattr(cls, "object_slots", None):
-            cls.obs_dim = ARM_DIM * cls.n_arms + POSE_DIM * cls.object_slots
+            cls.arm_dim = ARM_DIM + VEL_DIM * bool(cls.arm_velocities)
+            cls.obs_dim = cls.arm_dim * cls.n_arms + POSE_DIM * cls.object_slots
 
     def make_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = IMAGE_SIZE):
         self.task(task_id)  # ValueError for unknown ids
@@ -390,7 +411,11 @@ class RobosuitePick4(RobosuiteSuite):
     experiment): all four objects start in bin 1, the instruction says which goes to its own bin."""
 
     name = "robosuite-pick4"
-    version = "1"
+    # 2: velocities in the observation, the demonstrator's close / release / stall decisions read only
+    #    what the policy observes (suites/robosuite_pick4_expert.py); the starts are version 1's
+    version = "2"
+    starts_version = "1"  # the seeds of the starts: version 2 is evaluated on version 1's starts (paired)
+    arm_velocities = True
     max_steps = 360
     action_dim = 7
     n_arms = 1
@@ -403,10 +428,10 @@ class RobosuitePick4(RobosuiteSuite):
     # Episode i of every task starts from the same state (paired evaluation and paired demos: the
     # observation never says which object is meant), in disjoint "eval" / "demo" namespaces.
     def eval_init(self, task_id: str, episode_index: int) -> tuple[int, int]:
-        return stable_seed(self.seed_name, self.version, "eval", episode_index), episode_index
+        return stable_seed(self.seed_name, self.starts_version, "eval", episode_index), episode_index
 
     def demo_init(self, task_id: str, demo_index: int, seed: int) -> tuple[int, int]:
-        return stable_seed(self.seed_name, self.version, "demo", seed, demo_index), demo_index
+        return stable_seed(self.seed_name, self.starts_version, "demo", seed, demo_index), demo_index
 
 
 # ---- robosuite-bimanual ------------------------------------------------------------------------------------

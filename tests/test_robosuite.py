@@ -46,7 +46,7 @@ def test_construction_imports_nothing_heavy():
 
 def test_task_tables():
     assert make_suite("robosuite-pick4").task_ids == ("can", "milk", "bread", "cereal")
-    assert PICK4.obs_dim == 18 + 4 * 9 and PICK4.action_dim == 7 and PICK4.control_dt == 0.05
+    assert PICK4.obs_dim == 18 + 5 + 4 * 9 and PICK4.action_dim == 7 and PICK4.control_dt == 0.05  # + velocities
     assert {t.group for t in PICK4.tasks} == {"bin1"}  # one workspace, one start distribution
     assert PICK4.task("can").instruction == "pick up the can and place it in its bin"
     assert make_suite("robosuite-bimanual").task_ids == ("lift", "handover", "peg-in-hole")
@@ -139,12 +139,22 @@ def test_pick4_env_contract(envs):
     assert obs.shape == (PICK4.obs_dim,) and obs.dtype == np.float32 and np.all(np.isfinite(obs))
     assert info["success"] is False and info["achieved"] == () and info["grasped"] == ()
     assert info["engaged"] is False and len(info["ee_pos"]) == 3 and info["qpos"].shape == (7,)
-    objects = obs[18:].reshape(4, 9)
+    objects = obs[23:].reshape(4, 9)
     assert np.all(np.abs(objects[:, 0:2] - np.array([0.1, -0.25])) < 0.2)  # all four start in bin 1
     z0 = obs[2]
     for _ in range(6):
+        prev = obs
         obs, r, term, trunc, info = env.step(np.array([0, 0, 1.0, 0, 0, 0, -1]))
     assert obs[2] > z0 + 0.04 and isinstance(r, float) and not (term or trunc)
+    # the grip site's velocity (obs 18:21, m/s) is the position's rate of change: rising, about the
+    # step's displacement over the 0.05 s step
+    v, dz = obs[18:21], (obs[2] - prev[2]) / PICK4.control_dt
+    assert v[2] > 0.1 and abs(v[2] - dz) < 0.3 * abs(dz) and np.all(np.abs(v[:2]) < 0.3 * v[2]), (v, dz)
+    for _ in range(4):  # closing on nothing: the finger joints (obs 9:11) move together, at obs 21:23's speed
+        prev = obs
+        obs, *_ = env.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    assert obs[21] < -0.01 < 0.01 < obs[22], obs[21:23]
+    assert np.allclose(obs[21:23], (obs[9:11] - prev[9:11]) / PICK4.control_dt, atol=0.02), (obs[9:11], obs[21:23])
     with pytest.raises(ValueError):
         env.step(np.zeros(6))
     with pytest.raises(ValueError):
