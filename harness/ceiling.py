@@ -55,10 +55,12 @@ def _reachable(root, limit: int = 2_000_000) -> tuple[list, list, list]:
     mj, ez, fns, seen, stack = [], [], [], set(), [root]
     while stack:
         obj = stack.pop()
-        if obj is None or isinstance(obj, (str, bytes, int, float, bool, np.ndarray, type, types.ModuleType)) \
-                or id(obj) in seen:  # a module is not walked (its namespace reaches every package's lazy loaders)
+        if obj is None or isinstance(obj, (str, bytes, int, float, bool, np.ndarray, type)) or id(obj) in seen:
             continue
         seen.add(id(obj))
+        if isinstance(obj, types.ModuleType):  # shared, never walked (its namespace reaches every package's
+            mj.append(obj)  # lazy loaders); robosuite's two-arm envs hold one
+            continue
         if len(seen) > limit:
             raise RuntimeError(f"harness.ceiling: more than {limit} objects reachable from the env; cannot fork it")
         if type(obj).__module__.split(".")[0] in SHARED_PACKAGES:
@@ -90,6 +92,13 @@ class ForkError(RuntimeError):
     """An env that the fork cannot copy (the chunks and tokens rows need one)."""
 
 
+def _cannot_fork(env, exc: BaseException) -> str:
+    suite = getattr(getattr(env, "suite", None), "name", None)
+    where = f"the {type(env).__name__} env" + (f" of {suite}" if suite else "")
+    cause = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return f"harness ceiling: cannot fork {where} ({cause}); the chunks and tokens rows need one: run --modes demonstrator"
+
+
 class Fork:
     """``with Fork(env, demonstrator) as (env2, dem2):`` a copy of both that may be stepped freely. The
     copy shares the env's MuJoCo models and render contexts, gets its own copy of each ``MjData``
@@ -101,9 +110,7 @@ class Fork:
         try:
             mj, self.ez, self.fns = _reachable(self.objs)
         except Exception as exc:  # whatever an object's attribute access raises: the env cannot be forked
-            raise ForkError(f"harness ceiling: cannot fork the {type(env).__name__} env of "
-                            f"{getattr(getattr(env, 'suite', None), 'name', '?')} ({type(exc).__name__}: {exc}); "
-                            f"the chunks and tokens rows need one: run --modes demonstrator") from exc
+            raise ForkError(_cannot_fork(env, exc)) from exc
         self.memo = {id(o): copy.copy(o) if type(o).__name__ == "MjData" and type(o).__module__.startswith("mujoco")
                      else o for o in mj}
 
@@ -111,10 +118,7 @@ class Fork:
         try:
             return self._copy()
         except Exception as exc:  # deepcopy's TypeError on a module, RecursionError, a copy hook's own error
-            env = self.objs[0]
-            raise ForkError(f"harness ceiling: cannot fork the {type(env).__name__} env of "
-                            f"{getattr(getattr(env, 'suite', None), 'name', '?')} ({type(exc).__name__}: {exc}); "
-                            f"the chunks and tokens rows need one: run --modes demonstrator") from exc
+            raise ForkError(_cannot_fork(self.objs[0], exc)) from exc
 
     def _copy(self):
         memo = dict(self.memo)

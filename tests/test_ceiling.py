@@ -70,14 +70,25 @@ def test_the_fork_is_exact_on_pointmass_and_metaworld():
 def test_the_fork_is_exact_on_robosuite():
     pytest.importorskip("robosuite")
     _check_fork_is_exact("robosuite-pick4", ["bread"], steps_before=20)
-    # the two-arm envs cannot be forked yet (copy.deepcopy meets a module object): a one-line error
-    # that names the way out, never a traceback
-    suite = make_suite("robosuite-bimanual")
-    env = suite.make_env("lift")
-    s, _ = suite.eval_init("lift", 0)
-    env.reset(seed=s, options={"init_index": 0})
-    with pytest.raises(Exception, match="cannot fork the .* env of robosuite-bimanual .*run --modes demonstrator"):
-        demonstrator_chunk(env, suite.demonstrator(env, "lift", s), 16)
+    # the two-arm envs hold a module object (a fork shares modules; deepcopy refused them before)
+    _check_fork_is_exact("robosuite-bimanual", ["lift", "peg-in-hole"], steps_before=20)
+
+
+def test_an_env_that_cannot_be_copied_is_a_one_line_error():
+    """Whatever the copy meets that it cannot copy (here a lock), the chunks row fails with one line
+    that names the env and the way out, never a traceback."""
+    import threading
+
+    from harness.base_errors import USER_ERRORS
+    from harness.ceiling import ForkError
+
+    suite = make_suite("pointmass-goal")
+    env = suite.make_env("top-left")
+    env.reset(seed=3, options={"init_index": 0})
+    env.lock = threading.Lock()
+    with pytest.raises(ForkError, match=r"cannot fork the PointmassEnv env \(TypeError: .*lock.*run --modes demonstrator") as e:
+        demonstrator_chunk(env, suite.demonstrator(env, "top-left", 3), 16)
+    assert "\n" not in str(e.value) and issubclass(ForkError, USER_ERRORS)
 
 
 def test_the_fork_is_exact_on_libero():

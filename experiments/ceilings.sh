@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The ceilings table of docs/results.md ("Ceilings"): every suite's demonstrator closed loop, its chunks
+# through the executor and the same chunks through the cpu preset's tokenizer (docs/ceilings.md).
+# Usage: experiments/ceilings.sh [RESULTS_DIR] [SUITE ...]   (default results/, every suite below; resumes)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=${1:-results}; shift || true
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
+h=".venv/bin/harness"
+suites=("$@"); [ ${#suites[@]} -gt 0 ] || suites=(metaworld-goal robosuite-pick4 robosuite-bimanual libero-goal)
+for s in "${suites[@]}"; do
+  case $s in
+    libero-goal) $h ceiling --suite libero-goal --episodes 5 --modes demonstrator,chunks --workers 1 --results "$root" ;;
+    *) $h ceiling --suite "$s" --episodes 10 --workers 2 --results "$root" ;;
+  esac
+done
