@@ -262,10 +262,25 @@ def recorded_demos(cfg: RunConfig) -> tuple[str, list[Path], str] | None:
     return layout, files, h.hexdigest()[:16]
 
 
+# The suite versions that protocol 2's tokenizer and policy keys were made under, which did not hold the
+# suite's version: at these versions the key stays as it was; any other version (robosuite-pick4's 2, a
+# plugin suite) joins the data entry, so a policy trained on an earlier version's demos is never reused.
+UNKEYED_SUITE_VERSIONS = {"pointmass-goal": "1", "metaworld-mt10": "1", "metaworld-goal": "2", "libero-goal": "1",
+                          "libero-90": "1", "libero-10": "1", "libero-spatial": "1", "libero-object": "1",
+                          "robosuite-pick4": "1", "robosuite-bimanual": "1"}
+
+
 def _data(cfg: RunConfig, d: dict) -> dict:
-    """The preimages' "data" entry: the [data] fields (``data.demos`` only when set) and, with recorded
-    demos, ``demos_digest``, the hash of their files' content."""
+    """The preimages' "data" entry: the [data] fields (``data.demos`` only when set), the suite's version
+    unless it is the one of ``UNKEYED_SUITE_VERSIONS``, and, with recorded demos, ``demos_digest``, the
+    hash of their files' content."""
+    from harness.registry import SUITES
+
     data = _section(d["data"], "data")
+    base = cfg.data.suite.partition("@")[0]
+    version = str(SUITES.load(base).version)
+    if UNKEYED_SUITE_VERSIONS.get(base) != version:
+        data["suite_version"] = version
     rec = recorded_demos(cfg)
     return data | ({"demos_digest": rec[2]} if rec else {})
 

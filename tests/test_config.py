@@ -90,3 +90,23 @@ def test_chunk_timing_comes_from_the_suite_and_is_in_the_keys(monkeypatch):
     assert (short.data.horizon, short.eval.n_exec) == (4, 4)
     with pytest.raises(ConfigError, match="unknown suite"):
         resolve("cpu", suite="pointmass-gaol")
+
+
+def test_a_new_suite_version_gets_new_tokenizer_and_policy_keys(monkeypatch):
+    """Regression: the tokenizer and policy keys did not hold the suite's version, so a results root that
+    held a policy trained on robosuite-pick4 version 1's demos served it for version 2 (same key
+    d144f2bb2afb2a4c for both, 2026-12-17). At the versions protocol 2's keys were made under the keys
+    are unchanged; any other version joins them."""
+    from harness import store
+    from harness.registry import METHODS
+    from suites.pointmass import PointmassGoal
+
+    cls = METHODS.load("vqactflow")
+    cfg = resolve("cpu", suite="pointmass-goal")
+    tok, pol = store.key_of(store.tokenizer_preimage(cfg)), store.key_of(store.train_preimage(cfg, cls))
+    assert "suite_version" not in store.train_preimage(cfg, cls)["data"]
+    monkeypatch.setattr(PointmassGoal, "version", "2")
+    assert store.key_of(store.tokenizer_preimage(cfg)) != tok and store.key_of(store.train_preimage(cfg, cls)) != pol
+    assert store.train_preimage(cfg, cls)["data"]["suite_version"] == "2"
+    pick4 = resolve("cpu", suite="robosuite-pick4", method="mtact")
+    assert store.train_preimage(pick4, METHODS.load("mtact"))["data"]["suite_version"] == "2"
