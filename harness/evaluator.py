@@ -117,6 +117,9 @@ def _sim(fn, *args, **kwargs):
         raise SimError(f"{type(exc).__name__}: {exc}") from exc
 
 
+RECORD_IMAGE_SIZE = 128  # frames of a recording of a state policy on a suite that renders only when asked (robosuite)
+
+
 class _Episode:
     """One episode of a lockstep group: its env, executor, generator and running summary."""
 
@@ -130,6 +133,7 @@ class _Episode:
         self.summary, self.ret, self.policy_s, self.n_plans, self.traj = EpisodeSummary(), 0.0, 0.0, 0, []
         self.obs, self.live, self.error, self.t0, self.wall = None, True, None, time.perf_counter(), 0.0
         self.sim_s = 0.0  # time inside the simulator (reset and step)
+        self.strip = False  # the env renders for a recording only: the policy sees obs["state"]
 
     def fail(self, exc: SimError) -> None:
         self.summary.sim_error, self.error, self.live = True, f"{type(exc).__name__}: {exc}", False
@@ -184,7 +188,7 @@ def _plan(eps: list[_Episode]) -> float:
     with its own generator), pushed into their executors; returns its seconds."""
     policy, suite, guidance = _W["policy"], _W["suite"], _W["guidance"]
     tp = time.perf_counter()
-    obs = [ep.obs for ep in eps]
+    obs = [ep.obs["state"] if ep.strip else ep.obs for ep in eps]
     if isinstance(obs[0], dict):
         batch = {k: np.stack([np.asarray(o[k]) for o in obs]) for k in obs[0]}
     else:
@@ -222,15 +226,21 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
     observers = observers or [None] * len(jobs)
     eps, used = [], {}
     sim_build, policy_s = 0.0, 0.0
+    spec = policy.method.spec  # image observations: the cameras the policy was trained on
+    cameras, size, strip = spec.cameras, spec.image_size, False
+    if not cameras and observers and any(o is not None for o in observers) and suite.native_cameras and suite.cameras:
+        # a recording of a state policy on a suite whose envs render only when made with a camera: the
+        # envs get the suite's first camera, and the policy still sees only the state
+        cameras, size, strip = suite.cameras[:1], RECORD_IMAGE_SIZE, True
     for job, observer in zip(jobs, observers):
         slot = used[job[0]] = used.get(job[0], -1) + 1  # the slot-th env of this task in the group
-        key = (job[0], slot)
-        if key not in _W["envs"]:  # envs are kept per (task, slot) in a worker, reused across groups
-            spec = policy.method.spec  # image observations: the cameras the policy was trained on
+        key = (job[0], slot, cameras)
+        if key not in _W["envs"]:  # envs are kept per (task, slot, cameras) in a worker, reused across groups
             tb = time.perf_counter()
-            _W["envs"][key] = suite.make_camera_env(job[0], spec.cameras, spec.image_size)
+            _W["envs"][key] = suite.make_camera_env(job[0], cameras, size)
             sim_build += time.perf_counter() - tb
         eps.append(_Episode(job, _W["envs"][key], eval_seed, n_exec, ensemble_k, observer))
+        eps[-1].strip = strip
     policy.method.reset()
     for ep in eps:
         ep.t0 = time.perf_counter()

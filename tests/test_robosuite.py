@@ -361,3 +361,43 @@ def test_a_peg_at_the_hole_but_not_inserted_is_no_success(envs):
     summary.steps = len(near_not_in)
     assert summary.engaged and not summary.success
     assert BIMANUAL.outcome("peg-in-hole", summary) == "missed_grasp"
+
+
+def test_a_state_policy_is_recorded_with_frames_and_the_same_row():
+    """Regression: `harness eval --video 1` of a state policy on robosuite-pick4 raised "this env was made
+    without cameras" (robosuite's envs render only when made with a camera). A recording now makes its
+    envs with the suite's first camera; the policy still sees the state alone, and the row is the one
+    the evaluation without a recorder wrote."""
+    import copy
+    from types import SimpleNamespace
+
+    from harness import evaluator
+    from harness.record import Recorder
+
+    seen = []
+
+    class StatePolicy:  # holds still, opens the gripper; records what it was given
+        method = SimpleNamespace(spec=SimpleNamespace(cameras=(), image_size=64), reset=lambda: None)
+        cfg = SimpleNamespace(method="stub")
+
+        def act(self, batch, tasks, guidance, gens, trace=False):
+            seen.append(batch)
+            chunks = np.tile(np.array([0, 0, 0, 0, 0, 0, -1.0], np.float32), (len(tasks), 16, 1))
+            return (chunks, {}) if trace else chunks
+
+    short = copy.copy(PICK4)
+    short.max_steps = 12
+    evaluator._W.update(policy=StatePolicy(), suite=short, envs={},
+                        guidance=SimpleNamespace(cfg_weight=1.0, critic_lambda=0.0))
+    try:
+        (plain,) = evaluator.run_group([("can", 0)], 8, 0.0, 0, {}, None)
+        rec = Recorder(None, True, "can", 0, "stub")
+        (recorded,) = evaluator.run_group([("can", 0)], 8, 0.0, 0, {}, [rec])
+    finally:
+        for env in evaluator._W.pop("envs", {}).values():
+            env.close()
+        evaluator._W.clear()
+    timing = ("policy_ms", "wall_s")
+    assert {k: v for k, v in recorded.items() if k not in timing} == {k: v for k, v in plain.items() if k not in timing}
+    assert len(rec.frames) == 13 and rec.frames[0].shape == (evaluator.RECORD_IMAGE_SIZE,) * 2 + (3,)
+    assert all(isinstance(b, np.ndarray) and b.shape == (1, PICK4.obs_dim) for b in seen)  # the state only
