@@ -16,8 +16,9 @@ Common protocol (part of each suite's version):
   the gripper's finger joints and the seven arm joints (18 values), on suites with ``arm_velocities``
   then the grip site's linear velocity (m/s) and the finger joints' velocities (5 more: what the
   demonstrator's close / release / stall decisions read, so that they are functions of the
-  observation), then every object's position and rotation (9 values each), zero-padded to the
-  suite's object slots (``object_slots``).
+  observation), then every object's position and rotation (9 values each; on suites with
+  ``object_relative`` 3 more: its position minus the first grip site's), zero-padded to the suite's
+  object slots (``object_slots``).
 """
 from __future__ import annotations
 
@@ -198,7 +199,9 @@ class RobosuiteEnv(gym.Env):
             raise SelfCheckError(f"{self.task_id}: {len(bodies)} objects do not fit {self.suite.object_slots} slots")
         for b in bodies:
             out[i:i + 3], out[i + 3:i + 9] = d.xpos[b], _rot6(d.xmat[b])
-            i += POSE_DIM
+            if self.suite.object_relative:  # the object's position in the first grip site's frame of reference
+                out[i + 9:i + 12] = d.xpos[b] - d.site_xpos[self.sites[0]]
+            i += self.suite.object_dim
         return out.astype(np.float32)
 
     def render(self, size: int | None = None, camera: str | None = None) -> np.ndarray:
@@ -337,13 +340,15 @@ class RobosuiteSuite(Suite):
     n_arms: int = 1
     object_slots: int = 1
     arm_velocities: bool = False  # the grip site's and the fingers' velocities join each arm's observation
+    object_relative: bool = False  # each object's position minus the first grip site's joins its pose
     env_classes: dict[str, type] = {}
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
         if getattr(cls, "n_arms", None) and getattr(cls, "object_slots", None):
             cls.arm_dim = ARM_DIM + VEL_DIM * bool(cls.arm_velocities)
-            cls.obs_dim = cls.arm_dim * cls.n_arms + POSE_DIM * cls.object_slots
+            cls.object_dim = POSE_DIM + 3 * bool(cls.object_relative)
+            cls.obs_dim = cls.arm_dim * cls.n_arms + cls.object_dim * cls.object_slots
 
     def make_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = IMAGE_SIZE):
         self.task(task_id)  # ValueError for unknown ids
@@ -413,9 +418,12 @@ class RobosuitePick4(RobosuiteSuite):
     name = "robosuite-pick4"
     # 2: velocities in the observation, the demonstrator's close / release / stall decisions read only
     #    what the policy observes (suites/robosuite_pick4_expert.py); the starts are version 1's
-    version = "2"
-    starts_version = "1"  # the seeds of the starts: version 2 is evaluated on version 1's starts (paired)
+    # 3: each object's position relative to the grip site joins the observation (robomimic's low-dim
+    #    "object" observation has the same: ``<object>_to_robot0_eef_pos``)
+    version = "3"
+    starts_version = "1"  # the seeds of the starts: versions 2 and 3 are evaluated on version 1's starts (paired)
     arm_velocities = True
+    object_relative = True
     max_steps = 360
     action_dim = 7
     n_arms = 1

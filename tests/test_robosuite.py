@@ -46,7 +46,7 @@ def test_construction_imports_nothing_heavy():
 
 def test_task_tables():
     assert make_suite("robosuite-pick4").task_ids == ("can", "milk", "bread", "cereal")
-    assert PICK4.obs_dim == 18 + 5 + 4 * 9 and PICK4.action_dim == 7 and PICK4.control_dt == 0.05  # + velocities
+    assert PICK4.obs_dim == 18 + 5 + 4 * 12 and PICK4.action_dim == 7 and PICK4.control_dt == 0.05  # + velocities, relative
     assert {t.group for t in PICK4.tasks} == {"bin1"}  # one workspace, one start distribution
     assert PICK4.task("can").instruction == "pick up the can and place it in its bin"
     assert make_suite("robosuite-bimanual").task_ids == ("lift", "handover", "peg-in-hole")
@@ -139,8 +139,9 @@ def test_pick4_env_contract(envs):
     assert obs.shape == (PICK4.obs_dim,) and obs.dtype == np.float32 and np.all(np.isfinite(obs))
     assert info["success"] is False and info["achieved"] == () and info["grasped"] == ()
     assert info["engaged"] is False and len(info["ee_pos"]) == 3 and info["qpos"].shape == (7,)
-    objects = obs[23:].reshape(4, 9)
+    objects = obs[23:].reshape(4, 12)
     assert np.all(np.abs(objects[:, 0:2] - np.array([0.1, -0.25])) < 0.2)  # all four start in bin 1
+    assert np.allclose(objects[:, 9:12], objects[:, 0:3] - obs[0:3], atol=1e-6)  # relative to the grip site
     z0 = obs[2]
     for _ in range(6):
         prev = obs
