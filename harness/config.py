@@ -123,6 +123,10 @@ class TokenizerConfig:
     dead_code_ratio: float = _f(0.1, "a code whose EMA cluster size is below this fraction of the mean is replaced by a batch vector", ge=0.0)
     kmeans_init: bool = _f(True, "initialise the codebook by k-means on the first batch")
     seed: int = _f(0, "tokenizer training seed", ge=0)
+    loss_scale: str = _f("none", "per-dimension weights of the reconstruction loss: none = every normalised "
+                                 "action dimension alike; std = each divided by its standard deviation over the "
+                                 "training chunks, so a binary gripper dimension does not outweigh the motion "
+                                 "(docs/protocol.md, \"Tokenizer\"); part of the keys unless none", ("none", "std"))
 
 
 @dataclass(frozen=True)

@@ -325,6 +325,7 @@ def ensure_tokenizer(cfg: RunConfig, root: Path, data: Data | None = None, progr
     loop = LoopConfig(steps=t.steps, batch_size=t.batch_size, lr=t.lr, warmup=min(200, t.steps // 10),
                       seed=t.seed, ckpt_every=max(1000, t.steps // 4), threads=cfg.train.threads,
                       device=cfg.train.device, autocast=cfg.train.autocast, fused_adamw=cfg.train.fused_adamw)
+    tok.set_loss_scale(data.train.actions, t.loss_scale)
     log(f"[tokenizer] training VQ-VAE K={t.codebook_size} S={t.stages} on {len(data.train)} chunks")
     summary = train(tok, len(data.train), data.train.action_batch, loop, folder, desc="tokenizer", progress=progress)
     tok.freeze()

@@ -220,7 +220,8 @@ SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)} 
 # values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
 LATER_DEFAULTS = {"data": {"demos": ""},
                   "train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
-                  "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1, "starts": "eval"}}
+                  "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1, "starts": "eval"},
+                  "tokenizer": {"loss_scale": "none"}}
 
 
 # Method options added after protocol 2's results were made, the same way: {method: {option: default}}.
@@ -287,7 +288,8 @@ def _data(cfg: RunConfig, d: dict) -> dict:
 
 def tokenizer_preimage(cfg: RunConfig) -> dict:
     d = to_dict(cfg)
-    pre = {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": _data(cfg, d), "tokenizer": d["tokenizer"],
+    pre = {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": _data(cfg, d),
+           "tokenizer": _section(d["tokenizer"], "tokenizer"),
            "threads": cfg.train.threads}
     return pre | _section({k: d["train"][k] for k in ("device", "autocast", "fused_adamw")}, "train")
 
@@ -308,7 +310,7 @@ def train_preimage(cfg: RunConfig, method_cls) -> dict:
         "model": d["model"], "train": _section(d["train"], "train", ("log_every", "keep_ckpt")),
     }
     if method_cls.uses_tokenizer:
-        pre["tokenizer"] = d["tokenizer"]
+        pre["tokenizer"] = _section(d["tokenizer"], "tokenizer")
     if cfg.obs.mode != "state":  # the state-only protocol's keys stay as they were without an [obs] table
         pre["obs"] = d["obs"]
     return pre

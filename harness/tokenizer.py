@@ -47,6 +47,20 @@ class VQVAE(nn.Module):
             commitment_weight=cfg.commitment,
         )
         self.frozen = False
+        # per-dimension weights of the reconstruction loss (tokenizer.loss_scale; set before training by
+        # ``set_loss_scale``, never saved: the decoded actions do not depend on them)
+        self.register_buffer("loss_weight", torch.ones(action_dim), persistent=False)
+
+    def set_loss_scale(self, actions: torch.Tensor, mode: str) -> None:
+        """``mode`` "std": weight each action dimension's reconstruction error by 1 / its standard deviation
+        over ``actions`` (N, H, A), floored at 1e-3 and normalised to mean 1; "none": all 1."""
+        if mode == "none":
+            self.loss_weight.fill_(1.0)
+            return
+        if mode != "std":
+            raise ValueError(f"tokenizer.loss_scale={mode!r}: expected none or std")
+        w = 1.0 / actions.reshape(-1, actions.shape[-1]).double().std(0).clamp_min(1e-3)
+        self.loss_weight.copy_((w / w.mean()).float())
 
     # ---- stage-1 training ------------------------------------------------------------------------
     def loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
@@ -54,8 +68,9 @@ class VQVAE(nn.Module):
         z = self.encode(a)  # (B, L, d_e)
         zq, idx, commit = self.vq(z)
         recon = self.decode(zq)
-        rec = F.l1_loss(recon, a)
-        return rec + commit, {"recon_l1": rec.detach(), "commit": commit.detach()}
+        err = (recon - a).abs()
+        rec = (err * self.loss_weight).mean()
+        return rec + commit, {"recon_l1": err.mean().detach(), "commit": commit.detach()}
 
     def freeze(self) -> "VQVAE":
         self.frozen = True

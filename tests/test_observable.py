@@ -4,7 +4,7 @@ actions more than ACT_TOL rms apart, the steps just before and after a sample in
 (a switch on an observed threshold: ``harness.data.ambiguity``, ``skip_adjacent``; docs/ceilings.md).
 A demonstrator that acts on a hidden counter (a grasp held for a fixed number of steps) labels one
 resting observation "hold" several times and "move on" once, and fails here: robosuite-pick4's
-version 1 demonstrator did, on its 25 milk demos (0.23 % of samples; version 2: 0 on every task;
+version 1 demonstrator did, on its 25 milk demos (0.23 % of samples; version 2's, which version 3 keeps: 0 on every task;
 ``harness demos --suite robosuite-pick4 --ambiguity --obs-tol 0.005 --act-tol 0.5 --skip-adjacent``,
 docs/results.md). At 5 demos per task version 1 passed too, so pick4 is checked at the cpu preset's
 25 (3 min of demos: a slow test, which CI phase 2 runs).

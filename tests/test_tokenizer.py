@@ -25,3 +25,32 @@ def test_reconstruction_on_pointmass_below_threshold(results_root):
     assert tok.decode(zq).shape == (8, cfg.data.horizon, 2)
     again, report2 = ensure_tokenizer(cfg, results_root, data, progress=False)
     assert report2 == report and torch.equal(again.codebook, tok.codebook)
+
+
+def test_the_loss_scale_weights_each_dimension_by_its_spread_and_joins_the_key_only_when_used():
+    """tokenizer.loss_scale = std: the reconstruction error of a dimension is divided by its standard
+    deviation over the training chunks (weights normalised to mean 1), so a binary gripper dimension
+    (std about 1) does not outweigh the motion (std 0.1–0.4: robosuite-bimanual's tokenizer decoded the
+    arms' mean motion, docs/results.md). The weights are not saved; at none the keys are as before."""
+    import torch
+
+    from harness import store
+    from harness.config import resolve
+    from harness.tokenizer import VQVAE
+
+    torch.manual_seed(0)
+    cfg = resolve("cpu", suite="pointmass-goal")
+    tok = VQVAE(2, 16, cfg.tokenizer).eval()  # eval: the two forwards below see the same codebook
+    a = torch.stack([torch.randn(500, 16) * 0.1, torch.randn(500, 16) * 1.0], -1)  # (N, H, A): spreads 0.1, 1
+    tok.set_loss_scale(a, "std")
+    w = tok.loss_weight
+    assert torch.allclose(w.mean(), torch.tensor(1.0)) and 9.0 < float(w[0] / w[1]) < 11.0
+    loss, metrics = tok.loss({"actions": a[:64]})
+    err = (tok.decode(tok.vq(tok.encode(a[:64]))[0]) - a[:64]).abs()
+    assert abs(float(metrics["recon_l1"]) - float(err.mean())) < 1e-4  # the logged error stays unweighted
+    assert "loss_weight" not in tok.state_dict()
+    tok.set_loss_scale(a, "none")
+    assert torch.equal(tok.loss_weight, torch.ones(2))
+    std = resolve("cpu", suite="pointmass-goal", overrides=['tokenizer.loss_scale="std"'])
+    assert "loss_scale" not in store.tokenizer_preimage(cfg)["tokenizer"]
+    assert store.key_of(store.tokenizer_preimage(std)) != store.key_of(store.tokenizer_preimage(cfg))
