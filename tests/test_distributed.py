@@ -82,7 +82,8 @@ def test_two_processes_match_one_and_resume_exactly(tokenized, tmp_path):
     three = _copy(tokenized, tmp_path / "three")
     stopped = _run(three, 2, HARNESS_FAULT_STOP_STEP="60")
     assert stopped.returncode != 0 and not list((three / "runs").rglob("model.pt"))
-    assert _run(three, 2).returncode == 0
+    resumed = _run(three, 2)  # once in three loaded full runs (2026-12-17) a worker died of SIGABRT here
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
     (run3,) = (three / "runs" / "pointmass-goal" / "vqactflow").iterdir()
     a = torch.load(run3 / "model.pt", weights_only=True)["model"]
     b = torch.load(run2 / "model.pt", weights_only=True)["model"]

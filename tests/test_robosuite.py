@@ -375,6 +375,8 @@ def test_a_state_policy_is_recorded_with_frames_and_the_same_row():
     from harness import evaluator
     from harness.record import Recorder
 
+    pytest.importorskip("robosuite")
+
     seen = []
 
     class StatePolicy:  # holds still, opens the gripper; records what it was given

@@ -53,7 +53,8 @@ def test_default_keys_are_unchanged():
     before = {"suite": "libero-goal", "n_demos": 25, "demo_seed": 0, "horizon": 16, "val_every": 10}
     tok = store.tokenizer_preimage(cfg)
     d = to_dict(cfg)
-    assert tok == {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": before, "tokenizer": d["tokenizer"],
+    old_tokenizer = {k: v for k, v in d["tokenizer"].items() if k != "loss_scale"}  # a later field, out at its default
+    assert tok == {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": before, "tokenizer": old_tokenizer,
                    "threads": 1}  # the preimage as harness/store.py computed it before data.demos
     for method in ("vqactflow", "cfm", "mtact"):
         c = resolve("cpu", method=method, suite="metaworld-goal")
