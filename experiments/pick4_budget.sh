@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Issue 21, robosuite-pick4 at this tree's suite version (3): MT-ACT at the cpu preset, then the budget and
+# data questions, each from the evaluation starts and its own training demos' starts, 5 episodes per task
+# (docs/results.md, "robosuite-pick4: what stops the policies"). The 10k-step row of that table ran at
+# version 2 (experiments/pick4_versions.sh's worktree of 581dcc2: the same command there).
+# Usage: experiments/pick4_budget.sh [RESULTS_DIR]   (default results/; resumes: every stage is cached)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=${1:-results}
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
+h=".venv/bin/harness"
+both() { $h eval --method mtact --suite robosuite-pick4 --set eval.episodes=5 "$@" --results "$root"
+         $h eval --method mtact --suite robosuite-pick4 --set eval.episodes=5 --set eval.starts=train "$@" --results "$root"; }
+both                                                                        # H 16, n_exec 8, 3000 steps
+both --set data.horizon=8 --set eval.n_exec=4 --set train.steps=10000       # the budget
+$h eval --method mtact --suite robosuite-pick4 --set eval.episodes=5 --set data.n_demos=100 --results "$root"  # the data
