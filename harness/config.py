@@ -80,6 +80,12 @@ class DataConfig:
     horizon: int = _f(0, "action chunk length H in env steps (divisible by 2^S); 0 = the suite's (Suite.chunk: set "
                          "per suite in seconds of control, docs/protocol.md); the resolved value is in the keys", ge=0)
     val_every: int = _f(10, "every k-th demo of each task is held out for validation (0 = none)", ge=0)
+    demo_noise: float = _f(0.0, "DART (Laskey et al. 2017): the scripted demonstrator's executed action gets Gaussian "
+                                "noise of this std on its arm dimensions (action units, clipped to the action "
+                                "range; grippers untouched) while the demo records the demonstrator's own action "
+                                "at every visited state, so the demos show recoveries; 0 = off (docs/protocol.md). "
+                                "Suites whose demonstrators are closed-loop only (Suite.demo_noise_dims); in the "
+                                "data key and the demo cache name when set", ge=0.0)
     demos: str = _f("", "recorded demonstrations instead of the suite's scripted experts (LIBERO suites only; "
                         "\"\" = scripted): a LIBERO HDF5 file, a folder of *.hdf5 files, a glob pattern of them "
                         "(quote it) or a LeRobot-format folder (meta/info.json, data/**/*.parquet with a MuJoCo-state "
@@ -378,6 +384,12 @@ def suite_timing(cfg: RunConfig) -> RunConfig:
 
 def check(cfg: RunConfig) -> None:
     """Cross-field checks, each a one-line error naming the fix (per-field ranges are checked in from_dict)."""
+    if cfg.data.demo_noise and cfg.data.demos:
+        raise ConfigError(f"data.demo_noise={cfg.data.demo_noise:g} perturbs the scripted demonstrator, and data.demos "
+                          f"reads recorded demos: set one of them")
+    if cfg.data.demo_noise and cfg.obs.mode != "state":
+        raise ConfigError(f"data.demo_noise={cfg.data.demo_noise:g} needs obs.mode=state: the image cache replays a "
+                          f"demo's recorded actions, and noisy demos record the demonstrator's action, not the one executed")
     down = 2 ** cfg.tokenizer.stages
     if cfg.data.horizon % down:
         raise ConfigError(

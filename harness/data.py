@@ -19,8 +19,10 @@ DEMO_KEYS = ("task_ids", "lengths", "obs", "actions")
 
 
 # ---- the demo cache file (one compressed .npz per (suite, version, seed, n)) ---------------------------
-def demo_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int) -> Path:
-    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}-n{n_per_task}.npz"
+def demo_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int, noise: float = 0.0) -> Path:
+    """The scripted demos' cache file; ``noise``: ``data.demo_noise`` (DART), named only when set."""
+    dart = f"-dart{noise:g}" if noise else ""
+    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}{dart}-n{n_per_task}.npz"
 
 
 def write_demos(tmp: Path, episodes: list[Episode], attempts: dict[str, int] | None = None) -> None:

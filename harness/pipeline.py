@@ -47,11 +47,17 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
         return ensure_recorded_demos(cfg, root, progress)
     suite = make_suite(cfg.data.suite)
     t0 = time.perf_counter()
-    n, seed = cfg.data.n_demos, cfg.data.demo_seed
-    path = demo_cache_path(store.cache_dir(root), suite, n, seed)
+    n, seed, noise = cfg.data.n_demos, cfg.data.demo_seed, cfg.data.demo_noise
+    if noise and suite.demo_noise_dims is None:
+        from harness.config import ConfigError
+
+        raise ConfigError(f"data.demo_noise={noise:g}: {suite.name}'s demonstrator cannot recover from perturbed "
+                          f"actions (no Suite.demo_noise_dims); set data.demo_noise=0")
+    path = demo_cache_path(store.cache_dir(root), suite, n, seed, noise)
     episodes = store.load_artefact(path, lambda p: read_demos(p, suite, n), "demo cache")
     if episodes is None:
-        episodes = suite.generate_demos(n, seed, progress=progress)
+        kw = {"noise": noise} if noise else {}  # suites without demo_noise_dims keep the plain signature
+        episodes = suite.generate_demos(n, seed, progress=progress, **kw)
         attempts = getattr(suite, "demo_attempts", None)  # suites that count their demonstrator's attempts
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
     return suite, episodes, time.perf_counter() - t0

@@ -218,7 +218,7 @@ def check_writable(root: Path) -> Path:
 SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)}  # what varies across seeds of a cell
 # Fields added after protocol 2's results were made: part of a key only when they differ from these
 # values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
-LATER_DEFAULTS = {"data": {"demos": ""},
+LATER_DEFAULTS = {"data": {"demos": "", "demo_noise": 0.0},
                   "train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
                   "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1, "starts": "eval"},
                   "tokenizer": {"loss_scale": "none"}}
@@ -362,7 +362,8 @@ def fingerprint_fields(cfg: RunConfig, suite_version: str, digests: dict, init_s
     a cell pools its seeds, and a table checks that the cells it compares ran the same seeds."""
     return {
         "suite": cfg.data.suite, "suite_version": suite_version, "protocol": PROTOCOL_VERSION,
-        "data": {"n_demos": cfg.data.n_demos, "demo_seed": cfg.data.demo_seed, "hash": digests["data"]},
+        "data": {"n_demos": cfg.data.n_demos, "demo_seed": cfg.data.demo_seed, "hash": digests["data"]}
+        | ({"demo_noise": cfg.data.demo_noise} if cfg.data.demo_noise else {}),
         "split": {"val_every": cfg.data.val_every, "hash": digests["split"]},
         "normalisation": digests["normalisation"],
         "text_encoder": {"encoder": cfg.text.encoder, "embeddings": digests["text"]},

@@ -104,6 +104,17 @@ def max_demo_attempts(n_per_task: int) -> int:
     return 4 * n_per_task + 20
 
 
+def dart_action(action: np.ndarray, sigma: float, dims: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+    """The action a DART demo executes (Laskey et al. 2017, "DART: Noise Injection for Robust Imitation
+    Learning"): ``action`` plus N(0, sigma^2) on ``dims``, clipped to [-1, 1]. The demo records ``action``,
+    the demonstrator's own choice at the state it reached, so the policy learns to recover from the
+    errors it will make; the noise is never in a training target."""
+    out = np.array(action, dtype=np.float64, copy=True)
+    idx = list(dims)
+    out[idx] = np.clip(out[idx] + sigma * rng.standard_normal(len(idx)), -1.0, 1.0)
+    return out.astype(np.asarray(action).dtype)
+
+
 def scripted_demos(suite: "Suite", n_per_task: int, seed: int, attempt, progress: bool = True,
                    tasks=None) -> list[Episode]:
     """``n_per_task`` successful scripted demos of each task (``tasks``, default all) from the suite's
@@ -215,9 +226,15 @@ class Suite(ABC):
             raise ValueError(f"obs.cameras: suite {self.name!r} has no camera {bad[0]!r}; cameras: {', '.join(self.cameras)}")
         return names
 
+    # The action dimensions that ``data.demo_noise`` (DART) perturbs, for suites whose demonstrator is closed
+    # loop (it reads the state at every step, so it recovers from a perturbed action) and whose
+    # ``generate_demos`` takes ``noise=``; None: the suite's demos cannot be generated with noise.
+    demo_noise_dims: tuple[int, ...] | None = None
+
     @abstractmethod
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
-        """Roll out the scripted experts: ``n_per_task`` successful demos of every task."""
+        """Roll out the scripted experts: ``n_per_task`` successful demos of every task (suites with
+        ``demo_noise_dims`` also take ``noise=sigma``: ``dart_action``)."""
 
     def demonstrator(self, env, task_id: str, env_seed: int):
         """The scripted demonstrator of one episode: ``env`` (made by ``make_env(task_id)``) has just been

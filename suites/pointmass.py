@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from suites.base import Episode, Suite, Task
+from suites.base import Episode, Suite, Task, dart_action, stable_seed
 
 GOALS = {
     "top-left": (-0.6, 0.6),
@@ -114,7 +114,10 @@ class PointmassGoal(Suite):
     def demonstrator(self, env, task_id: str, env_seed: int) -> PointmassDemonstrator:
         return PointmassDemonstrator(env, env_seed)
 
-    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
+    demo_noise_dims = (0, 1)
+
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0) -> list[Episode]:
+        """``n_per_task`` demos per task; ``noise``: ``data.demo_noise`` (DART: ``dart_action``)."""
         episodes = []
         jobs = [(t.id, i) for t in self.tasks for i in range(n_per_task)]
         for task_id, i in tqdm(jobs, desc=f"demos {self.name}", disable=not progress, leave=False):
@@ -122,12 +125,13 @@ class PointmassGoal(Suite):
             env = self.make_env(task_id)
             obs, _ = env.reset(seed=env_seed, options={"init_index": init_index})
             rng = np.random.default_rng(env_seed)
+            dart = np.random.default_rng(stable_seed("dart", env_seed, init_index)) if noise else None
             obs_l, act_l, extra = [], [], 0
             for _ in range(self.max_steps):
                 a = expert_action(obs, env.goal, rng)
                 obs_l.append(obs)
                 act_l.append(a)
-                obs, _, _, _, info = env.step(a)
+                obs, _, _, _, info = env.step(dart_action(a, noise, self.demo_noise_dims, dart) if noise else a)
                 if info["success"]:
                     extra += 1
                     if extra > 5:  # a few steps past first success, so chunks near the end stay valid

@@ -35,6 +35,7 @@ from .base import (
     Task,
     check_diverged,
     checked_action,
+    dart_action,
     scripted_demos,
     stable_seed,
 )
@@ -367,12 +368,14 @@ class RobosuiteSuite(Suite):
 
         return EnvExpert(env)
 
-    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0) -> list[Episode]:
         """``n_per_task`` successful demos per task from ``demo_init`` starts (``scripted_demos``: failed
-        attempts are dropped and counted), each cut ``DEMO_TAIL_STEPS`` after its first success."""
+        attempts are dropped and counted), each cut ``DEMO_TAIL_STEPS`` after its first success. ``noise``:
+        ``data.demo_noise`` (DART, ``dart_action`` on ``demo_noise_dims``), seeded by each start."""
 
         def attempt(env, tid, s, k):
-            ep = expert_rollout(env, s, k, self.max_steps, tail=DEMO_TAIL_STEPS)
+            ep = expert_rollout(env, s, k, self.max_steps, tail=DEMO_TAIL_STEPS, noise=noise,
+                                noise_dims=self.demo_noise_dims)
             return Episode(tid, ep["obs"], ep["actions"], True, start=(s, k)) if ep["success_step"] is not None else None
 
         return scripted_demos(self, n_per_task, seed, attempt, progress=progress)
@@ -384,11 +387,14 @@ class RobosuiteSuite(Suite):
 
 
 def expert_rollout(env: RobosuiteEnv, env_seed: int, init_index: int, max_steps: int,
-                   tail: int | None = None) -> dict:
+                   tail: int | None = None, noise: float = 0.0, noise_dims: tuple[int, ...] | None = None) -> dict:
     """The demonstrator from start (env_seed, init_index) until it finishes, ``tail`` steps after the
     first success, or ``max_steps``: policy obs / actions (float32), the first success step (or None),
-    the summary the evaluator would have built, the steps and the seconds."""
+    the summary the evaluator would have built, the steps and the seconds. With ``noise`` > 0 the env
+    executes ``dart_action`` of the demonstrator's action (seeded by the start) and the demonstrator's
+    own action is recorded."""
     t0 = time.perf_counter()
+    rng = np.random.default_rng(stable_seed("dart", env_seed, init_index)) if noise else None
     obs, info = env.reset(seed=env_seed, options={"init_index": init_index})
     obs_list, act_list = [], []
     summary = EpisodeSummary()
@@ -397,7 +403,7 @@ def expert_rollout(env: RobosuiteEnv, env_seed: int, init_index: int, max_steps:
         a = env.expert_action()
         obs_list.append(obs["state"] if isinstance(obs, dict) else obs)
         act_list.append(a)
-        obs, _, _, truncated, info = env.step(a)
+        obs, _, _, truncated, info = env.step(dart_action(a, noise, noise_dims, rng) if noise else a)
         summary.steps += 1
         summary.add(info)
         if info["success"] and success_step is None:
@@ -426,6 +432,7 @@ class RobosuitePick4(RobosuiteSuite):
     object_relative = True
     max_steps = 360
     action_dim = 7
+    demo_noise_dims = (0, 1, 2, 3, 4, 5)  # the arm's OSC deltas, not the gripper (index 6)
     n_arms = 1
     object_slots = 4
     cameras = ("agentview", "robot0_eye_in_hand", "frontview", "birdview")
@@ -507,6 +514,7 @@ class RobosuiteBimanual(RobosuiteSuite):
     version = "1"
     max_steps = 400
     action_dim = 14
+    demo_noise_dims = (0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12)  # both arms' OSC deltas, not the grippers (6, 13)
     n_arms = 2
     object_slots = 2
     cameras = ("agentview", "frontview", "birdview")
