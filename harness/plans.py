@@ -44,7 +44,15 @@ _SWEEP_KEYS = {"name", "methods", "weights", "lambdas", "sizes", "grid", "set", 
 DEFAULT_S_PER_STEP = {"vqactflow": 0.16, "discrete_policy": 0.17, "cfm": 0.55, "mtact": 0.19, "vqbet": 0.035}
 DEFAULT_TOKENIZER_S_PER_STEP = 0.06
 DEFAULT_CRITIC_S_PER_STEP = 0.12
-DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-mt10": 1.6}
+DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-mt10": 1.6,
+                     # the 20 Hz robot suites, one worker, state observations (docs/results.md): libero-goal's
+                     # 50-episode cells took about 10 min each (AMD EPYC, 2026-12-17); robosuite-pick4, the median
+                     # of 120 MT-ACT episodes (Intel Xeon, 2026-12-17); robosuite-bimanual, VQActFlow's 400-step
+                     # episodes beside one other job (Intel Xeon, 2026-12-18). Before these, every robot suite fell
+                     # back to 1.5 s per episode. The other LIBERO suites take libero-goal's figure (the same
+                     # simulator and robot; not measured on their own).
+                     "libero-goal": 12.0, "libero-90": 12.0, "libero-10": 12.0, "libero-spatial": 12.0,
+                     "libero-object": 12.0, "robosuite-pick4": 6.0, "robosuite-bimanual": 25.0}
 # image observations at the cpu preset (bench/vision_cost.py): a training step ~1.6x a state step, and
 # an episode renders a frame per step (~10-20 ms at 64² on llvmpipe, ~3x a state episode of metaworld)
 IMAGE_TRAIN_FACTOR, IMAGE_EPISODE_FACTOR = 1.6, 3.0

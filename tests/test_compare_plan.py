@@ -136,3 +136,21 @@ def test_gpu_costs_writes_what_the_check_measured(tmp_path, capsys):
     assert costs["train_s_per_step"]["vqactflow"] == pytest.approx(0.1)
     assert costs["train_s_per_step"]["cfm"] == pytest.approx(0.1 * default["cfm"] / default["vqactflow"])
     assert "measured by bench/gpu_check.sh" in costs["source"]
+
+
+@pytest.mark.parametrize("plan", ["cpu-libero", "cpu-pick4", "cpu-bimanual"])
+def test_the_robot_suite_plans_print_an_estimate_within_two_and_a_half_hours(plan, tmp_path, capsys):
+    """Issue 21's plans fit 2.5 h on the 2-core machine by their printed estimate (from an empty root: the
+    defaults in harness/plans.py). Fails if a plan grows past the budget, or if a robot suite's episodes
+    fall back to the 1.5 s default again (libero-goal's are 12 s: the estimate would be under an hour)."""
+    from harness.plans import DEFAULT_EPISODE_S
+
+    assert main(["reproduce", "--plan", plan, "--dry-run", "--results", str(tmp_path), "--quiet"]) == 0
+    out = capsys.readouterr()
+    line = next(x for x in (out.out + out.err).splitlines() if "estimated" in x)
+    m = re.search(r"estimated (?:(\d+) h )?(\d+) min", line)
+    minutes = 60 * int(m.group(1) or 0) + int(m.group(2))
+    assert minutes <= 150, line
+    assert DEFAULT_EPISODE_S["libero-goal"] >= 10 and DEFAULT_EPISODE_S["robosuite-bimanual"] >= 20
+    if plan == "cpu-libero":
+        assert minutes >= 60, line  # 700 LIBERO episodes alone are 70 min on 2 workers at 12 s
