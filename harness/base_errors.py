@@ -9,7 +9,7 @@ from harness.store import ArtefactError
 from harness.tables import TableError
 from harness.text import TextEncoderError
 from methods.base import GuidanceError
-from suites.libero_data import DemoFileError
+from suites.base import DemoFileError
 
 USER_ERRORS = (ConfigError, TableError, TextEncoderError, GuidanceError, FileNotFoundError, ImportError, UnknownName,
                ArtefactError, PolicyError, RowsError, ReproMismatch, PluginError,

@@ -96,8 +96,10 @@ class TextConfig:
 @dataclass(frozen=True)
 class ObsConfig:
     mode: str = _f("state", "what the policy observes: the suite's state vector, camera images, or both "
-                            "(images use one visual encoder shared by every method: methods/common/vision.py)",
-                   ("state", "image", "image+state"))
+                            "(images use one visual encoder shared by every method: methods/common/vision.py); "
+                            "proprio and image+proprio: the suite's standard proprioception instead of its state "
+                            "(LIBERO's 8-d eef position, axis-angle, gripper joints, as its recorded demos hold it)",
+                   ("state", "image", "image+state", "proprio", "image+proprio"))
     cameras: str = _f("", "comma-separated camera names (\"\": the suite's default cameras)")
     image_size: int = _f(64, "square image side in pixels (rendered once per demo step, cached in HDF5)", ge=16)
     encoder: str = _f("conv", "image trunk: conv (small CNN, the cpu preset) or resnet18 (the paper's)",

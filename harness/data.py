@@ -17,6 +17,33 @@ from suites.base import Episode
 
 DEMO_KEYS = ("task_ids", "lengths", "obs", "actions")
 
+# ---- observation modes (obs.mode) ---------------------------------------------------------------------
+# obs.mode -> (the observation vector the data and the envs carry, the PolicySpec mode a method builds for).
+# "proprio" modes carry the suite's standard proprioception (LIBERO's 8-d) instead of its state vector; the
+# methods see it exactly as they see a state ("image+proprio" is "image+state" on that vector).
+OBS_MODES = {"state": ("state", "state"), "image": ("state", "image"), "image+state": ("state", "image+state"),
+             "proprio": ("proprio", "state"), "image+proprio": ("proprio", "image+state")}
+
+
+def obs_vector(cfg) -> str:
+    """The observation vector of ``cfg``: "state" or "proprio". ``obs.mode=image`` (the vector is no input
+    of the policy then, only of the normalisation statistics) carries "proprio" with recorded demos, so an
+    image-only run needs nothing from the files but frames and actions (the LeRobot copies hold no
+    MuJoCo state), and "state" with scripted demos, as it always did."""
+    vector, _ = OBS_MODES[cfg.obs.mode]
+    if cfg.obs.mode == "image" and cfg.data.demos:
+        return "proprio"
+    return vector
+
+
+def spec_mode(cfg) -> str:
+    """The ``PolicySpec.obs_mode`` (state, image, image+state) that ``cfg.obs.mode`` builds a method for."""
+    return OBS_MODES[cfg.obs.mode][1]
+
+
+def uses_images(cfg) -> bool:
+    return spec_mode(cfg) != "state"
+
 
 # ---- the demo cache file (one compressed .npz per (suite, version, seed, n)) ---------------------------
 def demo_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int) -> Path:
@@ -34,6 +61,8 @@ def write_demos(tmp: Path, episodes: list[Episode], attempts: dict[str, int] | N
     }
     if all(e.start is not None for e in episodes):  # where each started: replaying it renders its frames
         arrays["starts"] = np.array([e.start for e in episodes], dtype=np.int64)
+    if episodes and all(e.source is not None for e in episodes):  # recorded demos: where in the files
+        arrays["sources"] = np.array([e.source for e in episodes])
     if attempts:
         arrays["attempt_tasks"] = np.array(list(attempts))
         arrays["attempt_counts"] = np.array(list(attempts.values()), dtype=np.int64)
@@ -80,6 +109,14 @@ def read_demos(path: Path, suite, n_per_task: int) -> list[Episode]:
 # ---- images: rendered once per demo step, in one chunked, compressed HDF5 file -------------------------
 def image_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int, cameras: tuple[str, ...], size: int) -> Path:
     return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}-n{n_per_task}-{'+'.join(cameras)}-{size}.h5"
+
+
+def recorded_image_cache_path(cache_dir: Path, suite, digest: str, n_per_task: int, cameras: tuple[str, ...],
+                              size: int, reader: str) -> Path:
+    """The frames of recorded demos: keyed by the files' content digest, the cameras, the size and the
+    reader's version (``reader``: what the files' bytes turn into, orientation included)."""
+    return (Path(cache_dir) / "demos" /
+            f"{suite.name}-v{suite.version}-recorded-{digest}-n{n_per_task}-{'+'.join(cameras)}-{size}-r{reader}.h5")
 
 
 def write_images(tmp: Path, episodes: list[Episode], frames, cameras: tuple[str, ...], size: int) -> None:

@@ -33,6 +33,7 @@ import torch
 from tqdm import tqdm
 
 from harness import store
+from harness.data import obs_vector
 from harness.metrics import jerk
 from methods.base import Guidance
 from suites.base import EpisodeSummary, SelfCheckError, TrainingStarts, stable_seed
@@ -232,12 +233,13 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
         # a recording of a state policy on a suite whose envs render only when made with a camera: the
         # envs get the suite's first camera, and the policy still sees only the state
         cameras, size, strip = suite.cameras[:1], RECORD_IMAGE_SIZE, True
+    vector = obs_vector(policy.cfg)  # the observation vector it was trained on (state or proprio)
     for job, observer in zip(jobs, observers):
         slot = used[job[0]] = used.get(job[0], -1) + 1  # the slot-th env of this task in the group
-        key = (job[0], slot, cameras)
+        key = (job[0], slot, cameras, vector)
         if key not in _W["envs"]:  # envs are kept per (task, slot, cameras) in a worker, reused across groups
             tb = time.perf_counter()
-            _W["envs"][key] = suite.make_camera_env(job[0], cameras, size)
+            _W["envs"][key] = suite.make_camera_env(job[0], cameras, size, vector=vector)
             sim_build += time.perf_counter() - tb
         eps.append(_Episode(job, _W["envs"][key], eval_seed, n_exec, ensemble_k, observer))
         eps[-1].strip = strip

@@ -23,8 +23,9 @@ import torch
 
 from harness import store
 from harness.config import CriticConfig, RunConfig, from_dict, to_dict
-from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, image_cache_path, random_shift,
-                          read_demos, split_episodes, write_demos, write_images)
+from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, image_cache_path, obs_vector,
+                          random_shift, read_demos, recorded_image_cache_path, spec_mode, split_episodes, uses_images,
+                          write_demos, write_images)
 from harness.registry import METHODS, make_suite
 from harness.text import DIMS, embed
 from harness.tokenizer import VQVAE
@@ -46,6 +47,17 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
     if cfg.data.demos:
         return ensure_recorded_demos(cfg, root, progress)
     suite = make_suite(cfg.data.suite)
+    vector = obs_vector(cfg)
+    if vector != "state":
+        from harness.config import ConfigError
+
+        try:
+            suite.check_vector(vector)
+        except ValueError as exc:
+            raise ConfigError(f"obs.mode={cfg.obs.mode}: {exc}") from None
+        raise ConfigError(f"obs.mode={cfg.obs.mode}: the scripted demos of {suite.name} record its state vector, not "
+                          f"its {vector!r} observation; train from recorded demos (--set data.demos=PATH) or use "
+                          f"obs.mode=state, image or image+state")
     t0 = time.perf_counter()
     n, seed = cfg.data.n_demos, cfg.data.demo_seed
     path = demo_cache_path(store.cache_dir(root), suite, n, seed)
@@ -57,26 +69,32 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
     return suite, episodes, time.perf_counter() - t0
 
 
-def recorded_demo_cache_path(cache_dir: Path, suite, digest: str, n_per_task: int) -> Path:
-    """The cache file of recorded demos: keyed by the files' content digest (``store.recorded_demos``),
-    never the name of a scripted-demo cache (``demo_cache_path``)."""
-    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-recorded-{digest}-n{n_per_task}.npz"
+def recorded_demo_cache_path(cache_dir: Path, suite, digest: str, n_per_task: int, vector: str = "state") -> Path:
+    """The cache file of recorded demos: keyed by the files' content digest (``store.recorded_demos``) and
+    the observation vector rebuilt or read (the state's name is the one it always had), never the name of
+    a scripted-demo cache (``demo_cache_path``)."""
+    tag = "" if vector == "state" else f"-{vector}-r{suite.recorded_reader}"
+    return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-recorded-{digest}-n{n_per_task}{tag}.npz"
 
 
-def read_recorded_demos(path: Path, suite, n_per_task: int) -> list:
-    """The recorded demos in a cache file, checked against ``suite``: every array present and consistent,
-    known task ids, between 1 and ``n_per_task`` demos of each task present (a file may cover a few
-    tasks). Raises ValueError naming what is wrong."""
+def read_recorded_demos(path: Path, suite, n_per_task: int, dim: int | None = None) -> list:
+    """The recorded demos in a cache file, checked against ``suite``: every array present and consistent
+    (observations ``dim``-d, the suite's obs_dim by default), known task ids, between 1 and ``n_per_task``
+    demos of each task present (a file may cover a few tasks). Raises ValueError naming what is wrong."""
+    dim = suite.obs_dim if dim is None else dim
     with np.load(path, allow_pickle=False) as z:
         missing = [k for k in ("task_ids", "lengths", "obs", "actions") if k not in z.files]
         if missing:
             raise ValueError(f"missing arrays {missing}")
         task_ids, lengths, obs, actions = (z[k] for k in ("task_ids", "lengths", "obs", "actions"))
+        sources = z["sources"] if "sources" in z.files else None
     total = int(lengths.sum())
-    if (len(task_ids) != len(lengths) or not len(lengths) or obs.shape != (total, suite.obs_dim)
+    if (len(task_ids) != len(lengths) or not len(lengths) or obs.shape != (total, dim)
             or actions.shape != (total, suite.action_dim)):
         raise ValueError(f"arrays obs {obs.shape} / actions {actions.shape} do not match {len(lengths)} demos of "
-                         f"{total} steps with obs {suite.obs_dim}-d and actions {suite.action_dim}-d")
+                         f"{total} steps with obs {dim}-d and actions {suite.action_dim}-d")
+    if sources is not None and len(sources) != len(lengths):
+        raise ValueError(f"{len(sources)} sources for {len(lengths)} demos")
     unknown = set(map(str, task_ids)) - set(suite.task_ids)
     if unknown:
         raise ValueError(f"unknown task ids {sorted(unknown)}")
@@ -84,31 +102,37 @@ def read_recorded_demos(path: Path, suite, n_per_task: int) -> list:
     if max(counts.values()) > n_per_task:
         raise ValueError(f"more than {n_per_task} demos of a task: {counts}")
     ends = np.cumsum(lengths)
-    return [Episode(str(tid), obs[e - k:e], actions[e - k:e]) for tid, k, e in zip(task_ids, lengths, ends)]
+    return [Episode(str(tid), obs[e - k:e], actions[e - k:e], source=None if sources is None else str(sources[i]))
+            for i, (tid, k, e) in enumerate(zip(task_ids, lengths, ends))]
 
 
 def ensure_recorded_demos(cfg: RunConfig, root: Path, progress: bool = True):
-    """(suite, demos, seconds) of the recorded demos ``data.demos`` names (suites/libero_data.py
-    ``load_demos``, at most ``data.n_demos`` per task), cached under the files' content digest. The
-    suite's observation is rebuilt from the recorded MuJoCo states in the simulator on a cache miss."""
+    """(suite, demos, seconds) of the recorded demos ``data.demos`` names, read through the suite
+    (``Suite.load_recorded_demos``, at most ``data.n_demos`` per task) with the observation vector of
+    obs.mode (``data.obs_vector``) and cached under the files' content digest. The suite's state is
+    rebuilt from the recorded MuJoCo states in the simulator on a cache miss; proprioception is read."""
     from harness.config import ConfigError
+    from suites.base import DemoFileError
 
-    if cfg.obs.mode != "state":
-        raise ConfigError(f"data.demos with obs.mode={cfg.obs.mode!r}: recorded demos give state observations "
-                          f"only (their frames are not rendered); use obs.mode=state")
     layout, files, digest = store.recorded_demos(cfg)  # checks the suite and the path, one line each
     suite = make_suite(cfg.data.suite)
+    vector = obs_vector(cfg)
+    try:
+        dim = suite.vector_dim(vector)
+    except ValueError as exc:
+        raise ConfigError(f"obs.mode={cfg.obs.mode}: {exc}") from None
     t0 = time.perf_counter()
     n = cfg.data.n_demos
-    path = recorded_demo_cache_path(store.cache_dir(root), suite, digest, n)
-    episodes = store.load_artefact(path, lambda p: read_recorded_demos(p, suite, n), "demo cache")
+    path = recorded_demo_cache_path(store.cache_dir(root), suite, digest, n, vector)
+    episodes = store.load_artefact(path, lambda p: read_recorded_demos(p, suite, n, dim), "demo cache")
+    if episodes is not None and uses_images(cfg) and any(e.source is None for e in episodes):
+        episodes = None  # a cache from before sources were kept: read again (the frames need them)
     if episodes is None:
-        from suites.libero_data import DemoFileError, load_demos
-
         if progress:
+            how = "rebuilding its state in the simulator" if vector == "state" else "reading its proprioception"
             log(f"reading {len(files)} {layout} demo file(s) from {cfg.data.demos} (at most {n} per task; "
-                f"rebuilding {suite.name}'s observation in the simulator)")
-        episodes = load_demos(cfg.data.demos, suite, per_task=n, layout=layout)
+                f"{suite.name}: {how})")
+        episodes = suite.load_recorded_demos(cfg.data.demos, layout, n, vector=vector, progress=progress)
         if not episodes:
             raise DemoFileError(cfg.data.demos, "holds no demonstrations")
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes))
@@ -196,10 +220,12 @@ def ensure_images(cfg: RunConfig, root: Path, suite, episodes, progress: bool = 
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     size, n, seed = cfg.obs.image_size, cfg.data.n_demos, cfg.data.demo_seed
-    path = image_cache_path(store.cache_dir(root), suite, n, seed, cameras, size)
     frame0 = np.cumsum([0] + [len(e.actions) for e in episodes])[:-1]
     for e, f0 in zip(episodes, frame0):
         e.frame0 = int(f0)
+    if cfg.data.demos:
+        return ensure_recorded_images(cfg, root, suite, episodes, cameras, progress)
+    path = image_cache_path(store.cache_dir(root), suite, n, seed, cameras, size)
     images = store.load_artefact(path, lambda p: ImageStore.check(p, episodes, cameras, size), "image cache")
     if images is None:
         if any(e.start is None for e in episodes):  # a demo cache without starts: regenerate them (same demos)
@@ -241,10 +267,42 @@ def ensure_images(cfg: RunConfig, root: Path, suite, episodes, progress: bool = 
     return images, store.file_record(path)
 
 
+def ensure_recorded_images(cfg: RunConfig, root: Path, suite, episodes, cameras: tuple[str, ...],
+                           progress: bool = True) -> tuple[ImageStore, dict]:
+    """The frames of recorded demos, streamed once from the files into the image cache (one demo in memory
+    at a time; ``Suite.recorded_frames``: the files' frames, or frames rendered from their MuJoCo states
+    where they hold none at obs.image_size), keyed by the files' content, cameras, size and reader."""
+    layout, _files, digest = store.recorded_demos(cfg)
+    size, n = cfg.obs.image_size, cfg.data.n_demos
+    path = recorded_image_cache_path(store.cache_dir(root), suite, digest, n, cameras, size, suite.recorded_reader)
+    images = store.load_artefact(path, lambda p: ImageStore.check(p, episodes, cameras, size), "image cache")
+    if images is None:
+        from tqdm import tqdm
+
+        frames = suite.recorded_frames(cfg.data.demos, layout, cameras, size)
+        bar = tqdm(total=len(episodes), desc=f"frames of {suite.name} demos", disable=not progress)
+
+        def one(e):
+            out = frames(e)
+            bar.update(1)
+            return out
+
+        try:
+            store.atomic_write(path, lambda tmp: write_images(tmp, episodes, one, cameras, size))
+        finally:
+            bar.close()
+            frames.close()
+        if progress and getattr(frames, "rendered", 0):
+            log(f"rendered the frames of {frames.rendered} of {len(episodes)} demos from their MuJoCo states "
+                f"({'+'.join(cameras)} at {size}x{size}: the files hold none at that size)")
+        images = ImageStore.check(path, episodes, cameras, size)
+    return images, store.file_record(path)
+
+
 def build_data(cfg: RunConfig, root: Path, progress: bool = True) -> Data:
     suite, episodes, _ = ensure_demos(cfg, root, progress)
     images, record = (None, None)
-    if cfg.obs.mode != "state":
+    if uses_images(cfg):
         images, record = ensure_images(cfg, root, suite, episodes, progress)
     train_eps, val_eps = split_episodes(episodes, cfg.data.val_every)
     norm = Normalizer.fit(train_eps)
@@ -252,10 +310,11 @@ def build_data(cfg: RunConfig, root: Path, progress: bool = True) -> Data:
     train_ds = ChunkDataset(train_eps, suite.task_ids, H, norm, images)
     val_ds = ChunkDataset(val_eps, suite.task_ids, H, norm, images) if val_eps else None
     text = text_table(cfg, suite, root)
-    spec = PolicySpec(suite.obs_dim, suite.action_dim, H, DIMS[cfg.text.encoder], suite.task_ids)
+    dim = suite.vector_dim(obs_vector(cfg))
+    spec = PolicySpec(dim, suite.action_dim, H, DIMS[cfg.text.encoder], suite.task_ids)
     digests = data_digests(episodes, train_eps, norm, text)
     if images is not None:
-        spec = dataclasses.replace(spec, obs_mode=cfg.obs.mode, cameras=images.cameras, image_size=images.size)
+        spec = dataclasses.replace(spec, obs_mode=spec_mode(cfg), cameras=images.cameras, image_size=images.size)
         digests["images"] = record["sha256"][:16]
     return Data(suite, train_ds, val_ds, norm, text, spec, digests, cfg.obs.aug_shift if images is not None else 0,
                 cfg.train.seed)

@@ -192,7 +192,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
             tdir = store.tokenizer_dir(root, cfg)
             if not (tdir / "report.json").exists():
                 tokenizers[tdir] = cfg.tokenizer.steps * tp["tokenizer"]
-        images = cfg.obs.mode != "state"
+        images = cfg.obs.mode not in ("state", "proprio")
         if not policy_done(run):
             runs[run] = cfg.train.steps * tp["s_per_step"].get(cfg.method, max(tp["s_per_step"].values())) * (
                 IMAGE_TRAIN_FACTOR if images else 1.0)

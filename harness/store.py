@@ -234,7 +234,8 @@ def _section(d: dict, name: str, drop: tuple = ()) -> dict:
 
 
 def recorded_demos(cfg: RunConfig) -> tuple[str, list[Path], str] | None:
-    """(layout, files, digest) of ``data.demos``, None when it is unset (the suite's scripted demos).
+    """(layout, files, digest) of ``data.demos``, None when it is unset (the suite's scripted demos). The
+    files are the suite's (``Suite.recorded_demo_files``): the pipeline names no dataset format.
 
     digest: sha256 over each file's path relative to the files' common folder, size and sha256
     (``file_record``: a file is hashed once per process while its size and mtime stay). A suite that
@@ -243,17 +244,18 @@ def recorded_demos(cfg: RunConfig) -> tuple[str, list[Path], str] | None:
     source = cfg.data.demos
     if not source:
         return None
+    import glob as _glob
+
     from harness.config import ConfigError
     from harness.registry import make_suite
-    from suites.libero import LiberoSuite
-    from suites.libero_data import demo_files, is_pattern
 
-    if not isinstance(make_suite(cfg.data.suite), LiberoSuite):
+    suite = make_suite(cfg.data.suite)
+    if not suite.recorded_layouts:  # the suite interface: suites that read recorded demos say which layouts
         raise ConfigError(f"data.demos={source!r}: only LIBERO suites read recorded demos ({cfg.data.suite} is "
                           f"not one; leave data.demos empty for its scripted demonstrators)")
-    if not is_pattern(source) and not Path(source).exists():
+    if not Path(source).exists() and not _glob.has_magic(source):
         raise FileNotFoundError(f"data.demos: {source}: no such file or folder")
-    layout, files = demo_files(source)
+    layout, files = suite.recorded_demo_files(source)
     paths = [Path(os.path.abspath(f)) for f in files]
     base = Path(os.path.commonpath([str(p.parent) for p in paths]))
     h = hashlib.sha256()

@@ -28,6 +28,15 @@ import numpy as np
 OUTCOMES = ("success", "wrong_task", "missed_grasp", "failed", "timeout", "sim_error")
 
 
+class DemoFileError(ValueError):
+    """A demonstration file that cannot be used: the message names the file and the problem (one line).
+    Lives here, with the suite interface, so the pipeline reports any suite's file errors alike."""
+
+    def __init__(self, path, problem: str):
+        self.path, self.problem = str(path), " ".join(str(problem).split())
+        super().__init__(f"{self.path}: {self.problem}")
+
+
 class SelfCheckError(AssertionError):
     """A harness self-check inside a suite failed (e.g. a reimplemented success check disagrees with the
     simulator's own). This is a bug in the harness, never an episode outcome: the evaluator lets it raise."""
@@ -53,6 +62,7 @@ class Episode:
     success: bool = True
     start: tuple[int, int] | None = None  # (env seed, init index) it started from: replaying renders its frames
     frame0: int | None = None  # index of its first frame in an image store (harness/data.py), when loaded
+    source: str | None = None  # recorded demos: where in the files it came from ("file::demo_3"), for its frames
 
 
 @dataclass
@@ -162,6 +172,12 @@ class Suite(ABC):
     chunk: tuple[int, int] = (16, 8)
     cameras: tuple[str, ...] = ()  # cameras its envs can render (the first is the default); () = none
     native_cameras: bool = False  # make_env(task, cameras=, image_size=) returns image observations itself
+    default_cameras: tuple[str, ...] = ()  # what obs.cameras = "" names (() = the first camera)
+    # the observation vectors its envs can give (obs.mode's vector: "state" = obs_dim, the suite's own;
+    # "proprio" = a standard proprioception of ``vector_dims["proprio"]`` values, LIBERO's 8-d)
+    vectors: tuple[str, ...] = ("state",)
+    # the layouts of recorded demonstrations ``data.demos`` may name ("hdf5", "lerobot"); () = none
+    recorded_layouts: tuple[str, ...] = ()
 
     # ---- tasks ---------------------------------------------------------------------------------
     def task(self, task_id: str) -> Task:
@@ -192,24 +208,65 @@ class Suite(ABC):
     def make_env(self, task_id: str):
         """A gymnasium env for ``task_id`` following the env contract in this module's docstring."""
 
-    def make_camera_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = 64):
+    def make_camera_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = 64,
+                        vector: str = "state"):
         """``make_env``, with observations ``{"state": vector, <camera>: uint8 (size, size, 3)}`` when
         ``cameras`` are named (the env's ``render(size=, camera=)`` after every reset and step, unless
-        the suite makes image observations itself)."""
-        if not cameras:
-            return self.make_env(task_id)
+        the suite makes image observations itself). ``vector``: which observation vector the env gives
+        (one of ``vectors``; a suite with more than "state" makes it itself, ``make_env(vector=)``)."""
+        self.check_vector(vector)
         bad = [c for c in cameras if c not in self.cameras]
         if bad:
             raise ValueError(f"suite {self.name!r} has no camera {bad[0]!r}; cameras: {', '.join(self.cameras) or 'none'}")
+        if vector != "state":
+            return self.make_env(task_id, cameras=tuple(cameras), image_size=image_size, vector=vector)
+        if not cameras:
+            return self.make_env(task_id)
         if self.native_cameras:
             return self.make_env(task_id, cameras=tuple(cameras), image_size=image_size)
         return CameraObs(self.make_env(task_id), tuple(cameras), image_size)
+
+    def check_vector(self, vector: str) -> None:
+        """ValueError (one line) when the suite's envs cannot give the observation vector ``vector``."""
+        if vector not in self.vectors:
+            raise ValueError(f"suite {self.name!r} has no {vector!r} observation (it gives: {', '.join(self.vectors)}); "
+                             f"use obs.mode=state, image or image+state")
+
+    def vector_dim(self, vector: str) -> int:
+        """The length of observation vector ``vector`` ("state": ``obs_dim``)."""
+        self.check_vector(vector)
+        return self.obs_dim if vector == "state" else int(self.vector_dims[vector])
+
+    vector_dims: dict = {}  # noqa: RUF012 - {vector: length} of the vectors other than "state"
+
+    # ---- recorded demonstrations (``data.demos``; suites with ``recorded_layouts``) --------------------
+    recorded_reader: str = "1"  # the version of what its reader makes of a file's bytes (names the caches)
+
+    def recorded_demo_files(self, source: str) -> tuple[str, list]:
+        """(layout, files in reading order) of a recorded-demo source (a file, folder or glob pattern);
+        a source with nothing to read is a ``DemoFileError``. The pipeline hashes these files' content
+        into the data keys (``store.recorded_demos``)."""
+        raise NotImplementedError(f"suite {self.name!r} reads no recorded demos")
+
+    def load_recorded_demos(self, source: str, layout: str, per_task: int, vector: str = "state",
+                            progress: bool = True) -> list[Episode]:
+        """At most ``per_task`` episodes of each task from ``source``, in file order, with the observation
+        vector ``vector`` (``Episode.source`` says where each came from, for ``recorded_frames``). Every
+        problem with a file is a ``DemoFileError`` naming it."""
+        raise NotImplementedError(f"suite {self.name!r} reads no recorded demos")
+
+    def recorded_frames(self, source: str, layout: str, cameras: tuple[str, ...], size: int):
+        """A callable ``frames(episode) -> {camera: (T, size, size, 3) uint8}`` (upright, the live envs'
+        convention) for the episodes ``load_recorded_demos`` gave, called in their order: the files'
+        frames, or frames rendered from the files' simulator states where the files hold none at ``size``.
+        It may hold simulator envs: call its ``close()`` when done."""
+        raise NotImplementedError(f"suite {self.name!r} reads no recorded demos")
 
     def camera_names(self, requested: str) -> tuple[str, ...]:
         """The cameras an ``obs.cameras`` string names ("" = the default camera); a one-line error otherwise."""
         if not self.cameras:
             raise ValueError(f"suite {self.name!r} renders no images: use obs.mode=state")
-        names = tuple(c.strip() for c in requested.split(",") if c.strip()) or self.cameras[:1]
+        names = tuple(c.strip() for c in requested.split(",") if c.strip()) or self.default_cameras or self.cameras[:1]
         bad = [c for c in names if c not in self.cameras]
         if bad:
             raise ValueError(f"obs.cameras: suite {self.name!r} has no camera {bad[0]!r}; cameras: {', '.join(self.cameras)}")

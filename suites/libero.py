@@ -276,6 +276,14 @@ NEAR_GOAL = 0.10  # m (xy): a target shared with a sibling task is engaged once 
 JOINT_FRACTION = 0.10  # an articulated target is engaged once its joint moved this fraction of its range
 PROPRIO_DIM = 18  # eef pos 3, eef rotation 6 (first two columns of R), gripper qpos 2, arm joint pos 7
 POSE_DIM = 9  # per object / fixture: position 3, rotation 6
+# LIBERO's standard proprioception, what its HDF5 files (obs/ee_pos, obs/ee_ori, obs/gripper_states) and
+# the LeRobot copies (the 8-d observation.state) hold, in this order: the eef SITE position (robosuite's
+# robot0_eef_pos), the axis-angle (robosuite's quat2axisangle) of the eef BODY quaternion (robot0_eef_quat,
+# queried from the body in robosuite <= 1.5 and so in every published file), the two gripper finger joints
+# (robot0_gripper_qpos). LIBERO's scripts/create_dataset.py writes exactly these; obs.mode=proprio and
+# image+proprio give the policy this vector (``LiberoEnv.proprio``).
+PROPRIO_FIELDS = (("ee_pos", 3), ("ee_ori", 3), ("gripper_states", 2))
+STD_PROPRIO_DIM = sum(n for _, n in PROPRIO_FIELDS)  # 8
 
 
 def _rot6(mat) -> np.ndarray:
@@ -360,9 +368,10 @@ class LiberoEnv(gym.Env):
     render_mode = "rgb_array"
 
     def __init__(self, suite: LiberoSuite, task_id: str, cameras: tuple[str, ...] = (),
-                 image_size: int = IMAGE_SIZE):
+                 image_size: int = IMAGE_SIZE, vector: str = "state"):
         benchmark, control_env, parse = _import_libero()
-        self.suite, self.task_id = suite, task_id
+        suite.check_vector(vector)
+        self.suite, self.task_id, self.vector = suite, task_id, vector
         for c in cameras:
             if c not in CAMERAS:
                 raise ValueError(f"unknown camera {c!r}; cameras: {', '.join(CAMERAS)}")
@@ -400,7 +409,7 @@ class LiberoEnv(gym.Env):
         if self.cameras:
             self._fast_render_flags()
         self._layout()
-        state_space = gym.spaces.Box(-np.inf, np.inf, (suite.obs_dim,), np.float32)
+        state_space = gym.spaces.Box(-np.inf, np.inf, (suite.vector_dim(vector),), np.float32)
         if self.cameras:
             img = gym.spaces.Box(0, 255, (self.image_size, self.image_size, 3), np.uint8)
             self.observation_space = gym.spaces.Dict({"state": state_space, **{c: img for c in self.cameras}})
@@ -491,17 +500,39 @@ class LiberoEnv(gym.Env):
         out[i:i + len(self._joint_addr)] = d.qpos[self._joint_addr]
         return out.astype(np.float32)
 
-    def render(self, camera: str = "agentview") -> np.ndarray:
-        """An upright uint8 (size, size, 3) image from ``camera`` (a name from ``CAMERAS``)."""
+    def proprio(self) -> np.ndarray:
+        """LIBERO's standard 8-d proprioception (``PROPRIO_FIELDS``), float32: computed as robosuite's
+        observables compute robot0_eef_pos, quat2axisangle(robot0_eef_quat) and robot0_gripper_qpos, from
+        the same simulator data (so with the same one-physics-step lag as a live observation)."""
+        from robosuite.utils.transform_utils import convert_quat, quat2axisangle
+
+        d, arm = self.raw.sim.data, self._arm
+        pos = np.array(d.site_xpos[arm.eef_site_id["right"]], dtype=np.float64)
+        quat = convert_quat(np.array(d.get_body_xquat(arm.robot_model.eef_name["right"]), dtype=np.float64), to="xyzw")
+        grip = np.array(d.qpos[arm._ref_gripper_joint_pos_indexes["right"]], dtype=np.float64)
+        return np.concatenate([pos, quat2axisangle(quat), grip]).astype(np.float32)
+
+    def vector_obs(self) -> np.ndarray:
+        """The observation vector this env was made with: ``state()`` or ``proprio()``."""
+        return self.proprio() if self.vector == "proprio" else self.state()
+
+    def raw_frame(self, camera: str = "agentview") -> np.ndarray:
+        """The raw OpenGL buffer of ``camera`` (upside down): what robosuite's camera observables, and so
+        LIBERO's HDF5 files, hold (robosuite's default "opengl" IMAGE_CONVENTION)."""
         if camera not in CAMERAS:
             raise ValueError(f"unknown camera {camera!r}; cameras: {', '.join(CAMERAS)}")
         self._ensure_renderer()
         s = self.image_size
-        img = self.raw.sim.render(width=s, height=s, camera_name=CAMERAS[camera])
-        return np.ascontiguousarray(img[::-1])
+        return np.asarray(self.raw.sim.render(width=s, height=s, camera_name=CAMERAS[camera]))
+
+    def render(self, camera: str = "agentview") -> np.ndarray:
+        """An upright uint8 (size, size, 3) image from ``camera`` (a name from ``CAMERAS``)."""
+        if camera not in CAMERAS:
+            raise ValueError(f"unknown camera {camera!r}; cameras: {', '.join(CAMERAS)}")
+        return np.ascontiguousarray(self.raw_frame(camera)[::-1])
 
     def _obs(self):
-        st = self.state()
+        st = self.vector_obs()
         if not self.cameras:
             return st
         return {"state": st, **{c: self.render(c) for c in self.cameras}}
@@ -640,9 +671,41 @@ class LiberoSuite(Suite):
         never one of the 50 evaluation states."""
         return stable_seed(self.seed_name, self.version, "demo", seed, task_id, demo_index), -1
 
-    def make_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = IMAGE_SIZE) -> LiberoEnv:
+    cameras = tuple(CAMERAS)  # agentview, wrist (LIBERO's agentview_rgb, eye_in_hand_rgb)
+    default_cameras = tuple(CAMERAS)  # both, as LIBERO's files hold them
+    native_cameras = True
+    vectors = ("state", "proprio")
+    vector_dims = {"proprio": STD_PROPRIO_DIM}  # noqa: RUF012
+    recorded_layouts = ("hdf5", "lerobot")
+
+    def make_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = IMAGE_SIZE,
+                 vector: str = "state") -> LiberoEnv:
         self.task(task_id)  # ValueError for unknown ids
-        return LiberoEnv(self, task_id, cameras=cameras, image_size=image_size)
+        return LiberoEnv(self, task_id, cameras=cameras, image_size=image_size, vector=vector)
+
+    # -- recorded demonstrations (suites/libero_data.py) -------------------------------------------------
+    @property
+    def recorded_reader(self) -> str:
+        """The reader's version (``libero_data.READER_VERSION``): it names the recorded demos' caches."""
+        from .libero_data import READER_VERSION
+
+        return READER_VERSION
+
+    def recorded_demo_files(self, source: str):
+        from .libero_data import demo_files
+
+        return demo_files(source)
+
+    def load_recorded_demos(self, source: str, layout: str, per_task: int, vector: str = "state",
+                            progress: bool = True) -> list[Episode]:
+        from .libero_data import load_demos
+
+        return load_demos(source, self, per_task=per_task, layout=layout, vector=vector)
+
+    def recorded_frames(self, source: str, layout: str, cameras: tuple[str, ...], size: int):
+        from .libero_data import RecordedFrames
+
+        return RecordedFrames(source, layout, self, tuple(cameras), int(size))
 
     def demonstrated_tasks(self) -> tuple[str, ...]:
         """The tasks a scripted demonstrator covers (``suites.libero_demos.COVERED``)."""

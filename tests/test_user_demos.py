@@ -123,9 +123,11 @@ def test_bad_demo_sources_are_one_line_errors(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     err = _one_line_error(capsys, *res, "--suite", "libero-goal", "--set", f"data.demos={tmp_path / 'empty'}")
     assert "no *.hdf5 files" in err
-    err = _one_line_error(capsys, *res, "--suite", "libero-goal", "--set", f"data.demos={tmp_path}",
-                          "--set", "obs.mode=image")
-    assert "obs.mode=state" in err
+    # proprioception needs files that hold it: scripted LIBERO demos record the state; pointmass has none
+    err = _one_line_error(capsys, *res, "--suite", "libero-goal", "--set", "obs.mode=image+proprio")
+    assert "obs.mode=image+proprio" in err and "data.demos=PATH" in err
+    err = _one_line_error(capsys, *res, "--suite", "pointmass-goal", "--set", "obs.mode=proprio")
+    assert "has no 'proprio' observation" in err
 
 
 @needs_h5py
