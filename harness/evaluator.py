@@ -36,7 +36,7 @@ from harness import store
 from harness.data import obs_vector
 from harness.metrics import jerk
 from methods.base import Guidance
-from suites.base import EpisodeSummary, SelfCheckError, TrainingStarts, stable_seed
+from suites.base import CoveredTasks, EpisodeSummary, SelfCheckError, TrainingStarts, stable_seed
 
 COLUMNS = [
     "suite", "suite_version", "task", "instruction", "episode", "init_index", "env_seed", "method",
@@ -360,6 +360,8 @@ def protocol_fields(cfg, suite, digests: dict, root: Path) -> dict:
     simulators = suite.simulator_versions()
     if simulators:  # a table never mixes cells run under other simulator versions silently
         fields["simulators"] = simulators
+    if isinstance(suite, CoveredTasks) or isinstance(getattr(suite, "suite", None), CoveredTasks):
+        fields["eval_tasks"] = list(suite.task_ids)  # recorded demos: the tasks they cover (tables' coverage)
     sim = sim_fingerprint(suite, root)
     if sim is not None:
         fields["sim"] = store.key_of(sim)
@@ -407,7 +409,10 @@ def _eval_key(run_dir: Path, cfg, critic_dir: Path | None):
             f"--critic-lambda {ev.critic_lambda} needs a trained critic for this policy: "
             f"run `harness train-critic` with the same --preset/--set options first"
         )
-    step = int(store.read_json(run_dir / "summary.json")["step"])
+    summary = store.read_json(run_dir / "summary.json")
+    step = int(summary["step"])
+    if trained["data"].get("demos") and summary.get("demo_tasks"):  # recorded demos: the tasks they cover
+        suite = CoveredTasks(suite, summary["demo_tasks"])
     pre = store.eval_preimage(cfg, run_dir.name, suite.version, step)
     critic_pre = None
     if critic_dir is not None and ev.critic_lambda > 0:

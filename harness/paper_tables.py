@@ -254,6 +254,11 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
                          f"`{Selector.of(spec['rows'][0]['select']).command(suite)}` (or a sweep) first")
     suite_K = main_K(cells)
     task_ids = suite_task_ids(suite, cells)
+    covered = {tuple(c.fields.get("eval_tasks") or ()) for c in cells}
+    recorded = None
+    if len(covered) == 1 and next(iter(covered)):  # recorded demos: the tasks their files cover
+        task_ids = next(iter(covered))
+        recorded = f"{len(task_ids)} of {len(suite_task_ids(suite, cells))} tasks of {suite}"
     own = suite == spec["paper_suite"]
     paper_head = "paper" if own else f"paper ({spec['paper_suite_label']})"
     chosen, notes, missing = [], [], []
@@ -294,7 +299,13 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
         out.append(f"Ours: {suite} (stand-in for the paper's {spec['paper_suite_label']}); the "
                    f"\"{paper_head}\" column is the paper's number on {spec['paper_suite_label']}, not a result on {suite}.")
     cover = _suite_coverage(suite)
-    if cover:
+    if recorded:
+        out.append(f"Coverage: {recorded}; the recorded demos (data.demos) cover only these, and only these "
+                   f"were trained and evaluated.")
+    elif len(covered) > 1:
+        out.append("Coverage differs between cells: some were trained on recorded demos covering fewer tasks "
+                   "(per-task means are over each cell's own tasks).")
+    if cover and not recorded:
         why = ("the other tasks have no scripted demonstrator (recorded demos: data.demos)" if suite.endswith("@covered")
                else "the other tasks are not in this task subset")
         out.append(f"Coverage: {cover}; {why}.")

@@ -465,7 +465,11 @@ def save_policy(model, cfg: RunConfig, data: Data, summary: dict, run: Path) -> 
         "text": data.text, "spec": dataclasses.asdict(data.spec) | {"task_ids": list(data.spec.task_ids)},
         "step": summary["step"], "digests": data.digests,
     }, run / "model.pt")
-    store.write_json(run / "summary.json", summary | {"artefact": store.file_record(path)})
+    extra = {}
+    if cfg.data.demos:  # the tasks the recorded demos cover: the ones evaluated (evaluator._eval_key)
+        seen = set(data.train.task.tolist()) | (set(data.val.task.tolist()) if data.val is not None else set())
+        extra["demo_tasks"] = [t for i, t in enumerate(data.spec.task_ids) if i in seen]
+    store.write_json(run / "summary.json", summary | extra | {"artefact": store.file_record(path)})
     return path
 
 

@@ -390,6 +390,30 @@ class TrainingStarts:
         return have[episode_index]
 
 
+class CoveredTasks:
+    """``suite`` evaluated on the tasks recorded demos cover (``data.demos``: a task without training demos
+    is not evaluated), in the suite's order; its name, version, starts and draws stay the suite's, so
+    its episodes pair with the full suite's. Everything else is the suite's."""
+
+    def __init__(self, suite: Suite, task_ids):
+        keep = set(task_ids)
+        self.suite = suite
+        self.tasks = tuple(t for t in suite.tasks if t.id in keep)
+        missing = keep - {t.id for t in self.tasks}
+        if missing:
+            raise ValueError(f"suite {suite.name!r} has no task {sorted(missing)[0]!r}")
+
+    def __getattr__(self, name):
+        return getattr(self.suite, name)
+
+    @property
+    def task_ids(self) -> tuple[str, ...]:
+        return tuple(t.id for t in self.tasks)
+
+    def coverage(self) -> str:
+        return f"{len(self.tasks)} of {len(self.suite.tasks)} tasks of {self.suite.name}"
+
+
 class CameraObs:
     """An env whose observations become ``{"state": vector, <camera>: image}``: the inner env's state
     observation plus ``env.render(size=, camera=)`` for each camera, after every reset and step.
