@@ -202,7 +202,7 @@ def _args(root, demos, *extra):
     sets = [f"data.demos={demos}", "obs.mode=image+proprio", f"obs.image_size={SIZE}", "obs.aug_shift=0",
             "obs.tokens=1", "data.n_demos=2", "data.val_every=0", "model.d_model=32", "model.layers=1",
             "model.heads=2", "tokenizer.codebook_size=16", "tokenizer.channels=16", "tokenizer.steps=2",
-            "train.steps=2", "train.batch_size=8", "train.warmup=0", "eval.episodes=1", *extra]
+            "train.steps=2", "train.batch_size=8", "train.warmup=0", "eval.episodes=1", "eval.workers=1", *extra]
     return ["--results", str(root), "--suite", "libero-goal", "--quiet", *[a for s in sets for a in ("--set", s)]]
 
 
