@@ -278,6 +278,9 @@ def summarise(cell: Cell | None, task_ids: tuple[str, ...], outcomes: tuple[str,
     """Rate of ``outcomes`` per task, mean ± std across tasks, IQM, stratified-bootstrap intervals."""
     if cell is None:
         return Summary("missing", 0, 0, {})
+    covered = (cell.fields or {}).get("eval_tasks")
+    if covered:  # trained on recorded demos: only the tasks they cover were evaluated (docs/suites-libero.md)
+        task_ids = tuple(t for t in task_ids if t in set(covered))
     expected = cell.expected * len(task_ids)
     rows = [r for r in cell.rows if r["task"] in task_ids]
     hit = (lambda r: int(r["success"]) == 1) if outcomes == ("success",) else (lambda r: r["outcome"] in outcomes)
@@ -288,6 +291,7 @@ def summarise(cell: Cell | None, task_ids: tuple[str, ...], outcomes: tuple[str,
     rates_st, n_st = cell.scores(task_ids, lambda r: int(hit(r)))
     full = cell.complete and all(n_st[i, j] >= e.expected for i, e in enumerate(cell.evals) for j in range(len(task_ids)))
     s = Summary("ok" if full else "partial", len(rows), expected, rates, seeds=len(cell.evals))
+    s.tasks = len(task_ids)  # the tasks this cell was evaluated on (fewer with recorded demos)
     if full:
         s.mean, s.std = mean_std(rates[t] for t in task_ids)
         _, s.lo, s.hi = stratified_bootstrap(rates_st, n_st, "mean")
@@ -302,6 +306,7 @@ def power_note(summaries: list[Summary], tasks: int) -> str | None:
     ok = [s for s in summaries if s.ok]
     if not ok:
         return None
+    tasks = min((getattr(s, "tasks", 0) or tasks for s in ok), default=tasks)
     S = min(s.seeds for s in ok)
     E = min(s.expected // max(1, tasks * s.seeds) for s in ok)
     se_design = math.sqrt(cell_variance(tasks, S, E, p=0.5))
