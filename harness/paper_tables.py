@@ -254,11 +254,6 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
                          f"`{Selector.of(spec['rows'][0]['select']).command(suite)}` (or a sweep) first")
     suite_K = main_K(cells)
     task_ids = suite_task_ids(suite, cells)
-    covered = {tuple(c.fields.get("eval_tasks") or ()) for c in cells}
-    recorded = None
-    if len(covered) == 1 and next(iter(covered)):  # recorded demos: the tasks their files cover
-        task_ids = next(iter(covered))
-        recorded = f"{len(task_ids)} of {len(suite_task_ids(suite, cells))} tasks of {suite}"
     own = suite == spec["paper_suite"]
     paper_head = "paper" if own else f"paper ({spec['paper_suite_label']})"
     chosen, notes, missing = [], [], []
@@ -284,6 +279,12 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
         if cell is None:
             missing.append(sel.command(suite))
     footnote = check_fingerprints([c for c in chosen if c is not None], allow_mismatch)
+    # recorded demos (data.demos): the cells were evaluated on the tasks their files cover (eval_tasks)
+    covered = {tuple(c.fields.get("eval_tasks") or ()) for c in chosen if c is not None}
+    recorded = None
+    if len(covered) == 1 and next(iter(covered)):
+        recorded = f"{len(next(iter(covered)))} of {len(task_ids)} tasks of {suite}"
+        task_ids = tuple(t for t in task_ids if t in set(next(iter(covered))))
     header, lines, csv_header, csv_rows = _KIND_RENDER[spec["kind"]](spec, chosen, task_ids, paper_head)
 
     title = (f"{spec['paper_ref']} ({spec['paper_suite_label']} in the paper): {spec['title']}; "
@@ -303,8 +304,9 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
         out.append(f"Coverage: {recorded}; the recorded demos (data.demos) cover only these, and only these "
                    f"were trained and evaluated.")
     elif len(covered) > 1:
-        out.append("Coverage differs between cells: some were trained on recorded demos covering fewer tasks "
-                   "(per-task means are over each cell's own tasks).")
+        out.append("Coverage differs between rows: some cells were trained on recorded demos (data.demos) and "
+                   "evaluated on the tasks their files cover, others on every task; each row's mean is over its "
+                   "own tasks, so the rows do not compare task for task.")
     if cover and not recorded:
         why = ("the other tasks have no scripted demonstrator (recorded demos: data.demos)" if suite.endswith("@covered")
                else "the other tasks are not in this task subset")

@@ -198,3 +198,62 @@ def test_cli_reads_user_demos(libero, tmp_path, capsys, monkeypatch):
     data = json.loads((run / "config.json").read_text())["data"]
     assert data["demos"] == str(f) and data["demos_digest"] == store.recorded_demos(c)[2]
     assert built == [BOWL_STOVE] * 2  # the training read the cache
+
+
+# ---- LIBERO-90 coverage and the GPU recipe's dry run (no simulator) ----------------------------------
+L90_TASKS = ("KITCHEN_SCENE1_open_the_top_drawer_of_the_cabinet", "KITCHEN_SCENE1_put_the_black_bowl_on_the_plate",
+             "KITCHEN_SCENE3_put_the_frying_pan_on_the_stove", "KITCHEN_SCENE3_turn_on_the_stove")
+
+
+def test_libero90_table_reports_the_tasks_recorded_demos_cover(tmp_path, capsys):
+    """Table I's nine cells evaluated on the four tasks two scenes' recorded demos cover (their fingerprint
+    lists them, ``eval_tasks``, as a recorded-demo evaluation writes it): `harness table libero90` averages
+    over exactly those tasks and says "Coverage: 4 of 90". A scripted-demo cell beside them has another
+    fingerprint: the table refuses it, and --allow-mismatch tabulates it with a footnote."""
+    from tests.fixtures.rows import write_eval
+
+    root = tmp_path / "results"
+    rates = dict(zip(L90_TASKS, (1.0, 0.5, 0.5, 0.0)))  # mean 50 % over the four (2.2 % if over 90)
+    fields = {"eval_tasks": list(L90_TASKS), "data": {"n_demos": 50, "demo_seed": 0, "hash": "recorded"}}
+    for method, w, lam in (("mtact", 1, 0), ("cfm", 1, 0), ("vqbet", 1, 0), ("discrete_policy", 1, 0),
+                           ("discrete_policy", 2, 0), ("vqactflow", 1, 0), ("vqactflow", 1, 1), ("vqactflow", 2, 0),
+                           ("vqactflow", 2, 1)):
+        write_eval(root, "libero-90", method, L90_TASKS, cfg_weight=w, critic_lambda=lam,
+                   K=128 if method in ("vqactflow", "discrete_policy", "vqbet") else "", success=rates, fields=fields)
+    assert main(["table", "libero90", "--suite", "libero-90", "--results", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "Coverage: 4 of 90 tasks of libero-90; the recorded demos (data.demos) cover only these" in out
+    assert "| MT-ACT | Continuous | – | – | 50.0 ± 35.4" in out and "| partial" not in out
+    assert "mean over the 4 tasks" in out
+    # a scripted-demo MT-ACT cell (every task: another fingerprint) in place of the recorded one
+    import shutil
+
+    for d in (root / "runs" / "libero-90" / "mtact").iterdir():
+        shutil.rmtree(d)
+    scripted = {"data": {"n_demos": 25, "demo_seed": 0, "hash": "scripted"}}
+    write_eval(root, "libero-90", "mtact", L90_TASKS + ("KITCHEN_SCENE2_open_the_top_drawer_of_the_cabinet",),
+               success=1.0, fields=scripted)
+    assert main(["table", "libero90", "--suite", "libero-90", "--results", str(root)]) == 2
+    assert "cells were run under different protocols" in capsys.readouterr().err
+    assert main(["table", "libero90", "--suite", "libero-90", "--results", str(root), "--allow-mismatch"]) == 0
+    out = capsys.readouterr().out
+    assert "Protocol mismatch allowed" in out and "Coverage differs between rows" in out
+
+
+@needs_h5py
+def test_gpu_recipe_dry_run_prints_gpu_hours(tmp_path, capsys):
+    """docs/suites-libero.md's GPU recipe: `harness reproduce --plan paper --suite libero-goal --set
+    data.demos=... --set obs.mode=image+proprio --dry-run --costs ...` plans every cell (keyed by the
+    files' content) and prints its GPU-hours without training anything."""
+    from pathlib import Path
+
+    f = _write_hdf5(tmp_path / "stove.hdf5", [_rand_demo(6)])
+    costs = Path(__file__).resolve().parents[1] / "harness" / "specs" / "costs" / "gpu-default.json"
+    args = ["reproduce", "--plan", "paper", "--suite", "libero-goal", "--results", str(tmp_path / "r"),
+            "--set", f"data.demos={f}", "--set", "obs.mode=image+proprio", "--set", "train.device=cuda",
+            "--set", "eval.device=cuda", "--dry-run", "--costs", str(costs)]
+    assert main(args) == 0
+    cap = capsys.readouterr()
+    text = cap.out + cap.err
+    assert "GPU-hours" in text and "200 episodes" in text  # 20 per task (the paper's) x 10 tasks
+    assert not (tmp_path / "r" / "runs").exists()  # nothing trained
