@@ -1,33 +1,35 @@
-"""Recorded LIBERO demonstrations -> harness ``Episode``s (docs/suites-libero.md, "Recorded demonstrations").
+"""Recorded LIBERO demonstrations -> harness ``Episode``s and frames (docs/suites-libero.md, "Recorded
+demonstrations"). ``LiberoSuite.load_recorded_demos`` / ``recorded_frames`` call into this module: the
+pipeline never imports it.
 
 Two layouts, both streamed one episode at a time (a suite's files are never loaded whole):
 
 * **LIBERO HDF5** (upstream ``{task}_demo.hdf5``): ``data`` with attrs ``problem_info`` (JSON, the
   BDDL ``language_instruction``), ``bddl_file_name``; ``data/demo_N`` with ``actions`` (T, 7),
-  ``states`` (T, 1 + nq + nv: the flattened MuJoCo state, LIBERO's init-state layout), ``obs/...``
-  and the attr ``model_file`` (the MJCF the demo ran in). ``iter_libero_hdf5``.
+  ``states`` (T, 1 + nq + nv: the flattened MuJoCo state), ``obs/{agentview_rgb, eye_in_hand_rgb}``
+  (T, H, W, 3) uint8, ``obs/{ee_pos, ee_ori, gripper_states}`` (the 8-d proprioception) and the attr
+  ``model_file`` (the MJCF the demo ran in). ``iter_libero_hdf5_records``.
 * **LeRobot** (a local folder: ``meta/info.json``, ``meta/tasks.jsonl`` or ``meta/tasks.parquet``,
   ``data/chunk-*/*.parquet``; v2 one file per episode, v3 several) with columns ``action`` (7),
-  ``episode_index``, ``frame_index``, ``task_index`` and a flattened MuJoCo state column
-  (``observation.environment_state``, or ``states``). ``iter_lerobot``. Read with pyarrow only.
+  ``episode_index``, ``frame_index``, ``task_index``, the 8-d ``observation.state``, the cameras as image
+  columns (encoded PNG / JPEG, decoded with imageio) or video features (mp4, decoded with imageio-ffmpeg),
+  and optionally a flattened MuJoCo state column (``observation.environment_state``, or ``states``).
+  ``iter_lerobot_records``. Read with pyarrow.
 
-The harness's LIBERO observation (``LiberoEnv.state``: proprio + object, fixture and fixture-joint
-poses) is **reconstructed in the simulator**: for each step the recorded MuJoCo state is loaded into a
-kept env of the task (``set_state_from_flattened`` + forward, what LIBERO's ``set_init_state`` does) and
-``env.state()`` is read. Fixture poses are not part of a MuJoCo state (LIBERO places fixtures by moving
-their bodies): they are taken from the demo's ``model_file`` where there is one, else the env's own
-(seed 0, init state 0) are used (``Reconstructor``). The published LeRobot LIBERO sets carry only an 8-d
-eef/gripper ``observation.state`` and images, no MuJoCo state: the harness state cannot be rebuilt
-from them, and ``iter_lerobot`` says so (``obs="native"`` yields that 8-d state instead, for policies
-with their own observation).
+Observation vectors (``vector``): "proprio" is the file's own 8-d proprioception (rebuilt from the MuJoCo
+states where a file lacks it); "state", the harness's LIBERO state (``LiberoEnv.state``), is
+**reconstructed in the simulator**: each recorded MuJoCo state is loaded into a kept env of the task
+(``Reconstructor``). Fixture poses are not part of a MuJoCo state (LIBERO places fixtures by moving their
+bodies): they come from the demo's ``model_file`` where there is one, else the env's own.
+
+Frames (``RecordedFrames``): the files' frames at the configured size, turned upright (``upright``: HDF5
+files hold the raw OpenGL buffer, upside down, ``img[::-1]`` makes it upright; LeRobot copies hold it turned
+180 degrees, ``img[:, ::-1]`` makes it upright), or, where a file holds none at that size, the suite's
+cameras rendered from its MuJoCo states (``Reconstructor.frames``).
 
 Every problem with a file is a ``DemoFileError`` whose one-line message names the file and the problem
-(unreadable file, missing key, wrong action or state size, a task that is not the suite's or not the
-one asked for, non-finite values).
-
-Images (not part of ``Episode``): HDF5 files hold the raw OpenGL buffer (upside down: ``img[::-1]``
-makes it upright, the harness's convention), LeRobot sets hold it turned 180 degrees
-(``img[:, ::-1]``); ``upright``.
+(unreadable file, missing key, wrong action, state, proprioception or frame shape, undecodable images, a
+missing video, a task that is not the suite's or not the one asked for, non-finite values).
 """
 from __future__ import annotations
 
