@@ -697,9 +697,17 @@ class RecordedFrames:
         self._it = (iter_lerobot_records(Path(source), suite, obs="native", frames=True) if layout == "lerobot"
                     else iter_libero_hdf5_records(files, suite, need_states=False))
 
+    @staticmethod
+    def _where(source: str) -> tuple[str, str]:
+        """(file name, demo) of a source: the demo cache is content-addressed, so its episodes may have been
+        read from the same files under another folder; records and episodes come in the same order."""
+        path, _, where = str(source).rpartition("::")
+        return Path(path).name, where
+
     def __call__(self, episode: Episode) -> dict[str, np.ndarray]:
+        want = self._where(episode.source)
         for rec in self._it:
-            if rec.source == episode.source:
+            if self._where(rec.source) == want:
                 break
         else:
             raise DemoFileError(str(episode.source).split("::")[0], f"{episode.source}: not found again in the files "

@@ -265,6 +265,18 @@ def test_training_arrays_equal_those_of_the_live_episodes(harness_envs, tmp_path
         for name in ("obs", "task", "actions", "episode", "t"):
             assert torch.equal(getattr(got, name), getattr(want, name)), (layout, name)
         assert torch.equal(got.obs_at(idx)["images"], want.obs_at(idx)["images"]), layout
+    # the same files under another folder: the demo cache (content-addressed) is reused with the first
+    # folder's sources, and the frames are still found in the files read now
+    import shutil
+
+    moved = shutil.copytree(harness_envs["files"]["hdf5"], tmp_path / "elsewhere")
+    root = tmp_path / "results-moved"
+    build_data(resolve("cpu", suite="libero-goal", overrides=[f"data.demos={harness_envs['files']['hdf5']}",
+                                                             "obs.mode=proprio", "data.n_demos=2"]), root, progress=False)
+    cfg = resolve("cpu", suite="libero-goal", overrides=[f"data.demos={moved}", "obs.mode=image+proprio",
+                                                        f"obs.image_size={SIZE}", "data.n_demos=2"])
+    data = build_data(cfg, root, progress=False)
+    assert torch.equal(data.train.obs_at(idx)["images"], want.obs_at(idx)["images"])
 
 
 # ---- bad files are one line ------------------------------------------------------------------------------
