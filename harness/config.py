@@ -82,9 +82,11 @@ class DataConfig:
     val_every: int = _f(10, "every k-th demo of each task is held out for validation (0 = none)", ge=0)
     demos: str = _f("", "recorded demonstrations instead of the suite's scripted experts (LIBERO suites only; "
                         "\"\" = scripted): a LIBERO HDF5 file, a folder of *.hdf5 files, a glob pattern of them "
-                        "(quote it) or a LeRobot-format folder (meta/info.json, data/**/*.parquet with a MuJoCo-state "
-                        "column); data.n_demos caps the demos read per task; the path and a hash of the files' "
-                        "content join the data key when set")
+                        "(quote it) or a LeRobot-format folder (meta/info.json, data/**/*.parquet; obs.mode=state needs "
+                        "a MuJoCo-state column, image / proprio / image+proprio read its cameras and 8-d "
+                        "observation.state); data.n_demos caps the demos read per task; only the tasks the files "
+                        "cover are trained and evaluated; the path and a hash of the files' content join the data "
+                        "key when set")
 
 
 @dataclass(frozen=True)
