@@ -33,7 +33,6 @@ import torch
 from tqdm import tqdm
 
 from harness import store
-from harness.data import obs_vector
 from harness.metrics import jerk
 from methods.base import Guidance
 from suites.base import CoveredTasks, EpisodeSummary, SelfCheckError, TrainingStarts, stable_seed
@@ -233,7 +232,7 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
         # a recording of a state policy on a suite whose envs render only when made with a camera: the
         # envs get the suite's first camera, and the policy still sees only the state
         cameras, size, strip = suite.cameras[:1], RECORD_IMAGE_SIZE, True
-    vector = obs_vector(policy.cfg)  # the observation vector it was trained on (state or proprio)
+    vector = getattr(policy, "vector", "state")  # the observation vector it was trained on (state or proprio)
     for job, observer in zip(jobs, observers):
         slot = used[job[0]] = used.get(job[0], -1) + 1  # the slot-th env of this task in the group
         key = (job[0], slot, cameras, vector)

@@ -487,6 +487,7 @@ class LoadedPolicy:
     digests: dict
     device: str = "cpu"
     autocast: str = "none"
+    vector: str = "state"  # the observation vector it was trained on (data.obs_vector): what its envs give
 
     def to(self, device: str = "cpu", autocast: str = "none") -> "LoadedPolicy":
         """Run the policy on ``device`` (eval.device), optionally under bf16 autocast (eval.autocast)."""
@@ -546,7 +547,7 @@ def load_policy(run: Path) -> LoadedPolicy:
     method.load_state_dict(state["model"])
     method.eval()
     return LoadedPolicy(method, cfg, Normalizer.from_state_dict(state["norm"]), state["text"], spec.task_ids,
-                        state["step"], Path(run), dict(state["digests"]))
+                        state["step"], Path(run), dict(state["digests"]), vector=obs_vector(cfg))
 
 
 # ---- stage 3: the codebook critic (after the policy; paper Sec. IV-D) ------------------------------------
