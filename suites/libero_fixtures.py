@@ -150,9 +150,11 @@ def write_libero_hdf5(folder, suite, demos: list[LiveDemo], frames: bool = True,
 
 
 def write_lerobot(root, suite, demos: list[LiveDemo], video: bool = False, states: bool = False,
-                  fps: int = 20) -> Path:
+                  fps: int = 20, v3: bool = False) -> Path:
     """A LeRobot v2.1 folder at ``root`` (module docstring); ``video``: mp4 videos (imageio-ffmpeg, lossy)
-    instead of PNG image columns; ``states``: add the MuJoCo states as ``observation.environment_state``."""
+    instead of PNG image columns; ``states``: add the MuJoCo states as ``observation.environment_state``;
+    ``v3``: LeRobot v3's layout instead (every episode in one parquet file and, with ``video``, one mp4 per
+    camera, each episode's first frame at ``meta/episodes``' ``videos/<key>/from_timestamp``)."""
     import imageio.v2 as iio2
     import imageio.v3 as iio
     import pyarrow as pa
@@ -167,15 +169,18 @@ def write_lerobot(root, suite, demos: list[LiveDemo], video: bool = False, state
     for c in cams:
         feats[CAMERA_KEYS[c][1]] = {"dtype": "video" if video else "image", "shape": [int(size[0]), int(size[1]), 3],
                                     "names": ["height", "width", "rgb"]}
-    info = {"codebase_version": "v2.1", "robot_type": "panda", "fps": fps, "total_episodes": len(demos),
-            "chunks_size": 1000, "features": feats,
-            "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
-            "video_path": "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4" if video else None}
+    info = {"codebase_version": "v3.0" if v3 else "v2.1", "robot_type": "panda", "fps": fps,
+            "total_episodes": len(demos), "chunks_size": 1000, "features": feats,
+            "data_path": ("data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet" if v3 else
+                          "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"),
+            "video_path": (None if not video else "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+                           if v3 else "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4")}
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=1))
     (root / "meta" / "tasks.jsonl").write_text("".join(json.dumps({"task_index": i, "task": t}) + "\n"
                                                        for i, t in enumerate(texts)))
     (root / "data" / "chunk-000").mkdir(parents=True, exist_ok=True)
     index = 0
+    tables, writers, episodes_meta = [], {}, []
     for e, d in enumerate(demos):
         T = len(d.actions)
         cols = {"action": pa.array(list(d.actions.astype(np.float32)), pa.list_(pa.float32(), 7)),
@@ -186,10 +191,21 @@ def write_lerobot(root, suite, demos: list[LiveDemo], video: bool = False, state
         index += T
         if states:
             cols["observation.environment_state"] = pa.array(list(d.states.astype(np.float32)), pa.list_(pa.float32()))
+        episodes_meta.append({"episode_index": e, "length": T, **{
+            f"videos/{CAMERA_KEYS[c][1]}/{k}": v for c in d.raw for k, v in
+            (("chunk_index", 0), ("file_index", 0), ("from_timestamp", (index - T) / fps))}})
         for c, img in d.raw.items():
             turned = np.ascontiguousarray(img[:, ::-1, ::-1])  # LeRobot's LIBERO copies: the raw frame turned 180 degrees
             key = CAMERA_KEYS[c][1]
-            if video:
+            if video and v3:  # one file per camera, the episodes one after another
+                if key not in writers:
+                    out = root / "videos" / key / "chunk-000" / "file-000.mp4"
+                    out.parent.mkdir(parents=True, exist_ok=True)
+                    writers[key] = iio2.get_writer(str(out), format="ffmpeg", fps=fps, codec="libx264", quality=10,
+                                                   macro_block_size=1)
+                for frame in turned:
+                    writers[key].append_data(frame)
+            elif video:
                 out = root / "videos" / "chunk-000" / key / f"episode_{e:06d}.mp4"
                 out.parent.mkdir(parents=True, exist_ok=True)
                 with iio2.get_writer(str(out), format="ffmpeg", fps=fps, codec="libx264", quality=10,
@@ -199,7 +215,16 @@ def write_lerobot(root, suite, demos: list[LiveDemo], video: bool = False, state
             else:
                 cols[key] = pa.array([{"bytes": iio.imwrite("<bytes>", f, extension=".png"), "path": None} for f in turned],
                                      pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
-        pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"episode_{e:06d}.parquet")
+        if v3:
+            tables.append(pa.table(cols))
+        else:
+            pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"episode_{e:06d}.parquet")
+    for w in writers.values():
+        w.close()
+    if v3:
+        pq.write_table(pa.concat_tables(tables), root / "data" / "chunk-000" / "file-000.parquet")
+        (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True, exist_ok=True)
+        pq.write_table(pa.Table.from_pylist(episodes_meta), root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
     return root
 
 

@@ -142,6 +142,17 @@ def test_env_smoke(libero, cls):
     assert st.shape == (suite.obs_dim,) and st.dtype == np.float32 and np.all(np.isfinite(st))
     assert info["success"] is False and info["achieved"] == () and info["engaged"] is False
     assert len(info["ee_pos"]) == 3 and info["qpos"].shape == (7,)
+    # LIBERO's 8-d proprioception (obs.mode proprio / image+proprio): the eef site position and the finger
+    # joints the state holds too, and the axis-angle of the eef body quaternion (robosuite's own observable)
+    p = env.proprio()
+    assert p.shape == (8,) and p.dtype == np.float32
+    np.testing.assert_array_equal(p[:3], st[:3])
+    np.testing.assert_array_equal(p[6:8], st[9:11])
+    from robosuite.utils.transform_utils import quat2axisangle
+
+    # within 1e-5: the hand points down, an axis-angle near pi (3.13 rad) whose direction amplifies the float
+    # rounding of robosuite's cached quaternion (seen: 1.7e-6 on libero-goal)
+    np.testing.assert_allclose(p[3:6], quat2axisangle(env.raw._observables["robot0_eef_quat"].obs.copy()), atol=1e-5)
     for cam in ("agentview", "wrist"):
         img = obs[cam]
         assert img.shape == (128, 128, 3) and img.dtype == np.uint8

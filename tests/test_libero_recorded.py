@@ -137,13 +137,16 @@ def test_files_hold_the_live_fields_and_orientation(live, layout):
         assert len(t["observation.state"][0]) == 8
 
 
-def test_video_columns_decode_to_the_frames(live):
+@pytest.mark.parametrize("v3", [False, True], ids=["v2", "v3"])
+def test_video_columns_decode_to_the_frames(live, v3, tmp_path):
     """A LeRobot folder whose cameras are mp4 videos decodes (imageio-ffmpeg) to the live frames within
     the codec's loss: x264 at quality 10 on 32 px frames leaves a mean absolute error of a few levels
     (measured 1-3 of 255) and a few tens at sharp edges; the orientation is right (a flipped frame is
-    off by far more)."""
-    eps = load_demos(live["files"]["video"], GOAL, per_task=5, vector="proprio")
-    frames = RecordedFrames(live["files"]["video"], "lerobot", GOAL, CAMS, SIZE)
+    off by far more). v2: one mp4 per episode; v3: one per camera, each episode from its from_timestamp
+    (a wrong offset would give another episode's frames)."""
+    src = write_lerobot(tmp_path / "v3", GOAL, live["demos"], video=True, v3=True) if v3 else live["files"]["video"]
+    eps = load_demos(src, GOAL, per_task=5, vector="proprio")
+    frames = RecordedFrames(src, "lerobot", GOAL, CAMS, SIZE)
     try:
         for e, d in zip(eps, live["demos"]):
             got = frames(e)
