@@ -88,9 +88,11 @@ class DataConfig:
                                 "data key and the demo cache name when set", ge=0.0)
     demos: str = _f("", "recorded demonstrations instead of the suite's scripted experts (LIBERO suites only; "
                         "\"\" = scripted): a LIBERO HDF5 file, a folder of *.hdf5 files, a glob pattern of them "
-                        "(quote it) or a LeRobot-format folder (meta/info.json, data/**/*.parquet with a MuJoCo-state "
-                        "column); data.n_demos caps the demos read per task; the path and a hash of the files' "
-                        "content join the data key when set")
+                        "(quote it) or a LeRobot-format folder (meta/info.json, data/**/*.parquet; obs.mode=state needs "
+                        "a MuJoCo-state column, image / proprio / image+proprio read its cameras and 8-d "
+                        "observation.state); data.n_demos caps the demos read per task; only the tasks the files "
+                        "cover are trained and evaluated; the path and a hash of the files' content join the data "
+                        "key when set")
 
 
 @dataclass(frozen=True)
@@ -102,8 +104,10 @@ class TextConfig:
 @dataclass(frozen=True)
 class ObsConfig:
     mode: str = _f("state", "what the policy observes: the suite's state vector, camera images, or both "
-                            "(images use one visual encoder shared by every method: methods/common/vision.py)",
-                   ("state", "image", "image+state"))
+                            "(images use one visual encoder shared by every method: methods/common/vision.py); "
+                            "proprio and image+proprio: the suite's standard proprioception instead of its state "
+                            "(LIBERO's 8-d eef position, axis-angle, gripper joints, as its recorded demos hold it)",
+                   ("state", "image", "image+state", "proprio", "image+proprio"))
     cameras: str = _f("", "comma-separated camera names (\"\": the suite's default cameras)")
     image_size: int = _f(64, "square image side in pixels (rendered once per demo step, cached in HDF5)", ge=16)
     encoder: str = _f("conv", "image trunk: conv (small CNN, the cpu preset) or resnet18 (the paper's)",

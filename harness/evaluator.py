@@ -35,7 +35,7 @@ from tqdm import tqdm
 from harness import store
 from harness.metrics import jerk
 from methods.base import Guidance
-from suites.base import EpisodeSummary, SelfCheckError, TrainingStarts, stable_seed
+from suites.base import CoveredTasks, EpisodeSummary, SelfCheckError, TrainingStarts, stable_seed
 
 COLUMNS = [
     "suite", "suite_version", "task", "instruction", "episode", "init_index", "env_seed", "method",
@@ -232,12 +232,13 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
         # a recording of a state policy on a suite whose envs render only when made with a camera: the
         # envs get the suite's first camera, and the policy still sees only the state
         cameras, size, strip = suite.cameras[:1], RECORD_IMAGE_SIZE, True
+    vector = getattr(policy, "vector", "state")  # the observation vector it was trained on (state or proprio)
     for job, observer in zip(jobs, observers):
         slot = used[job[0]] = used.get(job[0], -1) + 1  # the slot-th env of this task in the group
-        key = (job[0], slot, cameras)
+        key = (job[0], slot, cameras, vector)
         if key not in _W["envs"]:  # envs are kept per (task, slot, cameras) in a worker, reused across groups
             tb = time.perf_counter()
-            _W["envs"][key] = suite.make_camera_env(job[0], cameras, size)
+            _W["envs"][key] = suite.make_camera_env(job[0], cameras, size, vector=vector)
             sim_build += time.perf_counter() - tb
         eps.append(_Episode(job, _W["envs"][key], eval_seed, n_exec, ensemble_k, observer))
         eps[-1].strip = strip
@@ -358,6 +359,8 @@ def protocol_fields(cfg, suite, digests: dict, root: Path) -> dict:
     simulators = suite.simulator_versions()
     if simulators:  # a table never mixes cells run under other simulator versions silently
         fields["simulators"] = simulators
+    if isinstance(suite, CoveredTasks) or isinstance(getattr(suite, "suite", None), CoveredTasks):
+        fields["eval_tasks"] = list(suite.task_ids)  # recorded demos: the tasks they cover (tables' coverage)
     sim = sim_fingerprint(suite, root)
     if sim is not None:
         fields["sim"] = store.key_of(sim)
@@ -405,7 +408,10 @@ def _eval_key(run_dir: Path, cfg, critic_dir: Path | None):
             f"--critic-lambda {ev.critic_lambda} needs a trained critic for this policy: "
             f"run `harness train-critic` with the same --preset/--set options first"
         )
-    step = int(store.read_json(run_dir / "summary.json")["step"])
+    summary = store.read_json(run_dir / "summary.json")
+    step = int(summary["step"])
+    if trained["data"].get("demos") and summary.get("demo_tasks"):  # recorded demos: the tasks they cover
+        suite = CoveredTasks(suite, summary["demo_tasks"])
     pre = store.eval_preimage(cfg, run_dir.name, suite.version, step)
     critic_pre = None
     if critic_dir is not None and ev.critic_lambda > 0:
