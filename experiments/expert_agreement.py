@@ -1,0 +1,68 @@
+"""Where a trained policy leaves its demonstrator (issue 21): roll the policy out on a robosuite suite as
+the evaluator does (its chunks, n_exec open loop, w = 1) and, at every step, ask the scripted demonstrator
+for its action at the same state (DAgger's labelling question; the demonstrator follows the policy's
+trajectory, it never acts). Prints, per 20-step window, the mean |policy - demonstrator| of the arm
+dimensions and the share of steps whose gripper command has the other sign, then the outcome.
+
+Usage: experiments/expert_agreement.py RUN_DIR [EPISODES_PER_TASK] [train]
+  RUN_DIR: a finished training (results/runs/<suite>/<method>/<key>); "train": start from the training
+  demos' starts (eval.starts = train) instead of the evaluation starts.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from harness import evaluator as ev  # noqa: E402
+from harness.pipeline import training_starts  # noqa: E402
+
+WINDOW = 20
+
+
+def main(run_dir: str, per_task: int = 2, starts: str = "eval") -> None:
+    run = Path(run_dir)
+    from harness.pipeline import load_policy
+
+    cfg = load_policy(run).cfg
+    ev._init_worker(str(run), {"cfg_weight": 1.0, "critic_lambda": 0.0}, 1, None,
+                    starts=training_starts(cfg, run.parents[3]) if starts == "train" else None)
+    policy, suite = ev._W["policy"], ev._W["suite"]
+    grip = [d for d in range(suite.action_dim) if d not in (suite.demo_noise_dims or ())]
+    arm = list(suite.demo_noise_dims or range(suite.action_dim))
+    n_exec = cfg.eval.n_exec
+    for task in suite.task_ids:
+        env = suite.make_env(task)
+        for k in range(per_task):
+            seed, init = suite.eval_init(task, k)
+            obs, info = env.reset(seed=seed, options={"init_index": init})
+            exe = ev.ChunkExecutor(n_exec)
+            gen = torch.Generator().manual_seed(k)
+            arm_err, grip_flip, success = [], [], False
+            for t in range(suite.max_steps):
+                if exe.needs_plan():
+                    exe.push(policy.act(np.asarray(obs)[None], [task], ev.Guidance(), [gen])[0])
+                a = np.clip(exe.next(), -1, 1)
+                e = env.expert_action()
+                arm_err.append(float(np.abs(a[arm] - e[arm]).mean()))
+                grip_flip.append(float(np.any(np.sign(a[grip]) != np.sign(e[grip]))))
+                obs, _, _, truncated, info = env.step(a)
+                if info["success"]:
+                    success = True
+                    break
+                if truncated:
+                    break
+            w = [f"{np.mean(arm_err[i:i + WINDOW]):.2f}/{np.mean(grip_flip[i:i + WINDOW]):.1f}"
+                 for i in range(0, len(arm_err), WINDOW)]
+            print(f"{task} {starts} start {k}: {'success' if success else 'fail'} at step {t + 1}; "
+                  f"|arm diff| / gripper flips per {WINDOW} steps: {' '.join(w)}", flush=True)
+        env.close()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 2, sys.argv[3] if len(sys.argv) > 3 else "eval")
