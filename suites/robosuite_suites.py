@@ -56,12 +56,6 @@ IMAGE_SIZE = 128
 RENDER_FLAGS_OFF = ("mjRND_REFLECTION", "mjRND_SHADOW")
 
 
-def _yaw(mat) -> float:
-    """The yaw of a rotation matrix's x axis about world z (the demonstrator's ``arctan2(R[1, 0], R[0, 0])``)."""
-    m = np.asarray(mat, dtype=np.float64).reshape(3, 3)
-    return float(np.arctan2(m[1, 0], m[0, 0]))
-
-
 def _rot6(mat) -> np.ndarray:
     """A continuous rotation feature: the first two columns of the 3x3 rotation matrix (Zhou et al. 2019)."""
     m = np.asarray(mat, dtype=np.float64).reshape(3, 3)
@@ -167,11 +161,6 @@ class RobosuiteEnv(gym.Env):
         """Body ids whose poses follow the arms in the state (at most ``suite.object_slots``)."""
         raise NotImplementedError
 
-    def grasp_yaw_offsets(self) -> list[float]:
-        """Per object of ``object_bodies``, the yaw of the demonstrator's grasp relative to the object's x
-        axis (``suite.object_grasp_yaw``)."""
-        raise NotImplementedError(f"{type(self).__name__} defines no grasp yaws")
-
     def task_info(self) -> dict:
         """``success``, ``achieved``, ``engaged`` (and optionally ``grasped``) on the current state."""
         raise NotImplementedError
@@ -209,16 +198,10 @@ class RobosuiteEnv(gym.Env):
         bodies = self.object_bodies()
         if len(bodies) > self.suite.object_slots:
             raise SelfCheckError(f"{self.task_id}: {len(bodies)} objects do not fit {self.suite.object_slots} slots")
-        offsets = self.grasp_yaw_offsets() if self.suite.object_grasp_yaw else None
-        for k, b in enumerate(bodies):
+        for b in bodies:
             out[i:i + 3], out[i + 3:i + 9] = d.xpos[b], _rot6(d.xmat[b])
-            j = i + 9
             if self.suite.object_relative:  # the object's position in the first grip site's frame of reference
-                out[j:j + 3] = d.xpos[b] - d.site_xpos[self.sites[0]]
-                j += 3
-            if offsets is not None:  # the grasp's yaw relative to the grip site's, modulo a half turn
-                delta = _yaw(d.xmat[b]) + offsets[k] - _yaw(d.site_xmat[self.sites[0]])
-                out[j:j + 2] = np.sin(2 * delta), np.cos(2 * delta)
+                out[i + 9:i + 12] = d.xpos[b] - d.site_xpos[self.sites[0]]
             i += self.suite.object_dim
         return out.astype(np.float32)
 
@@ -321,11 +304,6 @@ class PickPlaceEnv(RobosuiteEnv):
     def object_bodies(self) -> list[int]:
         return self._bodies
 
-    def grasp_yaw_offsets(self) -> list[float]:
-        from .robosuite_pick4_expert import GRASP_YAW
-
-        return [float(GRASP_YAW[n]) for n in PICK4_OBJECTS]
-
     def in_bins(self) -> dict[str, bool]:
         """Each object: in its own bin with the gripper away (robosuite's ``objects_in_bins``)."""
         self.raw._check_success()
@@ -364,17 +342,13 @@ class RobosuiteSuite(Suite):
     object_slots: int = 1
     arm_velocities: bool = False  # the grip site's and the fingers' velocities join each arm's observation
     object_relative: bool = False  # each object's position minus the first grip site's joins its pose
-    # each object's grasp yaw relative to the first grip site's yaw joins its pose, as (sin 2Δ, cos 2Δ):
-    # Δ = the object's yaw + the demonstrator's grasp offset for it (``RobosuiteEnv.grasp_yaw_offsets``) − the
-    # grip site's yaw; doubled because a two-finger grasp is the same after a half turn
-    object_grasp_yaw: bool = False
     env_classes: dict[str, type] = {}
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
         if getattr(cls, "n_arms", None) and getattr(cls, "object_slots", None):
             cls.arm_dim = ARM_DIM + VEL_DIM * bool(cls.arm_velocities)
-            cls.object_dim = POSE_DIM + 3 * bool(cls.object_relative) + 2 * bool(cls.object_grasp_yaw)
+            cls.object_dim = POSE_DIM + 3 * bool(cls.object_relative)
             cls.obs_dim = cls.arm_dim * cls.n_arms + cls.object_dim * cls.object_slots
 
     def make_env(self, task_id: str, cameras: tuple[str, ...] = (), image_size: int = IMAGE_SIZE):
@@ -452,14 +426,10 @@ class RobosuitePick4(RobosuiteSuite):
     #    what the policy observes (suites/robosuite_pick4_expert.py); the starts are version 1's
     # 3: each object's position relative to the grip site joins the observation (robomimic's low-dim
     #    "object" observation has the same: ``<object>_to_robot0_eef_pos``)
-    # 4: each object's grasp yaw relative to the grip site's, as (sin 2Δ, cos 2Δ), joins the observation: the
-    #    demonstrator's first turn is the sign of that wrapped angle, which MT-ACT did not learn from the
-    #    object's rotation alone (docs/results.md, "Where the policy leaves its demonstrator")
-    version = "4"
+    version = "3"
     starts_version = "1"  # the seeds of the starts: versions 2 and 3 are evaluated on version 1's starts (paired)
     arm_velocities = True
     object_relative = True
-    object_grasp_yaw = True
     max_steps = 360
     action_dim = 7
     demo_noise_dims = (0, 1, 2, 3, 4, 5)  # the arm's OSC deltas, not the gripper (index 6)

@@ -46,7 +46,7 @@ def test_construction_imports_nothing_heavy():
 
 def test_task_tables():
     assert make_suite("robosuite-pick4").task_ids == ("can", "milk", "bread", "cereal")
-    assert PICK4.obs_dim == 18 + 5 + 4 * 14 and PICK4.action_dim == 7 and PICK4.control_dt == 0.05  # + velocities, relative, grasp yaw
+    assert PICK4.obs_dim == 18 + 5 + 4 * 12 and PICK4.action_dim == 7 and PICK4.control_dt == 0.05  # + velocities, relative
     assert {t.group for t in PICK4.tasks} == {"bin1"}  # one workspace, one start distribution
     assert PICK4.task("can").instruction == "pick up the can and place it in its bin"
     assert make_suite("robosuite-bimanual").task_ids == ("lift", "handover", "peg-in-hole")
@@ -54,24 +54,6 @@ def test_task_tables():
     assert PICK4.extra == BIMANUAL.extra == "robosuite"
     with pytest.raises(ValueError):
         PICK4.make_env("banana")
-
-
-def test_pick4_grasp_yaw_feature_gives_the_demonstrators_first_turn(envs):
-    """Version 4: the demonstrator's first yaw command is the sign of its grasp yaw relative to the grip
-    site, wrapped to [-π/2, π/2] (``suites/robosuite_pick4_expert.py``), and sin 2Δ in the observation has
-    that sign. Fails if the feature uses another object's slot, another offset or an unwrapped angle."""
-    checked = 0
-    for task in PICK4.task_ids:
-        env = _env(envs, PICK4, task)
-        slot = PICK4_OBJECTS.index(task.capitalize())
-        for k in range(4):
-            obs, _ = env.reset(seed=1000 + k, options={"init_index": k})
-            sin2 = obs[23 + 14 * slot + 12]
-            turn = env.expert_action()[5]
-            if abs(sin2) > 0.2 and abs(turn) > 0.05:  # away from the wrap and from an aligned grasp
-                assert np.sign(turn) == np.sign(sin2), (task, k, turn, sin2)
-                checked += 1
-    assert checked >= 6
 
 
 def test_pick4_starts_are_shared_by_the_tasks_and_disjoint_from_the_demos():
@@ -157,10 +139,9 @@ def test_pick4_env_contract(envs):
     assert obs.shape == (PICK4.obs_dim,) and obs.dtype == np.float32 and np.all(np.isfinite(obs))
     assert info["success"] is False and info["achieved"] == () and info["grasped"] == ()
     assert info["engaged"] is False and len(info["ee_pos"]) == 3 and info["qpos"].shape == (7,)
-    objects = obs[23:].reshape(4, 14)
+    objects = obs[23:].reshape(4, 12)
     assert np.all(np.abs(objects[:, 0:2] - np.array([0.1, -0.25])) < 0.2)  # all four start in bin 1
     assert np.allclose(objects[:, 9:12], objects[:, 0:3] - obs[0:3], atol=1e-6)  # relative to the grip site
-    assert np.allclose(objects[:, 12] ** 2 + objects[:, 13] ** 2, 1.0, atol=1e-5)  # (sin 2Δ, cos 2Δ)
     z0 = obs[2]
     for _ in range(6):
         prev = obs
