@@ -10,7 +10,11 @@ h=".venv/bin/harness"
 suites=("$@"); [ ${#suites[@]} -gt 0 ] || suites=(metaworld-goal robosuite-pick4 robosuite-bimanual libero-goal)
 for s in "${suites[@]}"; do
   case $s in
-    libero-goal) $h ceiling --suite libero-goal --episodes 5 --modes demonstrator,chunks --workers 1 --results "$root" ;;
+    libero-goal) $h ceiling --suite libero-goal --episodes 5 --modes demonstrator,chunks --workers 1 --results "$root"
+                 $h ceiling --suite libero-goal --episodes 5 --modes tokens --workers 1 --results "$root"
+                 # the paper's K = 512 with a tokenizer trained 6000 steps (docs/results.md: 50 % against 16 %)
+                 $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set tokenizer.steps=6000 \
+                    --set tokenizer.codebook_size=512 --results "$root" ;;
     *) $h ceiling --suite "$s" --episodes 10 --workers 2 --results "$root" ;;
   esac
 done
