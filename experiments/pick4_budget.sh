@@ -14,3 +14,6 @@ both() { $h eval --method mtact --suite robosuite-pick4 --set eval.episodes=5 "$
 both                                                                        # H 16, n_exec 8, 3000 steps
 both --set data.horizon=8 --set eval.n_exec=4 --set train.steps=10000       # the budget
 $h eval --method mtact --suite robosuite-pick4 --set eval.episodes=5 --set data.n_demos=100 --results "$root"  # the data
+# data and steps together (5 / 20 and 5 / 20), and DART demos (data.demo_noise; 1 / 20 and 0 / 20)
+both --set data.n_demos=100 --set train.steps=10000
+both --set data.demo_noise=0.1
