@@ -404,3 +404,21 @@ def test_a_state_policy_is_recorded_with_frames_and_the_same_row():
     assert {k: v for k, v in recorded.items() if k not in timing} == {k: v for k, v in plain.items() if k not in timing}
     assert len(rec.frames) == 13 and rec.frames[0].shape == (evaluator.RECORD_IMAGE_SIZE,) * 2 + (3,)
     assert all(isinstance(b, np.ndarray) and b.shape == (1, PICK4.obs_dim) for b in seen)  # the state only
+
+
+def test_dart_rollout_perturbs_the_states_and_records_the_demonstrators_action(envs):
+    """data.demo_noise on robosuite (``expert_rollout(noise=...)``): the same start gives the same first
+    action, later states differ from the noise-free rollout, and replaying the recorded actions open loop
+    does not reach the recorded states (they are the demonstrator's, not the perturbed ones that ran).
+    Fails if the noise never reaches the env or if the perturbed action is what the demo records."""
+    env = _env(envs, PICK4, "can")
+    clean = expert_rollout(env, 7, 0, 30)
+    noisy = expert_rollout(env, 7, 0, 30, noise=0.3, noise_dims=PICK4.demo_noise_dims)
+    assert np.array_equal(clean["actions"][0], noisy["actions"][0])
+    assert not np.allclose(clean["obs"][10:30], noisy["obs"][10:30])
+    assert np.all(np.abs(noisy["actions"]) <= 1.0)
+    # the recorded actions are not the executed ones: replaying them open loop does not give the recorded states
+    env.reset(seed=7, options={"init_index": 0})
+    for a in noisy["actions"][:10]:
+        obs, *_ = env.step(a)
+    assert not np.allclose(obs, noisy["obs"][10])
