@@ -1,5 +1,5 @@
 """``harness`` command line: suites, methods, config, demos, ceiling, train, train-critic, eval, table, figure,
-sweep, compare, plan, bench, reproduce, quickstart."""
+sweep, compare, plan, claims, bench, reproduce, quickstart."""
 from __future__ import annotations
 
 import argparse
@@ -438,10 +438,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", help="latency table: only this preset's benchmark")
     p.add_argument("--results", help="results root")
     p.set_defaults(fn=cmd_table, writes=True)
-    from harness import analysis, figures, report, repro, runs
+    from harness import analysis, claims, figures, report, repro, runs
 
     figures.add_parser(sub)
     analysis.add_parsers(sub)
+    claims.add_parser(sub)
     repro.add_parser(sub)
     runs.add_parser(sub)
     report.add_parser(sub)

@@ -118,8 +118,10 @@ class Cell:
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(n > 0, s_ / np.maximum(n, 1), np.nan), n
 
-    def outcomes(self, task_ids: tuple[str, ...]) -> np.ndarray:
-        """(S, T, E) success in {0, 1} by (seed, task, episode index); needs complete, equal episode counts."""
+    def outcomes(self, task_ids: tuple[str, ...], hit=None) -> np.ndarray:
+        """(S, T, E) success in {0, 1} by (seed, task, episode index), NaN where an episode is missing;
+        hit(row) -> 0/1 counts something else (e.g. a wrong_task outcome). Pairs need equal episode counts."""
+        hit = hit or (lambda r: int(r["success"]))
         E = min(e.expected for e in self.evals)
         out = np.full((len(self.evals), len(task_ids), E), np.nan)
         col = {t: i for i, t in enumerate(task_ids)}
@@ -127,7 +129,7 @@ class Cell:
             for r in e.rows:
                 ep = int(r["episode"])
                 if r["task"] in col and ep < E:
-                    out[i, col[r["task"]], ep] = int(r["success"])
+                    out[i, col[r["task"]], ep] = int(hit(r))
         return out
 
 

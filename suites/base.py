@@ -189,6 +189,10 @@ class Suite(ABC):
     vectors: tuple[str, ...] = ("state",)
     # the layouts of recorded demonstrations ``data.demos`` may name ("hdf5", "lerobot"); () = none
     recorded_layouts: tuple[str, ...] = ()
+    # the tasks where only the instruction decides success (a policy that does a sibling task fails):
+    # claims about language (``harness claims``: CFG cuts wrong-task outcomes) are about these; None =
+    # every task (libero-goal: ten tasks in one scene). Not part of the episodes, so no version bump.
+    language_tasks: tuple[str, ...] | None = None
 
     # ---- tasks ---------------------------------------------------------------------------------
     def task(self, task_id: str) -> Task:

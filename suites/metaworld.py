@@ -495,6 +495,9 @@ class MetaworldGoal(_MetaworldSuite):
     version = "2"  # 2: plate starts jittered; wrong_task needs an unengaged instructed target
     max_steps = 200
     tasks = tuple(Task(tid, instr, g.name) for g in GOAL_GROUPS for tid, instr in g.tasks)
+    # measured with each task's sibling expert (docs/suites-metaworld.md): reach succeeds when pick-place
+    # is done instead, and the two button tasks share one success check
+    language_tasks = ("pick-place", "plate-slide", "plate-slide-side", "faucet-open", "faucet-close")
 
     # Starts are keyed by the *group*, not the task: episode i of every task of a group starts from
     # the same state (paired evaluation, paired demos), still in disjoint "eval" / "demo" namespaces.
