@@ -15,8 +15,8 @@ those weights):
   foreach  AdamW(foreach=True): the multi-tensor implementation
   fused    AdamW(fused=True): one fused kernel per parameter group
   compile  torch.compile of the method's loss (inductor; the first call compiles, not timed)
-VQ-BeT trains in two phases (residual VQ for a third of the steps, then its GPT): ``vqbet`` is the
-first, ``vqbet:stage2`` the second.
+VQ-BeT trains in two stages (its residual VQ for methods.vqbet.vq_steps steps, then its GPT for
+train.steps with the RVQ frozen): ``vqbet`` is the first, ``vqbet:stage2`` the second.
 """
 from __future__ import annotations
 
@@ -60,8 +60,12 @@ class Trainer:
     def __init__(self, method: str, preset: str, variant: str):
         method, _, stage = method.partition(":")
         self.cfg, self.model = build(method, preset)
-        if stage == "stage2":  # VQ-BeT's second training phase (its GPT), past its residual-VQ phase
-            self.model.vq_calls.fill_(self.model.vq_steps)
+        earlier = self.model.stages()  # stages trained before the policy stage (VQ-BeT's residual VQ)
+        if stage == "stage2":  # VQ-BeT's policy stage (its GPT): the earlier stages frozen
+            for st in earlier:
+                st.module.freeze()
+        elif earlier:  # ``vqbet``: its first stage, the residual VQ
+            self.model = earlier[0].module
         self.model.train()
         self.params = [p for p in self.model.parameters() if p.requires_grad]
         kw = {"foreach": {"foreach": True}, "fused": {"fused": True}}.get(variant, {})

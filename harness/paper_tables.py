@@ -22,7 +22,9 @@ match, the suite's main K, the one most evaluations used, is taken). ``kind = "o
 
 Per cell (its training seeds pooled): success % = mean over tasks of the per-task success rate, ± std
 across tasks, the interquartile mean (IQM) of the (seed, task) scores, and 95 % stratified-bootstrap
-intervals of both (seeds resampled within each task, then their episodes; ``harness.stats``). Every
+intervals of both (seeds resampled within each task, then their episodes; ``harness.stats``), and, as
+the last column, the trainable parameters of the cell's policy stage (``trainable_parameters`` of its
+run's summary.json; "–" for runs trained before it was recorded). Every
 table ends with the detectable-difference (power) footnote. A selector with no evaluation shows ``missing`` (with the command
 that produces it in a note); an evaluation that is unfinished, or has fewer tasks or episodes than
 asked for, shows ``partial (n/N)`` with n episodes present of N expected, never a mean of what is
@@ -57,7 +59,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from harness.tables import Cell, Summary, TableError, check_fingerprints, collect, power_note, summarise
+from harness.tables import (Cell, Summary, TableError, check_fingerprints, collect, parameters_text, power_note,
+                            summarise)
 
 KINDS = ("success", "outcomes", "per_task", "latency")
 LATENCY_CONFIGS = ("unguided", "cfg", "critic", "cfg+critic")
@@ -207,6 +210,17 @@ def _paper(x) -> str:
     return "–" if x is None else f"{x:.1f}"
 
 
+PARAMS_HEAD = "trainable params"  # the policy stage's, from the run's summary.json ("–" for runs from before)
+
+
+def _params(cell: Cell | None) -> str:
+    return parameters_text(cell.parameters if cell is not None else None)
+
+
+def _params_num(cell: Cell | None) -> str:
+    return "" if cell is None or cell.parameters is None else str(cell.parameters)
+
+
 # ---- rendering -------------------------------------------------------------------------------------
 def suite_task_ids(suite: str, cells: list[Cell]) -> tuple[str, ...]:
     from harness.registry import UnknownName, make_suite
@@ -332,7 +346,7 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
 
 def _render_success(spec, chosen, task_ids, paper_head):
     header = spec["label_columns"] + ["success % (mean ± std)", "95 % CI", "IQM [95 % CI]", "seeds × episodes",
-                                      paper_head]
+                                      paper_head, PARAMS_HEAD]
     lines, rows = [], []
     for row, cell in zip(spec["rows"], chosen):
         s = summarise(cell, task_ids)
@@ -341,12 +355,13 @@ def _render_success(spec, chosen, task_ids, paper_head):
         design = f"{s.seeds} × {s.have // max(1, s.seeds * len(task_ids))}" if cell else "–"
         if cell and not s.ok:
             design = f"{s.have}/{s.expected} episodes"
-        lines.append(row["label"] + [_shown(s), ci, iq, design, _paper(row.get("paper"))])
+        lines.append(row["label"] + [_shown(s), ci, iq, design, _paper(row.get("paper")), _params(cell)])
         rows.append(row["label"] + [s.status, s.seeds, s.have, s.expected, _num(100 * s.mean), _num(100 * s.std),
                                     _num(100 * s.lo), _num(100 * s.hi), _num(100 * s.iqm), _num(100 * s.iqm_lo),
-                                    _num(100 * s.iqm_hi), _num(row.get("paper"))])
+                                    _num(100 * s.iqm_hi), _num(row.get("paper")), _params_num(cell)])
     csv_header = spec["label_columns"] + ["status", "seeds", "episodes", "expected", "success_pct", "std_pct",
-                                          "ci_lo_pct", "ci_hi_pct", "iqm_pct", "iqm_lo_pct", "iqm_hi_pct", "paper_pct"]
+                                          "ci_lo_pct", "ci_hi_pct", "iqm_pct", "iqm_lo_pct", "iqm_hi_pct", "paper_pct",
+                                          "trainable_params"]
     return header, lines, csv_header, rows
 
 
@@ -357,10 +372,11 @@ def _render_outcomes(spec, chosen, task_ids, paper_head):
         header.append(f"{m['label']} %")
         if any(m["name"] in row.get("paper", {}) for row in spec["rows"]):
             header.append(f"{m['label']}, {paper_head}")
-    header.append("episodes")
+    header += ["episodes", PARAMS_HEAD]
     csv_header = spec["label_columns"] + ["status", "episodes", "expected"]
     for m in metrics:
         csv_header += [f"{m['name']}_pct", f"{m['name']}_std_pct", f"{m['name']}_paper_pct"]
+    csv_header.append("trainable_params")
     lines, rows = [], []
     for row, cell in zip(spec["rows"], chosen):
         line, rec = list(row["label"]), list(row["label"])
@@ -372,16 +388,16 @@ def _render_outcomes(spec, chosen, task_ids, paper_head):
             if any(m["name"] in r.get("paper", {}) for r in spec["rows"]):
                 line.append(_paper(paper))
             rec += [_num(100 * s.mean), _num(100 * s.std), _num(paper)]
-        line.append(f"{summaries[0].have}/{summaries[0].expected}" if cell else "–")
+        line += [f"{summaries[0].have}/{summaries[0].expected}" if cell else "–", _params(cell)]
         lines.append(line)
-        rows.append(rec)
+        rows.append(rec + [_params_num(cell)])
     return header, lines, csv_header, rows
 
 
 def _render_per_task(spec, chosen, task_ids, paper_head):
-    header = spec["label_columns"] + list(task_ids) + ["avg (mean ± std)", "95 % CI", f"avg, {paper_head}"]
+    header = spec["label_columns"] + list(task_ids) + ["avg (mean ± std)", "95 % CI", f"avg, {paper_head}", PARAMS_HEAD]
     csv_header = spec["label_columns"] + ["status", "episodes", "expected"] + [f"{t}_pct" for t in task_ids] + \
-        ["avg_pct", "std_pct", "ci_lo_pct", "ci_hi_pct", "paper_avg_pct"]
+        ["avg_pct", "std_pct", "ci_lo_pct", "ci_hi_pct", "paper_avg_pct", "trainable_params"]
     lines, rows = [], []
     for row, cell in zip(spec["rows"], chosen):
         s = summarise(cell, task_ids)
@@ -395,10 +411,11 @@ def _render_per_task(spec, chosen, task_ids, paper_head):
             else:
                 per.append(_pct(s.task_rates[t]))
         ci = f"[{_pct(s.lo)}, {_pct(s.hi)}]" if s.ok else "–"
-        lines.append(row["label"] + per + [_shown(s), ci, _paper(row.get("paper"))])
+        lines.append(row["label"] + per + [_shown(s), ci, _paper(row.get("paper")), _params(cell)])
         rows.append(row["label"] + [s.status, s.have, s.expected]
                     + [_num(100 * s.task_rates[t]) if t in s.task_rates else "" for t in task_ids]
-                    + [_num(100 * s.mean), _num(100 * s.std), _num(100 * s.lo), _num(100 * s.hi), _num(row.get("paper"))])
+                    + [_num(100 * s.mean), _num(100 * s.std), _num(100 * s.lo), _num(100 * s.hi), _num(row.get("paper")),
+                       _params_num(cell)])
     return header, lines, csv_header, rows
 
 

@@ -429,8 +429,63 @@ def policy_done(run: Path) -> bool:
         return False
 
 
+def policy_loop(cfg: RunConfig) -> LoopConfig:
+    """The shared trainer's settings of every method's policy stage: train.steps under train.warmup and the
+    cosine schedule, whatever stages the method trained before it."""
+    tr = cfg.train
+    return LoopConfig(steps=tr.steps, batch_size=tr.batch_size, lr=tr.lr, weight_decay=tr.weight_decay,
+                      warmup=tr.warmup, grad_clip=tr.grad_clip, seed=tr.seed, threads=tr.threads,
+                      log_every=tr.log_every, ckpt_every=tr.ckpt_every, device=tr.device, autocast=tr.autocast,
+                      fused_adamw=tr.fused_adamw)
+
+
+def trainable_parameters(model: torch.nn.Module) -> int:
+    """The parameters the policy stage trains (a frozen tokenizer or a method's frozen earlier stage not
+    counted): the count ``summary.json`` records as ``trainable_parameters`` and tables print."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+
+
+def _load_stage(module: torch.nn.Module, path: Path) -> torch.nn.Module:
+    module.load_state_dict(store.load_torch(path)["model"])
+    return module
+
+
+def train_stages(model, cfg: RunConfig, data: Data, run: Path, progress: bool = True) -> dict:
+    """Train (or find) the method's stages before its policy stage (``Method.stages``, e.g. VQ-BeT's
+    residual VQ), each through the shared trainer in ``<run>/stages/<name>/`` (train.csv, a resumable
+    ckpt/, ``stage.pt`` and its completion marker ``summary.json``), then freeze it. A stage's schedule
+    is its own: ``stage.steps`` steps at train.lr, warm-up min(train.warmup, steps // 10), cosine decay;
+    its batches are the policy's (train.batch_size, train.seed's order). Returns {name: {"steps",
+    "trainable_parameters"}} for the policy's summary ({} for methods without stages)."""
+    tr, out = cfg.train, {}
+    for stage in model.stages():
+        folder = Path(run) / "stages" / stage.name
+        path, marker = folder / "stage.pt", folder / "summary.json"
+        n_params = trainable_parameters(stage.module)
+        done = _done(path, marker, lambda p: _load_stage(stage.module, p), f"{cfg.method} {stage.name} stage")
+        if done is None:
+            marker.unlink(missing_ok=True)
+            loop = LoopConfig(steps=stage.steps, batch_size=tr.batch_size, lr=tr.lr, weight_decay=tr.weight_decay,
+                              warmup=min(tr.warmup, stage.steps // 10), grad_clip=tr.grad_clip, seed=tr.seed,
+                              threads=tr.threads, log_every=tr.log_every, ckpt_every=tr.ckpt_every, device=tr.device,
+                              autocast=tr.autocast, fused_adamw=tr.fused_adamw)
+            log(f"[train] {cfg.method} stage {stage.name}: {n_params / 1e6:.2f} M trainable parameters, "
+                f"{stage.steps} steps, before the policy stage's {tr.steps}")
+            summary = train(stage.module, len(data.train), data.make_batch, loop, folder,
+                            desc=f"train {cfg.method} {stage.name}", progress=progress)
+            if _rank() == 0:
+                spath = store.save_torch({"model": stage.module.state_dict(), "step": summary["step"]}, path)
+                store.write_json(marker, summary | {"trainable_parameters": n_params, "artefact": store.file_record(spath)})
+                _keep_or_drop_ckpt(folder, tr.keep_ckpt)
+        stage.module.freeze()
+        out[stage.name] = {"steps": stage.steps, "trainable_parameters": n_params}
+    return out
+
+
 def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
-    """Train (or find) the policy of ``cfg``; returns its run directory (model.pt inside)."""
+    """Train (or find) the policy of ``cfg``; returns its run directory (model.pt inside). The method's
+    stages before its policy stage (``train_stages``) come first; the policy stage then takes exactly
+    train.steps steps under the shared schedule (``policy_loop``), for every method alike."""
     cls = method_class(cfg)
     cfg.method_options(cls.Options)
     run = store.run_dir(root, cfg, cls)
@@ -445,18 +500,16 @@ def ensure_policy(cfg: RunConfig, root: Path, progress: bool = True) -> Path:
     model = cls(data.spec, cfg, tokenizer)
     store.write_json(run / "config.json", store.train_preimage(cfg, cls) | {"resolved": to_dict(cfg)})
     store.write_json(run / "manifest.json", store.manifest())
+    stages = train_stages(model, cfg, data, run, progress)
     tr = cfg.train
-    loop = LoopConfig(steps=tr.steps, batch_size=tr.batch_size, lr=tr.lr, weight_decay=tr.weight_decay,
-                      warmup=tr.warmup, grad_clip=tr.grad_clip, seed=tr.seed, threads=tr.threads,
-                      log_every=tr.log_every, ckpt_every=tr.ckpt_every, device=tr.device, autocast=tr.autocast,
-                      fused_adamw=tr.fused_adamw)
-    n_params = sum(p.numel() for p in model.parameters() if p.requires_grad)
+    n_params = trainable_parameters(model)
     log(f"[train] {cfg.method} on {cfg.data.suite}: {n_params / 1e6:.2f} M trainable parameters, "
         f"{len(data.train)} samples, {tr.steps} steps, seed {tr.seed}")
-    summary = train(model, len(data.train), data.make_batch, loop, run, desc=f"train {cfg.method}", progress=progress,
-                    val_batch=data.val_batch())
+    summary = train(model, len(data.train), data.make_batch, policy_loop(cfg), run, desc=f"train {cfg.method}",
+                    progress=progress, val_batch=data.val_batch())
     if _rank() > 0:  # distributed: rank 0 saves
         return run
+    summary |= {"trainable_parameters": n_params} | ({"stages": stages} if stages else {})
     save_policy(model, cfg, data, summary, run)
     _keep_or_drop_ckpt(run, tr.keep_ckpt)
     log(f"[train] done in {summary['train_s']:.0f} s, final loss {summary['loss']:.4f}")
@@ -551,6 +604,8 @@ def load_policy(run: Path) -> LoadedPolicy:
     tokenizer = VQVAE(spec.action_dim, spec.horizon, cfg.tokenizer) if cls.uses_tokenizer else None
     method = cls(spec, cfg, tokenizer)
     method.load_state_dict(state["model"])
+    for stage in method.stages():  # trained before the policy: frozen, as the policy stage saw them
+        stage.module.freeze()
     method.eval()
     return LoadedPolicy(method, cfg, Normalizer.from_state_dict(state["norm"]), state["text"], spec.task_ids,
                         state["step"], Path(run), dict(state["digests"]), vector=obs_vector(cfg))

@@ -299,7 +299,8 @@ def tokenizer_preimage(cfg: RunConfig) -> dict:
 def train_preimage(cfg: RunConfig, method_cls) -> dict:
     """The training key's preimage; the method's options are the RESOLVED ones (defaults included),
     so changing an Options default can never silently reuse an old run (options added later are left
-    out at their first default, ``LATER_OPTION_DEFAULTS``, so earlier runs keep their keys). ``train.threads`` is in it:
+    out at their first default, ``LATER_OPTION_DEFAULTS``, so earlier runs keep their keys), and the method's
+    ``version`` once it is not "1" (``method_version``: VQ-BeT's 2). ``train.threads`` is in it:
     float reductions, hence the trained weights, depend on the intra-op thread count."""
     d = to_dict(cfg)
     options = cfg.method_options(method_cls.Options)
@@ -311,6 +312,9 @@ def train_preimage(cfg: RunConfig, method_cls) -> dict:
         "options": opts, "data": _data(cfg, d), "text": d["text"],
         "model": d["model"], "train": _section(d["train"], "train", ("log_every", "keep_ckpt")),
     }
+    version = str(getattr(method_cls, "version", "1"))
+    if version != "1":  # a method's own version (Method.version) joins only once bumped: the others keep their keys
+        pre["method_version"] = version
     if method_cls.uses_tokenizer:
         pre["tokenizer"] = _section(d["tokenizer"], "tokenizer")
     if cfg.obs.mode != "state":  # the state-only protocol's keys stay as they were without an [obs] table

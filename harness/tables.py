@@ -51,6 +51,7 @@ class Evaluation:
     cell_key: str
     sequential: dict | None = None  # eval.until_ci > 0: the stopping record of the DONE marker
     starts: str = "eval"  # eval.starts: "train" = the training-start check (kept out of the ordinary cells)
+    parameters: int | None = None  # the policy's trainable parameters (its summary.json); None before they were recorded
 
 
 @dataclass
@@ -79,6 +80,13 @@ class Cell:
     @property
     def seeds(self) -> tuple[int, ...]:
         return tuple(e.seed for e in self.evals)
+
+    @property
+    def parameters(self) -> int | None:
+        """The trainable parameters of the cell's policies (the same at every seed), None where a run's
+        summary.json does not record them (trained before they were recorded) or the seeds disagree."""
+        counts = {e.parameters for e in self.evals}
+        return counts.pop() if len(counts) == 1 else None
 
     @property
     def complete(self) -> bool:
@@ -165,12 +173,29 @@ def _read_evaluation(meta_path: Path) -> Evaluation:
         marker = store.read_json(folder / "DONE")
         expected, sequential = int(marker["episodes_per_task"]), marker["sequential"]
     return Evaluation(
-        method=folder.parents[2].name, cfg_weight=float(e["cfg_weight"]), critic_lambda=float(e["critic_lambda"]),
+        parameters=_parameters(folder.parents[1]), method=folder.parents[2].name, cfg_weight=float(e["cfg_weight"]), critic_lambda=float(e["critic_lambda"]),
         critic_step=e.get("critic_step", "eq11"), K=rows[0]["K"] if rows else "", seed=seed, rows=rows,
         fingerprint=meta["fingerprint"], fields=meta["fingerprint_fields"], complete=(folder / "DONE").exists(),
         expected=expected, eval_dir=folder, cell_key=_cell_key(meta, folder), sequential=sequential,
         starts=e.get("starts", "eval"),
     )
+
+
+def _parameters(run: Path) -> int | None:
+    """``trainable_parameters`` of the run's ``summary.json`` (``pipeline.ensure_policy`` writes it), read
+    without loading the model; None when the file or the entry is absent (runs trained before it)."""
+    try:
+        n = store.read_json(run / "summary.json").get("trainable_parameters")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return int(n) if isinstance(n, (int, float)) else None
+
+
+def parameters_text(n: int | None) -> str:
+    """A parameter count as tables print it: 11.69 M, 45.3 k, 812; "–" when unknown."""
+    if n is None:
+        return "–"
+    return f"{n / 1e6:.2f} M" if n >= 1e6 else f"{n / 1e3:.1f} k" if n >= 1e3 else str(n)
 
 
 def _cell_key(meta: dict, folder: Path) -> str:
@@ -347,6 +372,7 @@ def per_task(cells: list[Cell], task_ids: tuple[str, ...], footnote: str | None 
     rows.append(["95% CI of the mean"] + [f"[{pct(s.lo)}, {pct(s.hi)}]" if s.ok else "–" for s in sums])
     rows.append(["IQM [95% CI]"] + [f"{pct(s.iqm)} [{pct(s.iqm_lo)}, {pct(s.iqm_hi)}]" if s.ok else "–" for s in sums])
     rows.append(["seeds × episodes/task"] + [f"{len(c.evals)} × {c.evals[0].expected}" for c in cells])
+    rows.append(["trainable parameters"] + [parameters_text(c.parameters) for c in cells])
     checks = [next((t for t in training or [] if _same_policies(c, t)), None) for c in cells]
     if any(checks):
         line = ["from its training demos' starts %"]
@@ -411,7 +437,8 @@ def write(table: dict, name: str, root: Path, title: str | None = None) -> tuple
 
 def summary_table(cells: list[Cell], labels: list[str] | None = None, task_ids: tuple[str, ...] | None = None) -> dict:
     """One row per cell: success mean ± std over tasks, 95 % CI, IQM, seeds, episodes, status."""
-    header = ["cell", "success % (mean ± std over tasks)", "95% CI", "IQM", "seeds", "episodes", "status"]
+    header = ["cell", "success % (mean ± std over tasks)", "95% CI", "IQM", "seeds", "episodes", "status",
+              "trainable parameters"]
     rows = []
     if labels is None:
         labels = [c.label for c in cells]
@@ -422,5 +449,6 @@ def summary_table(cells: list[Cell], labels: list[str] | None = None, task_ids: 
         s = summarise(c, tasks)
         rows.append([labels[i], f"{pct(s.mean)} ± {pct(s.std)}" if s.ok else s.status,
                      f"[{pct(s.lo)}, {pct(s.hi)}]" if s.ok else "–", pct(s.iqm) if s.ok else "–",
-                     str(len(c.evals)), str(len(c.rows)), "done" if c.complete else "partial"])
+                     str(len(c.evals)), str(len(c.rows)), "done" if c.complete else "partial",
+                     parameters_text(c.parameters)])
     return {"header": header, "rows": rows, "notes": []}

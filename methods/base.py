@@ -45,6 +45,20 @@ class PolicySpec:
     image_size: int = 0
 
 
+@dataclass(frozen=True)
+class Stage:
+    """A training stage a method runs BEFORE its policy stage (VQ-BeT's residual VQ), as its own stage:
+    the harness (``pipeline.train_stages``) trains ``module.loss(batch)`` through the shared trainer for
+    ``steps`` optimiser steps on the policy's training batches, with its own warm-up and cosine schedule,
+    stores it under ``<run>/stages/<name>/``, then calls ``module.freeze()`` (no gradients, no further
+    updates of any kind). The policy stage then trains the rest of the method for exactly train.steps
+    steps, as every other method's policy stage."""
+
+    name: str  # folder name under <run>/stages/, e.g. "rvq"
+    module: nn.Module  # a submodule of the method, with loss(batch) -> (loss, metrics) and freeze()
+    steps: int
+
+
 class GuidanceError(ValueError):
     pass
 
@@ -58,6 +72,9 @@ class Method(nn.Module):
     # read by the registry for plugin methods (built-ins declare them in harness/registry.py):
     label: ClassVar[str] = ""  # display name in tables and figures
     critic_module: ClassVar[str | None] = None  # module with Critic, ContrastiveData, accuracy, NEGATIVES
+    # bump when what a method learns from the same options changes (its training, its stages); in the
+    # training key only when it is not "1", so methods never bumped keep their keys (harness/store.py)
+    version: ClassVar[str] = "1"
 
     def __init__(self, spec: PolicySpec, cfg, tokenizer=None):
         super().__init__()
@@ -81,6 +98,10 @@ class Method(nn.Module):
         action codes return it per integration step (VQActFlow: ``probs`` (B, N, L, K), ...). The
         default shows nothing."""
         return self.predict_chunk(obs, text, guidance, generators), {}
+
+    def stages(self) -> list[Stage]:
+        """The stages trained before the policy stage, in order (``Stage``); most methods have none."""
+        return []
 
     def reset(self) -> None:
         """Called at the start of every evaluation episode (stateless methods do nothing)."""

@@ -19,6 +19,7 @@ TINY = [
     "data.n_demos=20", "model.d_model=64", "model.layers=2", "model.heads=2",
     "tokenizer.codebook_size=32", "tokenizer.channels=32", "tokenizer.steps=300",
     "train.steps=500", "train.batch_size=64", "train.lr=1e-3", "train.warmup=50", "eval.episodes=10",
+    "methods.vqbet.vq_steps=20",  # VQ-BeT's residual-VQ stage (its default 1000 is the cpu preset's); no other key moves
 ]
 
 

@@ -50,7 +50,7 @@ def test_predictions_before_saving_equal_predictions_after_loading(name, results
     """Regression: save/load used to be tested as load vs load of one file. Here the in-memory trained
     model, before it is saved, and the model loaded back from ``model.pt`` predict the same chunks from
     the same generators (at w = 1 and, where the method has CFG, at w = 2)."""
-    from harness.pipeline import build_data, build_method, ensure_tokenizer, save_policy
+    from harness.pipeline import build_data, build_method, ensure_tokenizer, save_policy, train_stages
     from harness.trainer import LoopConfig, train
 
     cfg = resolve("cpu", suite="pointmass-goal", method=name, overrides=TINY + ["train.steps=25", "tokenizer.steps=5"])
@@ -58,6 +58,7 @@ def test_predictions_before_saving_equal_predictions_after_loading(name, results
     tok = ensure_tokenizer(cfg, results_root, data, progress=False)[0] if method_class(cfg).uses_tokenizer else None
     torch.manual_seed(0)
     model = build_method(cfg, data.spec, tok)
+    train_stages(model, cfg, data, tmp_path, progress=False)  # the stages before the policy's (VQ-BeT's RVQ)
     summary = train(model, len(data.train), data.make_batch, LoopConfig(steps=25, batch_size=32, lr=1e-3, warmup=2),
                     tmp_path, progress=False)
     b = data.make_batch(torch.arange(0, 200, 40))
@@ -98,8 +99,8 @@ def test_guidance_capabilities(name, short_runs):
 
 
 # The tiny configuration (tests/conftest.py) with small baselines; each method still learns the task.
-LEARN = [s for s in TINY if not s.startswith("train.steps=")] + [
-    "eval.workers=1", "methods.vqbet.gpt_width=64", "methods.mtact.d_model=64", "methods.mtact.dim_ff=128",
+LEARN = [s for s in TINY if not s.startswith(("train.steps=", "methods.vqbet.vq_steps="))] + [
+    "eval.workers=1", "methods.vqbet.gpt_width=64", "methods.vqbet.vq_steps=166", "methods.mtact.d_model=64", "methods.mtact.dim_ff=128",
     "methods.mtact.vae_layers=1", "methods.mtact.enc_layers=1", "methods.mtact.dec_layers=1"]
 LEARN_STEPS = {"vqactflow": 500, "discrete_policy": 500, "cfm": 1000, "vqbet": 500, "mtact": 400}
 

@@ -43,9 +43,9 @@ def test_training_step_and_inference_keep_every_tensor_on_the_models_device(name
     batch = {"obs": _obs(mode, B, META), "text": torch.randn(B, 384, device=META),
              "actions": torch.rand(B, 16, 2, device=META)}
     if name == "vqbet":
-        # VQ-BeT's two training stages switch on a step counter read on the host (one read per step, by
-        # design), and it samples its codes from probabilities copied to the CPU (the episode's generator):
-        # neither works on data-less meta tensors, so its heads are checked
+        # VQ-BeT's residual VQ (its own stage, k-means initialised on data) and its code sampling from
+        # probabilities copied to the CPU (the episode's generator) do not work on data-less meta tensors,
+        # so its heads are checked
         logits, offsets = m.heads(batch["obs"], batch["text"])
         assert logits.device == META and offsets.device == META
         return
@@ -65,6 +65,11 @@ def test_metrics_are_read_on_the_host_only_by_the_trainer():
     for name in METHODS.names():
         m = _method(name, "state")
         batch = {"obs": _obs("state", 4, "cpu"), "text": torch.randn(4, 384), "actions": torch.rand(4, 16, 2)}
-        _, metrics = m.loss(batch)
-        assert metrics and all(isinstance(v, float) or (isinstance(v, torch.Tensor) and v.dim() == 0 and not v.requires_grad)
-                               for v in metrics.values()), (name, metrics)
+        losses = []
+        for stage in m.stages():  # the stages before the policy's (VQ-BeT's residual VQ), then frozen
+            losses.append(stage.module.loss(batch))
+            stage.module.freeze()
+        losses.append(m.loss(batch))
+        for _, metrics in losses:
+            assert metrics and all(isinstance(v, float) or (isinstance(v, torch.Tensor) and v.dim() == 0 and not v.requires_grad)
+                                   for v in metrics.values()), (name, metrics)

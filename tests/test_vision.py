@@ -21,7 +21,7 @@ from methods.common.vision import ObsEncoder, ResNet18
 ROOT = Path(__file__).resolve().parents[1]
 IMG = ["obs.mode=image", "obs.image_size=32", "data.n_demos=12", "model.d_model=64", "model.layers=1", "model.heads=2",
        "tokenizer.codebook_size=32", "tokenizer.channels=32", "tokenizer.steps=20", "train.steps=6", "train.batch_size=16",
-       "methods.vqbet.gpt_width=64", "methods.mtact.d_model=64", "methods.mtact.dim_ff=128"]
+       "methods.vqbet.gpt_width=64", "methods.vqbet.vq_steps=2", "methods.mtact.d_model=64", "methods.mtact.dim_ff=128"]
 
 
 def test_resnet18_has_timms_parameter_count_and_image_tokens_have_their_shapes():

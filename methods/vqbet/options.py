@@ -15,7 +15,8 @@ class VQBeTOptions:
     codebook_size: int = _o(16, "codes per residual-VQ layer C (reference vqvae_n_embed = 16)", ge=2)
     latent_dim: int = _o(64, "residual-VQ latent width (official 512, LeRobot 256)", ge=1)
     enc_hidden: int = _o(128, "hidden width of the MLP chunk encoder / decoder (reference 128)", ge=1)
-    vq_steps: int = _o(0, "first steps that fit the RVQ before it is frozen (0 = train.steps // 3; LeRobot 20000)", ge=0)
+    vq_steps: int = _o(1000, "optimiser steps of the residual-VQ stage, trained and frozen BEFORE the train.steps of the "
+                       "GPT (LeRobot 20000)", ge=1)
     commitment: float = _o(5.0, "weight of the RVQ commitment loss in stage 1 (official 5)", ge=0.0)
     ema_decay: float = _o(0.8, "EMA decay of the RVQ codebooks (vector_quantize_pytorch / LeRobot 0.8)", gt=0.0, lt=1.0)
     kmeans_init: bool = _o(True, "initialise the RVQ codebooks by k-means on the first batch (LeRobot: off)")
@@ -33,9 +34,5 @@ class VQBeTOptions:
 
     def check(self, cfg) -> None:
         """Cross-field checks against the run config (one-line ConfigError)."""
-        vq = self.vq_steps or max(1, cfg.train.steps // 3)
-        if not 0 < vq < cfg.train.steps:
-            raise ConfigError(f"methods.vqbet.vq_steps={self.vq_steps} must be in 1..train.steps-1={cfg.train.steps - 1} "
-                              f"(the RVQ trains first, the GPT in the remaining steps)")
         if self.gpt_width % self.gpt_heads:
             raise ConfigError(f"methods.vqbet.gpt_width={self.gpt_width} is not divisible by gpt_heads={self.gpt_heads}")
