@@ -648,6 +648,9 @@ class LiberoSuite(Suite):
     benchmark: str  # LIBERO's name: libero_goal, libero_90, ...
     layout: tuple[int, int, int]  # slots in the state: objects, fixtures, fixture joints
     extra = "libero"
+    # the seeds of the starts (evaluation fixture poses, training-demo placements): a version that only
+    # changes the scripted demonstrators keeps them, so its cells pair with the earlier version's
+    starts_version = "1"
     control_dt = 1.0 / CONTROL_FREQ
     action_dim = ACTION_DIM
 
@@ -663,13 +666,13 @@ class LiberoSuite(Suite):
         """(env seed, initial-state index): the init state is ``episode_index mod 50``, whatever the
         batch size, worker count or episode timing; the seed (fixture poses) is a pure function of
         (suite, version, task, episode)."""
-        seed = stable_seed(self.seed_name, self.version, "eval", task_id, episode_index)
+        seed = stable_seed(self.seed_name, self.starts_version, "eval", task_id, episode_index)
         return seed, int(episode_index) % N_INIT_STATES
 
     def demo_init(self, task_id: str, demo_index: int, seed: int) -> tuple[int, int]:
         """Training starts are drawn by LIBERO's own placement sampler from the seed (init index -1),
         never one of the 50 evaluation states."""
-        return stable_seed(self.seed_name, self.version, "demo", seed, task_id, demo_index), -1
+        return stable_seed(self.seed_name, self.starts_version, "demo", seed, task_id, demo_index), -1
 
     cameras = tuple(CAMERAS)  # agentview, wrist (LIBERO's agentview_rgb, eye_in_hand_rgb)
     default_cameras = tuple(CAMERAS)  # both, as LIBERO's files hold them
@@ -762,7 +765,9 @@ class LiberoGoal(LiberoSuite):
     """LIBERO-Goal: ten tasks in ONE scene; only the instruction says which goal to reach."""
 
     name = "libero-goal"
-    version = "1"
+    # 2: the scripted demonstrators keep a minimum approach speed (suites/libero_demos.py MIN_SPEED), so
+    #    their next action is a function of the observation (tests/test_observable.py); same starts
+    version = "2"
     benchmark = "libero_goal"
     max_steps = 300
     layout = (4, 3, 4)
@@ -772,7 +777,7 @@ class Libero90(LiberoSuite):
     """LIBERO-90: ninety tasks in twenty scenes (kitchen, living room, study); wrong_task within a scene."""
 
     name = "libero-90"
-    version = "1"
+    version = "2"  # 2: as libero-goal's (the scripts' minimum approach speed); same starts
     benchmark = "libero_90"
     max_steps = 400
     layout = (8, 2, 3)

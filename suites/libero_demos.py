@@ -38,6 +38,14 @@ from .base import Episode, scripted_demos
 DEMO_TAIL_STEPS = 10  # demos keep this many steps after the first success
 R_HOME = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # grip site, pointing down
 BOWL_RIM = np.array([0.0, 0.034, 0.02])  # one finger inside the bowl, one outside its wall (notes)
+GAIN = 10.0  # the hand's position action: GAIN * error (m), clipped to the phase's vmax
+# Scripts version 2 (issue 21): a phase that ends on a tolerance moves at least this fast (action units,
+# x 0.05 m per step commanded) until it is met. Proportional control alone slowed the hand to ~1 mm per
+# step over a phase's last steps, so several near-identical frames were labelled "keep moving" and the
+# next "close" (0.9 % of libero-goal's samples had such a twin: docs/results.md); now the switch falls
+# between frames that differ. Counted holds, tracked pushes and phases ending on a condition keep
+# proportional control. 0 restores version 1's scripts.
+MIN_SPEED = 0.15
 
 
 class NoDemonstrator(NotImplementedError):
@@ -84,8 +92,9 @@ class Phase:
 class Script:
     """A list of phases run on one env; ``action()`` is the next action (None when all phases ran)."""
 
-    def __init__(self, env, phases: list[Phase], yaw: float = 0.0):
+    def __init__(self, env, phases: list[Phase], yaw: float = 0.0, min_speed: float | None = None):
         self.env, self.phases, self.yaw = env, phases, yaw
+        self.min_speed = MIN_SPEED if min_speed is None else min_speed
         self.i, self.t, self.goal = 0, 0, None
 
     def eef(self) -> np.ndarray:
@@ -117,11 +126,19 @@ class Script:
             else:
                 r_des = _rz(self.yaw if ph.yaw is None else ph.yaw) @ R_HOME
             a = np.zeros(7)
-            a[:3] = np.clip(10.0 * err, -ph.vmax, ph.vmax)
+            a[:3] = np.clip(self.position_action(ph, err), -ph.vmax, ph.vmax)
             a[3:6] = np.clip(3.0 * _rotvec(r_des @ self.rot().T), -ph.wmax, ph.wmax)
             a[6] = ph.grip
             return a
         return None
+
+    def position_action(self, ph: Phase, err: np.ndarray) -> np.ndarray:
+        """GAIN * err, raised to ``min_speed`` (in norm) where the phase ends on reaching its tolerance."""
+        v = GAIN * err
+        n = float(np.linalg.norm(v))
+        if self.min_speed and not ph.hold and ph.until is None and not ph.track and 0.0 < n < self.min_speed:
+            v = v * (self.min_speed / n)
+        return v
 
 
 # ---- scripts ---------------------------------------------------------------------------------------------
