@@ -4,7 +4,11 @@ from step t of each training demo, for t in TIMES, and at t = 0 again with anoth
 (does the instruction change the first chunk?). Errors are in the suite's action units (robosuite:
 [-1, 1] per dimension).
 
-Usage: experiments/first_chunk_error.py RUN_DIR [MAX_DEMOS]
+With ``posterior`` (MT-ACT only), each first chunk is decoded twice: from z = 0, as at inference, and from
+the CVAE posterior's mean given the demo's own chunk, which sees the target: where the second error is
+far below the first, the decision is carried by z in training and is not learnt from (o, c).
+
+Usage: experiments/first_chunk_error.py RUN_DIR [MAX_DEMOS] [posterior]
   RUN_DIR: a finished training under a results root (results/runs/<suite>/<method>/<key>); the demos are
   read from that root's cache (the same suite version as the tree that runs this script).
 """
@@ -26,17 +30,25 @@ from methods.base import Guidance  # noqa: E402
 TIMES = (0, 40, 80)
 
 
-def errors(policy, episodes, t: int, tasks=None) -> np.ndarray:
+def errors(policy, episodes, t: int, tasks=None, posterior: bool = False) -> np.ndarray:
     eps = [e for e in episodes if len(e.actions) >= t + policy.cfg.data.horizon]
     obs = np.stack([e.obs[t] for e in eps])
     tasks = tasks or [e.task_id for e in eps]
-    gens = [torch.Generator().manual_seed(i) for i in range(len(eps))]
-    chunks = policy.act(obs, tasks[:len(eps)], Guidance(), gens)
     target = np.stack([e.actions[t:t + policy.cfg.data.horizon] for e in eps])
+    if posterior:  # MT-ACT's decoder from the posterior mean of z given the target chunk
+        m = policy.method
+        o = policy.obs_batch(obs)
+        txt = policy.text[[policy.task_ids.index(k) for k in tasks[:len(eps)]]]
+        with torch.no_grad():
+            mu, _ = m.posterior(o, torch.as_tensor(policy.norm.act(target), dtype=torch.float32))
+            chunks = policy.norm.unact(m.decode(mu, o, txt).numpy())
+    else:
+        gens = [torch.Generator().manual_seed(i) for i in range(len(eps))]
+        chunks = policy.act(obs, tasks[:len(eps)], Guidance(), gens)
     return np.abs(chunks - target).mean((0, 1))
 
 
-def main(run_dir: str, max_demos: int = 400) -> None:
+def main(run_dir: str, max_demos: int = 400, posterior: bool = False) -> None:
     run = Path(run_dir)
     policy = load_policy(run)
     _, episodes, _ = ensure_demos(policy.cfg, run.parents[3], progress=False)
@@ -48,7 +60,11 @@ def main(run_dir: str, max_demos: int = 400) -> None:
     ids = list(make_suite(policy.cfg.data.suite).task_ids)
     other = {a: ids[(i + 1) % len(ids)] for i, a in enumerate(ids)}
     print(f"  t =   0, another task's instruction: {errors(policy, episodes, 0, [other[e.task_id] for e in episodes])}")
+    if posterior:
+        policy.method.eval()
+        for t in TIMES:
+            print(f"  t = {t:3d}, z from the posterior given the demo's chunk: {errors(policy, episodes, t, posterior=True)}")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 400)
+    main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 400, "posterior" in sys.argv[3:])
