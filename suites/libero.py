@@ -767,7 +767,9 @@ class LiberoGoal(LiberoSuite):
     name = "libero-goal"
     # 2: the scripted demonstrators keep a minimum approach speed (suites/libero_demos.py MIN_SPEED), so
     #    their next action is a function of the observation (tests/test_observable.py); same starts
-    version = "2"
+    # 3: the wine bottle is lowered onto the cabinet by where it hangs in the grip, not to a fixed hand
+    #    height it could not reach once it had slipped (the phase then ended on its step budget)
+    version = "3"
     benchmark = "libero_goal"
     max_steps = 300
     layout = (4, 3, 4)

@@ -182,11 +182,15 @@ def _wrap_half_pi(a: float) -> float:
 def pick_place_phases(env, ref: list, obj: str, place: Callable[[], np.ndarray], offset=(0.0, 0.0, 0.0),
                       lift_z: float = 1.15, release_z: float = 0.95, yaw: float = 0.0,
                       place_offset=None, rot: np.ndarray | None = None, descend_steps: int = 60,
-                      approach_z: float | None = None) -> list[Phase]:
+                      approach_z: float | None = None, release_obj_z: float | None = None) -> list[Phase]:
     """Grasp ``obj`` at its position + ``offset``, lift to ``lift_z``, carry over ``place()`` (+ the same
     xy offset, or ``place_offset``), lower the hand to ``release_z``, open, retreat (``ref[0]``: the script).
     The hand points down turned by ``yaw``, or holds ``rot``; ``approach_z``: come down from that height
-    (straight down onto the grasp) instead of from 10 cm above it."""
+    (straight down onto the grasp) instead of from 10 cm above it. ``release_obj_z``: the lowering ends
+    once the object's origin is at or below that height (an observed quantity) instead of when the hand
+    is within tolerance of ``release_z``: a heavy object held far out makes the hand sag short of its
+    target (a steady-state error of the position controller), and the hand then hangs, unmoving, until
+    the phase's step budget ends it, a counter the observation does not show."""
     offset = np.asarray(offset, dtype=np.float64)
     at = offset if place_offset is None else np.asarray(place_offset, dtype=np.float64)
     pos = lambda: env._place(obj)
@@ -199,7 +203,8 @@ def pick_place_phases(env, ref: list, obj: str, place: Callable[[], np.ndarray],
         Phase("close", lambda: eef(), 1, hold=12, yaw=yaw, rot=rot),
         Phase("lift", lambda: up(eef(), lift_z), 1, tol=0.02, steps=80, yaw=yaw, rot=rot),
         Phase("carry", lambda: up(place() + at, lift_z), 1, tol=0.015, steps=120, yaw=yaw, rot=rot),
-        Phase("lower", lambda: up(place() + at, release_z), 1, tol=0.01, steps=60, vmax=0.5, yaw=yaw, rot=rot),
+        Phase("lower", lambda: up(place() + at, release_z), 1, tol=0.01, steps=60, vmax=0.5, yaw=yaw, rot=rot,
+              until=None if release_obj_z is None else (lambda: pos()[2] <= release_obj_z)),
         Phase("open", lambda: eef(), -1, hold=10, yaw=yaw, rot=rot),
         Phase("retreat", lambda: eef() + [0, 0, 0.10], -1, tol=0.02, steps=30, yaw=yaw, rot=rot),
     ]
@@ -227,10 +232,11 @@ def _script(env, phases_fn, **kw) -> Script:
 
 
 def pick_place(env, obj: str, place: Callable[[], np.ndarray], offset=(0.0, 0.0, 0.0), lift_z: float = 1.15,
-               release_z: float = 0.95, yaw: float = 0.0, place_offset=None) -> Script:
+               release_z: float = 0.95, yaw: float = 0.0, place_offset=None,
+               release_obj_z: float | None = None) -> Script:
     """``pick_place_phases`` as one script."""
     return _script(env, lambda ref: pick_place_phases(env, ref, obj, place, offset, lift_z, release_z, yaw,
-                                                      place_offset), yaw=yaw)
+                                                      place_offset, release_obj_z=release_obj_z), yaw=yaw)
 
 
 def turn_on_stove(env, z: float = 0.94, yaw: float = 0.9, knob_body: str = "flat_stove_1_button") -> Script:
@@ -433,8 +439,11 @@ def goal_script(env, task_id: str) -> Script:
         yaw = _wrap_half_pi(_long_axis_yaw(env, "cream_cheese_1"))
         return pick_place(env, "cream_cheese_1", _site(env, bowl), CHEESE_GRASP, 1.10, 0.98, yaw=yaw)
     if task_id == "put_the_wine_bottle_on_top_of_the_cabinet":
+        # version 3: released once the bottle's base is 4.5 cm over the cabinet's top (z 1.127). Version 2
+        # lowered the hand to 1.127 + 0.12 + 0.02, which it often could not reach: holding the bottle it
+        # sagged 2 cm short (the base 3.7 cm up) and hung there, unmoving, until the 60 steps ran out
         return pick_place(env, "wine_bottle_1", _site(env, "wooden_cabinet_1_top_side"), np.array([0, 0, 0.12]),
-                          1.30, 1.127 + 0.12 + 0.02)
+                          1.30, 1.127 + 0.12 + 0.02, release_obj_z=1.127 + 0.045)
     if task_id == "turn_on_the_stove":
         return turn_on_stove(env)
     if task_id == "open_the_middle_drawer_of_the_cabinet":

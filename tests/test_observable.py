@@ -9,8 +9,13 @@ version 1 demonstrator did, on its 25 milk demos (0.23 % of samples; version 2's
 docs/results.md). At 5 demos per task version 1 passed too, so pick4 is checked at the cpu preset's
 25 (3 min of demos: a slow test, which CI phase 2 runs).
 
-LIBERO's scripted demonstrators still change phase on step counters (issue 21; docs/ceilings.md) and
-are not checked here yet."""
+libero-goal's version 1 demonstrators failed too (0.39 % of "wine bottle on top of the cabinet" at 10
+demos per task): proportional control slowed the hand to a creep over a phase's last steps, so several
+near-identical frames were labelled "keep moving" before one labelled "close". Version 2's minimum
+approach speed (suites/libero_demos.py ``MIN_SPEED``) removed those, and failed here on one task still:
+holding the wine bottle far out over the cabinet the hand sagged short of its target and hung, unmoving,
+until the phase's step budget ran out. Version 3 ends that phase on the bottle's observed height and
+passes; checked at 10 demos per task (100 demos, a slow test)."""
 import pytest
 
 from harness.config import resolve
@@ -23,6 +28,7 @@ SUITES = [
     pytest.param("pointmass-goal", None, 10, id="pointmass-goal"),
     pytest.param("metaworld-goal", "metaworld", 5, id="metaworld-goal"),
     pytest.param("robosuite-pick4", "robosuite", 25, id="robosuite-pick4", marks=pytest.mark.slow),
+    pytest.param("libero-goal", "libero", 10, id="libero-goal", marks=pytest.mark.slow),
 ]
 
 
