@@ -14,7 +14,12 @@ for s in "${suites[@]}"; do
                  $h ceiling --suite libero-goal --episodes 5 --modes tokens --workers 1 --results "$root"
                  # the paper's K = 512 with a tokenizer trained 6000 steps (docs/results.md: 50 % against 16 %)
                  $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set tokenizer.steps=6000 \
-                    --set tokenizer.codebook_size=512 --results "$root" ;;
+                    --set tokenizer.codebook_size=512 --results "$root"
+                 # the same with each dimension's error weighted by 1 / its std (40 %), and with S = 1 (70 %)
+                 $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set tokenizer.steps=6000 \
+                    --set tokenizer.codebook_size=512 --set 'tokenizer.loss_scale="std"' --results "$root"
+                 $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set tokenizer.steps=6000 \
+                    --set tokenizer.codebook_size=512 --set tokenizer.stages=1 --results "$root" ;;
     *) $h ceiling --suite "$s" --episodes 10 --workers 2 --results "$root" ;;
   esac
 done
