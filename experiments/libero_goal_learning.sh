@@ -3,6 +3,8 @@
 # held at their tokenizer's ceiling"): MT-ACT from the evaluation and the training starts, its 10 000-step
 # point, and VQActFlow through the K = 512 tokenizer trained 6000 steps; 5 episodes per task.
 # Usage: experiments/libero_goal_learning.sh [RESULTS_DIR]   (default results/; resumes: every stage is cached)
+# Rows measured on libero-goal version 1 came from a checkout of version 1 (commit 25913a1 or earlier; version 2 is 7d2f7b4);
+# a checkout of today runs them on version 3's demos (same starts).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=${1:-results}
@@ -15,3 +17,15 @@ $h eval --method mtact --suite libero-goal --set eval.episodes=5 --set eval.star
 $h eval --method mtact --suite libero-goal --set eval.episodes=5 --set train.steps=10000 --results "$root"
 $h eval --method vqactflow --suite libero-goal --episodes 5 --workers 2 --set tokenizer.steps=6000 \
     --set tokenizer.codebook_size=512 --results "$root"
+# 10 episodes per task (2026-12-18): the 10 000-step MT-ACT from its own training starts and with ACT's
+# temporal ensembling (n_exec = 1, k = 0.01); pair files with experiments/paired_episodes.py A B
+$h eval --method mtact --suite libero-goal --set eval.episodes=10 --set train.steps=10000 --results "$root"
+$h eval --method mtact --suite libero-goal --set eval.episodes=10 --set train.steps=10000 --set eval.starts=train \
+    --results "$root"
+$h eval --method mtact --suite libero-goal --set eval.episodes=10 --set train.steps=10000 \
+    --set eval.temporal_ensemble=0.01 --set eval.n_exec=1 --results "$root"
+$h eval --method mtact --suite libero-goal --set eval.episodes=10 --set train.steps=30000 --results "$root"
+# VQActFlow through the S = 1 tokenizer (ceiling 70 %), w = 1 and 4
+T="--set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.stages=1"
+$h eval --method vqactflow --suite libero-goal --episodes 10 --workers 1 $T --results "$root"
+$h eval --method vqactflow --suite libero-goal --episodes 10 --workers 1 --cfg-weight 4 $T --results "$root"
