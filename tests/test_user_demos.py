@@ -50,7 +50,10 @@ def test_default_keys_are_unchanged():
     (so every earlier tokenizer and training keeps its key): no ``demos`` or ``demos_digest`` entry."""
     cfg = resolve(None, suite="libero-goal")  # the defaults, no preset
     assert to_dict(cfg)["data"]["demos"] == ""
-    before = {"suite": "libero-goal", "n_demos": 25, "demo_seed": 0, "horizon": 16, "val_every": 10}
+    # libero-goal's version 3 (its scripted demonstrators, docs/suites-libero.md) is in the key as every
+    # bumped suite version is (harness/store.py ``_data``); data.demos adds nothing when unset
+    before = {"suite": "libero-goal", "n_demos": 25, "demo_seed": 0, "horizon": 16, "val_every": 10,
+              "suite_version": "3"}
     tok = store.tokenizer_preimage(cfg)
     d = to_dict(cfg)
     old_tokenizer = {k: v for k, v in d["tokenizer"].items() if k != "loss_scale"}  # a later field, out at its default
@@ -152,7 +155,7 @@ def test_cli_reads_user_demos(libero, tmp_path, capsys, monkeypatch):
     """`harness demos --set data.demos=FILE` reads the file's demos (data.n_demos per task at most), with
     the observations the env produced, caches them under the content digest (a second call never
     touches the simulator), and `harness train` trains on them (the key names the files)."""
-    from suites.libero import LiberoSuite
+    from suites.libero import LiberoGoal, LiberoSuite
 
     env = _env(libero, GOAL, BOWL_STOVE, cameras=())
     seed, _ = GOAL.eval_init(BOWL_STOVE, 0)
@@ -172,7 +175,7 @@ def test_cli_reads_user_demos(libero, tmp_path, capsys, monkeypatch):
             "--set", "data.n_demos=2"]
     assert main(["demos", *args]) == 0
     out = capsys.readouterr().out
-    assert "libero-goal v1: 2 demos (2 per task), 14 steps" in out and f"{BOWL_STOVE}" in out
+    assert f"libero-goal v{LiberoGoal.version}: 2 demos (2 per task), 14 steps" in out and f"{BOWL_STOVE}" in out
     assert built == [BOWL_STOVE]
     cfg = _cfg(str(f), "libero-goal", "data.n_demos=2")
     suite, eps, _ = ensure_demos(cfg, root, progress=False)  # the cache: no simulator
