@@ -665,7 +665,7 @@ class LiberoSuite(Suite):
     def eval_init(self, task_id: str, episode_index: int) -> tuple[int, int]:
         """(env seed, initial-state index): the init state is ``episode_index mod 50``, whatever the
         batch size, worker count or episode timing; the seed (fixture poses) is a pure function of
-        (suite, version, task, episode)."""
+        (suite, starts_version, task, episode)."""
         seed = stable_seed(self.seed_name, self.starts_version, "eval", task_id, episode_index)
         return seed, int(episode_index) % N_INIT_STATES
 
@@ -767,8 +767,8 @@ class LiberoGoal(LiberoSuite):
     name = "libero-goal"
     # 2: the scripted demonstrators keep a minimum approach speed (suites/libero_demos.py MIN_SPEED), so
     #    their next action is a function of the observation (tests/test_observable.py); same starts
-    # 3: the wine bottle is lowered onto the cabinet by where it hangs in the grip, not to a fixed hand
-    #    height it could not reach once it had slipped (the phase then ended on its step budget)
+    # 3: the wine bottle is released on its observed height over the cabinet, not after the hand hung
+    #    short of its lowering target until the phase's step budget ran out
     version = "3"
     benchmark = "libero_goal"
     max_steps = 300

@@ -63,3 +63,24 @@ def test_a_hidden_counter_is_caught():
         ds = ChunkDataset(eps, suite.task_ids, 16, Normalizer.fit(eps))
         shares = [v["next_action"] for v in ambiguity(ds, OBS_TOL, ACT_TOL, skip_adjacent=True).values()]
         assert (min(shares) > 0) == flagged and (max(shares) > 0) == flagged, shares
+
+
+def test_libero_scripts_approach_at_a_minimum_speed():
+    """Version 2 of the LIBERO scripts (suites/libero_demos.py ``MIN_SPEED``): a phase that ends on its
+    tolerance never commands less than MIN_SPEED, in the error's direction; counted holds, tracked pushes
+    and phases ending on a condition stay proportional, and large errors are GAIN * error as before.
+    Fails if the floor is lost (version 1's creep, the conflicts above) or spreads to the counted phases."""
+    import numpy as np
+
+    from suites.libero_demos import GAIN, MIN_SPEED, Phase, Script
+
+    s = Script(env=None, phases=[])
+    small, large = np.array([0.003, -0.004, 0.0]), np.array([0.05, 0.0, -0.02])
+    v = s.position_action(Phase("reach", lambda: None, -1), small)
+    assert np.isclose(np.linalg.norm(v), MIN_SPEED) and np.allclose(v / np.linalg.norm(v), small / np.linalg.norm(small))
+    assert np.allclose(s.position_action(Phase("reach", lambda: None, -1), large), GAIN * large)
+    for ph in (Phase("close", lambda: None, 1, hold=12), Phase("push", lambda: None, 1, track=True),
+               Phase("lower", lambda: None, 1, until=lambda: False)):
+        assert np.allclose(s.position_action(ph, small), GAIN * small), ph.name
+    assert np.allclose(Script(env=None, phases=[], min_speed=0).position_action(Phase("r", lambda: None, -1), small),
+                       GAIN * small)  # version 1's scripts
