@@ -465,10 +465,7 @@ def train_stages(model, cfg: RunConfig, data: Data, run: Path, progress: bool = 
         done = _done(path, marker, lambda p: _load_stage(stage.module, p), f"{cfg.method} {stage.name} stage")
         if done is None:
             marker.unlink(missing_ok=True)
-            loop = LoopConfig(steps=stage.steps, batch_size=tr.batch_size, lr=tr.lr, weight_decay=tr.weight_decay,
-                              warmup=min(tr.warmup, stage.steps // 10), grad_clip=tr.grad_clip, seed=tr.seed,
-                              threads=tr.threads, log_every=tr.log_every, ckpt_every=tr.ckpt_every, device=tr.device,
-                              autocast=tr.autocast, fused_adamw=tr.fused_adamw)
+            loop = dataclasses.replace(policy_loop(cfg), steps=stage.steps, warmup=min(tr.warmup, stage.steps // 10))
             log(f"[train] {cfg.method} stage {stage.name}: {n_params / 1e6:.2f} M trainable parameters, "
                 f"{stage.steps} steps, before the policy stage's {tr.steps}")
             summary = train(stage.module, len(data.train), data.make_batch, loop, folder,
