@@ -39,6 +39,38 @@ def resources(cfg, stage: str) -> dict:
     return {"num_cpus": cfg.train.threads, "num_gpus": 1 if cfg.train.device.startswith("cuda") else 0}
 
 
+# ---- the stage tasks a backend runs (module-level: spawned processes and Ray pickle them by name) --------
+def eval_task(args) -> tuple:
+    """(cell, eval dir) of one cell: ``(cell, cfg, run dir, critic dir, force, progress)``."""
+    cell, cfg, run, critic, force, progress = args
+    from harness.evaluator import evaluate
+
+    return cell, str(evaluate(run, cfg, progress=progress, force=force, critic_dir=critic))
+
+
+def train_task(args) -> str:
+    cfg, root, progress = args
+    from harness.pipeline import ensure_policy
+
+    return str(ensure_policy(cfg, root, progress=progress))
+
+
+def tokenize_task(args) -> str:
+    cfg, root, progress = args
+    from harness import store
+    from harness.pipeline import ensure_tokenizer
+
+    ensure_tokenizer(cfg, root, progress=progress)
+    return str(store.tokenizer_dir(root, cfg))
+
+
+def critic_task(args) -> str:
+    cfg, root, progress = args
+    from harness.pipeline import ensure_critic
+
+    return str(ensure_critic(cfg, root, progress=progress))
+
+
 class LocalBackend:
     """``jobs`` spawned processes on this machine (never forked: MuJoCo's GL contexts)."""
 
@@ -68,11 +100,9 @@ class LocalBackend:
         return out
 
     def evaluate(self, args: list[tuple], progress: bool = True):
-        """Yield (cell, eval dir) per ``sweeps._run_cell`` argument tuple, in order."""
-        from harness.sweeps import _run_cell
-
+        """Yield (cell, eval dir) per ``eval_task`` argument tuple, in order."""
         if self.jobs <= 1:
-            yield from map(_run_cell, args)
+            yield from map(eval_task, args)
             return
         from concurrent.futures import ProcessPoolExecutor
         from multiprocessing import get_context
@@ -81,7 +111,7 @@ class LocalBackend:
 
         pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=get_context("spawn"), initializer=init_worker)
         try:
-            yield from pool.map(_run_cell, args)
+            yield from pool.map(eval_task, args)
         finally:
             pool.shutdown(cancel_futures=True)
 

@@ -128,36 +128,6 @@ def cell_config(cell: Cell, preset: str | None, config_file, base_overrides, sui
     return resolve(preset, config_file, list(base_overrides) + cell.overrides(), method=cell.method, suite=suite)
 
 
-def _run_cell(args) -> tuple[Cell, str]:
-    cell, cfg, run, critic, force, progress = args
-    from harness.evaluator import evaluate
-
-    return cell, str(evaluate(run, cfg, progress=progress, force=force, critic_dir=critic))
-
-
-def _train(args) -> str:
-    cfg, root, progress = args
-    from harness.pipeline import ensure_policy
-
-    return str(ensure_policy(cfg, root, progress=progress))
-
-
-def _tokenize(args) -> str:
-    cfg, root, progress = args
-    from harness import store
-    from harness.pipeline import ensure_tokenizer
-
-    ensure_tokenizer(cfg, root, progress=progress)
-    return str(store.tokenizer_dir(root, cfg))
-
-
-def _train_critic(args) -> str:
-    cfg, root, progress = args
-    from harness.pipeline import ensure_critic
-
-    return str(ensure_critic(cfg, root, progress=progress))
-
-
 def _one_worker(cfg: RunConfig) -> RunConfig:
     """With several cells evaluated in parallel processes, each runs its episodes in-process (the worker
     count is not part of any key, so rows are unchanged). Thread counts ARE part of the keys and are
@@ -171,7 +141,7 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
     shared tokenizers, the policies and the critics, each stage on ``backend`` (default: ``jobs`` local
     processes). Returns (run dir, critic dir or None) per config."""
     from harness import store
-    from harness.backends import LocalBackend, resources
+    from harness.backends import LocalBackend, critic_task, resources, tokenize_task, train_task
     from harness.pipeline import critic_dir, method_class, policy_done
 
     backend = backend or LocalBackend(jobs)
@@ -192,16 +162,16 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
 
         for cfg in {(c.data.suite, c.data.n_demos, c.data.demo_seed): c for c in todo}.values():
             ensure_demos(cfg, root, progress)
-    stage(_tokenize, todo, f"training {len(todo)} tokenizers")
+    stage(tokenize_task, todo, f"training {len(todo)} tokenizers")
     runs = {store.run_dir(root, cfg, method_class(cfg)): cfg for cfg in configs}
     todo = [cfg for run, cfg in runs.items() if not policy_done(run)]
-    stage(_train, todo, f"training {len(todo)} policies")
+    stage(train_task, todo, f"training {len(todo)} policies")
     critics = {}
     for cfg in configs:
         if cfg.eval.critic_lambda > 0:
             critics.setdefault(critic_dir(cfg, store.run_dir(root, cfg, method_class(cfg))), cfg)
     todo = [c for d, c in critics.items() if not (d / "summary.json").exists()]
-    stage(_train_critic, todo, "training critics")
+    stage(critic_task, todo, "training critics")
     out = []
     for cfg in configs:
         run = store.run_dir(root, cfg, method_class(cfg))

@@ -710,6 +710,32 @@ class LiberoSuite(Suite):
 
         return RecordedFrames(source, layout, self, tuple(cameras), int(size))
 
+    def bddl_languages(self) -> dict[str, str]:
+        """Each task's BDDL ``:language`` (what upstream HDF5 ``problem_info`` holds; it differs from the
+        benchmark instruction for some tasks, e.g. "open the middle layer of the drawer"). Empty without
+        LIBERO. Read once per suite object."""
+        cache = getattr(self, "_bddl_language_cache", None)
+        if cache is not None:
+            return cache
+        import re
+
+        out: dict[str, str] = {}
+        try:
+            setup_libero()
+            from libero.libero import get_libero_path
+
+            folder = Path(get_libero_path("bddl_files")) / self.benchmark
+            for tid in self.task_ids:
+                f = folder / f"{tid}.bddl"
+                if f.is_file():
+                    m = re.search(r"\(:language\s+([^)]*)\)", f.read_text())
+                    if m:
+                        out[tid] = m.group(1)
+        except ImportError:
+            pass
+        self._bddl_language_cache = out
+        return out
+
     def demonstrated_tasks(self) -> tuple[str, ...]:
         """The tasks a scripted demonstrator covers (``suites.libero_demos.COVERED``)."""
         from .libero_demos import COVERED
@@ -816,3 +842,43 @@ class LiberoObject(LiberoSuite):
 
 
 SUITES = (LiberoGoal, Libero90, Libero10, LiberoSpatial, LiberoObject)
+
+
+def main(argv=None) -> None:
+    """``python -m suites.libero [--suite libero-goal|libero-90] [--tasks a,b] [--demo 5] [--eval 5]
+    [--json out.json]``: print each task's scripted demonstrator's success (``suites.libero_demos.measure``;
+    tasks without a script are listed as such)."""
+    import argparse
+    import json
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from .libero_demos import COVERED, measure
+
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("--suite", default="libero-goal", choices=[c.name for c in SUITES])
+    p.add_argument("--tasks", default="", help="comma-separated task ids (default: every covered task)")
+    p.add_argument("--demo", type=int, default=5, help="training starts per task")
+    p.add_argument("--eval", type=int, default=5, help="evaluation init states per task (0..n-1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default="")
+    a = p.parse_args(argv)
+    suite = next(c for c in SUITES if c.name == a.suite)()
+    tasks = [t for t in a.tasks.split(",") if t] or list(COVERED.get(suite.name, ()))
+    res = measure(suite, tasks, a.demo, a.eval, a.seed)
+    print("\ntask | success | first success (steps)")
+    for tid in suite.task_ids:
+        if tid in res:
+            r = res[tid]
+            firsts = [x["first"] for x in r["rows"] if x["first"] is not None]
+            span = f"{min(firsts)}-{max(firsts)}" if firsts else "-"
+            print(f"{tid} | {r['ok']}/{r['n']} | {span}")
+        elif tid not in COVERED.get(suite.name, ()):
+            print(f"{tid} | no demonstrator | -")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -85,29 +85,10 @@ def match_task(suite, *, name: str | None = None, language: str | None = None) -
 
 
 def _bddl_languages(suite) -> dict[str, str]:
-    """Each task's BDDL ``:language`` (what upstream HDF5 ``problem_info`` holds; it differs from the
-    benchmark instruction for some tasks, e.g. "open the middle layer of the drawer"). Empty without LIBERO."""
-    cache = getattr(suite, "_bddl_language_cache", None)
-    if cache is not None:
-        return cache
-    out: dict[str, str] = {}
-    try:
-        from .libero import setup_libero
-
-        setup_libero()
-        from libero.libero import get_libero_path
-
-        folder = Path(get_libero_path("bddl_files")) / suite.benchmark
-        for tid in suite.task_ids:
-            f = folder / f"{tid}.bddl"
-            if f.is_file():
-                m = re.search(r"\(:language\s+([^)]*)\)", f.read_text())
-                if m:
-                    out[tid] = m.group(1)
-    except ImportError:
-        pass
-    suite._bddl_language_cache = out
-    return out
+    """Each task's BDDL ``:language`` where the suite can read its BDDL files (``LiberoSuite.bddl_languages``),
+    else nothing."""
+    read = getattr(suite, "bddl_languages", None)
+    return read() if read is not None else {}
 
 
 # ---- raw records (no simulator) ----------------------------------------------------------------------

@@ -649,7 +649,7 @@ def has_demonstrator(suite, task_id: str) -> bool:
 
 # LIBERO-90: the tasks where generic_pick_place reached >= 4 of 5 starts (3 LIBERO-sampler demo starts + eval
 # init states 0, 1), measured 2026-12-16, one task at a time, with
-#   python -m suites.libero_demos --suite libero-90 --tasks <task> --demo 3 --eval 2
+#   python -m suites.libero --suite libero-90 --tasks <task> --demo 3 --eval 2
 # (or measure(suite, tasks=[...], n_demo=3, n_eval=2)); each entry's x/5 is in its comment. Tried, below 4/5:
 # KITCHEN_SCENE2 front bowl on the plate 3/5 and stacked on the middle bowl 2/5, KITCHEN_SCENE5 bowl on
 # the cabinet 2/5, KITCHEN_SCENE6 mug 3/5, KITCHEN_SCENE7 white bowl on / right of the plate 3/5, 2/5,
@@ -772,42 +772,3 @@ def measure(suite, tasks=None, n_demo: int = 5, n_eval: int = 5, seed: int = 0, 
         out[tid] = {"rate": ok / max(len(rows), 1), "ok": ok, "n": len(rows), "build_s": round(build, 1), "rows": rows}
         log(f"RATE {tid}: {ok}/{len(rows)}")
     return out
-
-
-def main(argv=None) -> None:
-    """``python -m suites.libero_demos [--suite libero-goal|libero-90] [--tasks a,b] [--demo 5] [--eval 5]
-    [--json out.json]``: print each task's demonstrator success (tasks without a script are listed as such)."""
-    import argparse
-    import json
-    import os
-
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from .libero import SUITES
-
-    p = argparse.ArgumentParser(description=main.__doc__)
-    p.add_argument("--suite", default="libero-goal", choices=[c.name for c in SUITES])
-    p.add_argument("--tasks", default="", help="comma-separated task ids (default: every covered task)")
-    p.add_argument("--demo", type=int, default=5, help="training starts per task")
-    p.add_argument("--eval", type=int, default=5, help="evaluation init states per task (0..n-1)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", default="")
-    a = p.parse_args(argv)
-    suite = next(c for c in SUITES if c.name == a.suite)()
-    tasks = [t for t in a.tasks.split(",") if t] or list(COVERED.get(suite.name, ()))
-    res = measure(suite, tasks, a.demo, a.eval, a.seed)
-    print("\ntask | success | first success (steps)")
-    for tid in suite.task_ids:
-        if tid in res:
-            r = res[tid]
-            firsts = [x["first"] for x in r["rows"] if x["first"] is not None]
-            span = f"{min(firsts)}-{max(firsts)}" if firsts else "-"
-            print(f"{tid} | {r['ok']}/{r['n']} | {span}")
-        elif tid not in COVERED.get(suite.name, ()):
-            print(f"{tid} | no demonstrator | -")
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(res, f, indent=1)
-
-
-if __name__ == "__main__":
-    main()

@@ -100,9 +100,7 @@ def record_live_demos(suite, tasks, n_per_task: int = 2, steps: int = 20, seed: 
 
 def _bddl_language(suite, task_id: str) -> str:
     """The task's BDDL ``:language`` (what LIBERO's ``problem_info`` holds), else the instruction."""
-    from .libero_data import _bddl_languages
-
-    return _bddl_languages(suite).get(task_id, suite.task(task_id).instruction)
+    return suite.bddl_languages().get(task_id, suite.task(task_id).instruction)
 
 
 def write_libero_hdf5(folder, suite, demos: list[LiveDemo], frames: bool = True, proprio: bool = True,

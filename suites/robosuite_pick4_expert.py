@@ -69,6 +69,16 @@ def wrap_half_pi(a: float) -> float:
     return float((a + np.pi / 2) % np.pi - np.pi / 2)
 
 
+def site_velocity(sim, site: int) -> np.ndarray:
+    """The linear velocity (m/s, world frame) of MuJoCo site ``site`` of a robosuite ``sim``."""
+    import mujoco
+
+    m, d = sim.model._model, sim.data._data
+    jacp = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, None, site)
+    return jacp @ d.qvel
+
+
 class PickPlaceExpert:
     """One episode's demonstrator for the object ``target`` (``Milk``, ``Bread``, ``Cereal`` or ``Can``)
     in a reset robosuite ``PickPlace`` env. ``act()`` gives the next action; ``finished`` is True once
@@ -133,8 +143,6 @@ class PickPlaceExpert:
         a[:3] = np.clip(POS_GAIN * (goal - pos), -1.0, 1.0)
         a[3:6] = np.clip(ROT_GAIN * _axisangle(topdown(self.yaw) @ R.T), -1.0, 1.0)
         a[6] = grip
-        from .robosuite_suites import site_velocity
-
         moved = float(np.linalg.norm(site_velocity(self.env.sim, self.site))) * self.env.control_timestep
         # reached, or stalled against contact (moved under STALL m in a step, after a few steps)
         return a, bool(np.linalg.norm(goal - pos) < TOL or (self.t > 8 and moved < STALL))

@@ -39,6 +39,7 @@ from .base import (
     scripted_demos,
     stable_seed,
 )
+from .robosuite_pick4_expert import site_velocity  # the lower module (numpy only at import)
 
 try:  # gymnasium is a core dependency of the harness; robosuite is not
     import gymnasium as gym
@@ -60,16 +61,6 @@ def _rot6(mat) -> np.ndarray:
     """A continuous rotation feature: the first two columns of the 3x3 rotation matrix (Zhou et al. 2019)."""
     m = np.asarray(mat, dtype=np.float64).reshape(3, 3)
     return np.concatenate([m[:, 0], m[:, 1]])
-
-
-def site_velocity(sim, site: int) -> np.ndarray:
-    """The linear velocity (m/s, world frame) of MuJoCo site ``site`` of a robosuite ``sim``."""
-    import mujoco
-
-    m, d = sim.model._model, sim.data._data
-    jacp = np.zeros((3, m.nv))
-    mujoco.mj_jacSite(m, d, jacp, None, site)
-    return jacp @ d.qvel
 
 
 def import_robosuite(suite_name: str):

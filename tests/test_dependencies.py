@@ -90,6 +90,59 @@ def test_every_import_is_declared_where_its_code_path_is_enabled():
     assert not problems, "\n".join(problems)
 
 
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _internal_imports(path: Path, names: set[str]) -> set[str]:
+    """The project modules ``path`` imports anywhere in its body (module level or inside a function:
+    a lazy import is still a dependency), relative imports resolved."""
+    me = _module_name(path)
+    pkg = me.split(".") if path.name == "__init__.py" else me.split(".")[:-1]
+    out = set()
+    for n in ast.walk(ast.parse(path.read_text())):
+        if isinstance(n, ast.Import):
+            cands = [a.name for a in n.names]
+        elif isinstance(n, ast.ImportFrom):
+            base = ".".join(pkg[:len(pkg) - n.level + 1] + ([n.module] if n.module else [])) if n.level else n.module
+            cands = [base] + [f"{base}.{a.name}" for a in n.names]
+        else:
+            continue
+        out |= {c for c in cands if c in names and c != me and not me.startswith(c + ".")}
+    return out
+
+
+def test_no_module_imports_itself_through_another():
+    """No import circles among the project's modules, lazy imports included (a circle held harness/backends.py
+    and harness/sweeps.py, suites/libero.py and suites/libero_demos.py / libero_data.py, and
+    suites/robosuite_suites.py and its pick4 expert): a piece two modules share lives in the lower one.
+    A package's ``__init__`` importing its own modules does not count."""
+    paths = {_module_name(p): p for p in _modules()}
+    graph = {m: _internal_imports(p, set(paths)) for m, p in paths.items()}
+    graph = {m: {d for d in deps if not (paths[m].name == "__init__.py" and d.startswith(m + "."))}
+             for m, deps in graph.items()}
+    circles = []
+    for start in sorted(graph):  # the shortest circle through each module, breadth first
+        prev, frontier = {start: None}, [start]
+        while frontier and not any(start in graph[m] for m in frontier):
+            nxt = []
+            for m in frontier:
+                for d in sorted(graph[m]):
+                    if d not in prev:
+                        prev[d] = m
+                        nxt.append(d)
+            frontier = nxt
+        last = next((m for m in frontier if start in graph[m]), None)
+        if last is not None:
+            path = [start]
+            while last != start:
+                path.insert(1, last)
+                last = prev[last]
+            circles.append(" -> ".join(path + [start]))
+    assert not circles, "import circles: " + "; ".join(circles)
+
+
 def test_image_mode_and_the_recorded_demo_readers_are_declared():
     """The regression: image mode (harness/data.py) needs h5py, which README's install did not bring."""
     project = _project()
