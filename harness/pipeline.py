@@ -71,7 +71,8 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
         kw = {"noise": noise} if noise else {}  # suites without demo_noise_dims keep the plain signature
         episodes = suite.generate_demos(n, seed, progress=progress, **kw)
         attempts = getattr(suite, "demo_attempts", None)  # suites that count their demonstrator's attempts
-        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
+        spent = time.perf_counter() - t0
+        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts, spent))
     return suite, episodes, time.perf_counter() - t0
 
 

@@ -53,6 +53,12 @@ DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-m
                      # simulator and robot; not measured on their own).
                      "libero-goal": 12.0, "libero-90": 12.0, "libero-10": 12.0, "libero-spatial": 12.0,
                      "libero-object": 12.0, "robosuite-pick4": 6.0, "robosuite-bimanual": 25.0}
+# scripted demos, seconds per successful demo with the demonstrator's failed attempts (docs/results.md):
+# libero-goal version 3's 500 demos in 1387 s (Intel Xeon, 2026-12-18, beside one other job); the other
+# suites fall back to DEFAULT_DEMO_S_OTHER. A root's own demo caches calibrate it (``throughput``).
+DEFAULT_DEMO_S = {"libero-goal": 2.8, "libero-90": 2.8, "robosuite-pick4": 3.0, "robosuite-bimanual": 5.0,
+                  "metaworld-goal": 0.5, "metaworld-mt10": 0.5}
+DEFAULT_DEMO_S_OTHER = 1.0
 # image observations at the cpu preset (bench/vision_cost.py): a training step ~1.6x a state step, and
 # an episode renders a frame per step (~10-20 ms at 64² on llvmpipe, ~3x a state episode of metaworld)
 IMAGE_TRAIN_FACTOR, IMAGE_EPISODE_FACTOR = 1.6, 3.0
@@ -113,8 +119,9 @@ def plan_cells(plan: dict, suite: str, extra_overrides=(), config_file=None) -> 
 # ---- throughput and cost ----------------------------------------------------------------------------
 def throughput(root: Path, suite: str) -> dict:
     """Seconds per training step per method, per tokenizer / critic step, and per evaluation episode
-    (one worker) on ``suite``: medians over what ``root`` holds (finished runs), else the defaults
-    above. Returns {"s_per_step": {method: s}, "tokenizer": s, "critic": s, "episode": s, "source": {...}}."""
+    (one worker) and per scripted demo on ``suite``: medians over what ``root`` holds (finished runs, demo
+    caches that recorded their time), else the defaults above. Returns {"s_per_step": {method: s},
+    "tokenizer": s, "critic": s, "episode": s, "demo": s, "source": {...}}."""
     root = Path(root)
     per_method: dict[str, list[float]] = {}
     tok, crit, ep = [], [], []
@@ -146,9 +153,22 @@ def throughput(root: Path, suite: str) -> dict:
                 ep += [float(r["wall_s"]) for r in csv.DictReader(f) if r.get("wall_s")]
         except (OSError, ValueError, KeyError):
             continue
+    from harness.data import read_demo_seconds
+
+    demo = []
+    for cache in root.glob(f"cache/demos/{suite}-v*.npz"):
+        try:
+            sec = read_demo_seconds(cache)
+        except (OSError, ValueError, KeyError):
+            continue
+        if sec is not None:
+            demo.append(sec)
     med = statistics.median
     out = {"s_per_step": dict(DEFAULT_S_PER_STEP), "tokenizer": DEFAULT_TOKENIZER_S_PER_STEP,
-           "critic": DEFAULT_CRITIC_S_PER_STEP, "episode": DEFAULT_EPISODE_S.get(suite, 1.5), "source": {}}
+           "critic": DEFAULT_CRITIC_S_PER_STEP, "episode": DEFAULT_EPISODE_S.get(suite, 1.5),
+           "demo": DEFAULT_DEMO_S.get(suite, DEFAULT_DEMO_S_OTHER), "source": {}}
+    if demo:
+        out["demo"], out["source"]["demo"] = med(demo), f"median of {len(demo)} demo cache(s) of {suite}"
     for m, v in per_method.items():
         out["s_per_step"][m] = med(v)
         out["source"][m] = f"median of {len(v)} run(s) under {root}"
@@ -180,22 +200,31 @@ def eval_dir_of(cfg, root: Path) -> Path:
 
 def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     """What ``planned`` still has to compute under ``root`` and the estimated wall time (seconds):
-    tokenizers (one at a time), then policies and critics (``jobs`` at a time), then episodes (``jobs``
-    processes). A partly finished evaluation is counted whole (an upper bound)."""
+    scripted demos (one process), tokenizers (one at a time), then policies and critics (``jobs`` at a
+    time), then episodes (``jobs`` processes). A partly finished evaluation is counted whole (an upper
+    bound)."""
     from harness import store
+    from harness.data import demo_cache_path
     from harness.pipeline import critic_dir, method_class, policy_done
     from harness.registry import make_suite
 
     if not planned:
-        return {"trainings": 0, "critics": 0, "tokenizers": 0, "episodes": 0, "seconds": 0.0, "throughput": {}}
+        return {"trainings": 0, "critics": 0, "tokenizers": 0, "episodes": 0, "demo_sets": 0, "seconds": 0.0,
+                "throughput": {}}
     suites = {pc.cfg.data.suite for pc in planned}
     tps = {s: throughput(root, s) for s in suites}
     n_tasks = {s: len(make_suite(s).task_ids) for s in suites}
-    tokenizers, runs, critics, eval_s, episodes = {}, {}, {}, 0.0, 0
+    tokenizers, runs, critics, demos, eval_s, episodes = {}, {}, {}, {}, 0.0, 0
     for pc in planned:
         cfg, cls = pc.cfg, method_class(pc.cfg)
         tp = tps[cfg.data.suite]
         run = store.run_dir(root, cfg, cls)
+        if not cfg.data.demos:  # scripted demos, generated once per (suite, n, seed, noise) before any training
+            suite = make_suite(cfg.data.suite)
+            cache = demo_cache_path(store.cache_dir(root), suite, cfg.data.n_demos, cfg.data.demo_seed,
+                                    cfg.data.demo_noise)
+            if not cache.exists():
+                demos[cache] = cfg.data.n_demos * n_tasks[cfg.data.suite] * tp["demo"]
         if cls.uses_tokenizer:
             tdir = store.tokenizer_dir(root, cfg)
             if not (tdir / "report.json").exists():
@@ -212,11 +241,11 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
             episodes += cfg.eval.episodes * n_tasks[cfg.data.suite]
             eval_s += cfg.eval.episodes * n_tasks[cfg.data.suite] * tp["episode"] * (IMAGE_EPISODE_FACTOR if images else 1.0)
     par = max(1, jobs)
-    seconds = (sum(tokenizers.values()) / min(par, max(1, len(tokenizers)))
+    seconds = (sum(demos.values()) + sum(tokenizers.values()) / min(par, max(1, len(tokenizers)))
                + (sum(runs.values()) + sum(critics.values())) / min(par, max(1, len(runs))) + eval_s / par)
     merged = {"source": {k: v for t in tps.values() for k, v in t.get("source", {}).items()}}
     return {"trainings": len(runs), "critics": len(critics), "tokenizers": len(tokenizers), "episodes": episodes,
-            "seconds": seconds, "throughput": merged}
+            "demo_sets": len(demos), "seconds": seconds, "throughput": merged}
 
 
 def fmt_duration(seconds: float) -> str:
@@ -235,7 +264,8 @@ def describe(plan: dict, planned: list[PlannedCell], est: dict, suite: str) -> s
              f"  evaluations: {len(planned)} = {len(planned) // len(seeds)} cells x {len(seeds)} training seed(s) "
              f"({', '.join(f'{k} {v}' for k, v in by_sweep.items())}); seeds {', '.join(map(str, seeds))}; "
              f"overrides: {', '.join(plan.get('overrides', [])) or 'none'}",
-             f"  to compute: {est['tokenizers']} tokenizer(s), {est['trainings']} policy training(s), "
+             f"  to compute: {est.get('demo_sets', 0)} demo set(s), {est['tokenizers']} tokenizer(s), "
+             f"{est['trainings']} policy training(s), "
              f"{est['critics']} critic(s), {est['episodes']} episode(s); estimated {fmt_duration(est['seconds'])} "
              f"with {plan.get('jobs', 1)} job(s) (throughput: {', '.join(sorted(est.get('throughput', {}).get('source', {}).values())) or 'the defaults in harness/plans.py'})"]
     for cut in plan.get("cuts", []):

@@ -154,3 +154,35 @@ def test_the_robot_suite_plans_print_an_estimate_within_two_and_a_half_hours(pla
     assert DEFAULT_EPISODE_S["libero-goal"] >= 10 and DEFAULT_EPISODE_S["robosuite-bimanual"] >= 20
     if plan == "cpu-libero":
         assert minutes >= 60, line  # 700 LIBERO episodes alone are 70 min on 2 workers at 12 s
+
+
+def _estimate_line(root, capsys, plan="repro-ci"):
+    assert main(["reproduce", "--plan", plan, "--dry-run", "--results", str(root), "--quiet"]) == 0
+    out = capsys.readouterr()
+    return next(x for x in (out.out + out.err).splitlines() if "estimated" in x)
+
+
+def test_a_plan_estimate_counts_the_demos_it_must_generate_and_calibrates_on_cached_ones(tmp_path, capsys):
+    """The printed estimate includes the scripted demos a plan still has to generate (libero-goal's 500
+    demos are 23 min here, more than a tokenizer), drops them once the cache file exists, and takes the
+    seconds per demo a cache file recorded over the default. Fails if demos are left out of the estimate
+    again, or the recorded seconds are not read."""
+    import numpy as np
+
+    from harness import store
+    from harness.data import demo_cache_path, read_demo_seconds, write_demos
+    from harness.plans import throughput
+    from suites.base import Episode
+
+    line = _estimate_line(tmp_path, capsys)
+    assert "2 demo set(s)" in line, line  # pointmass-goal and metaworld-goal, 10 demos per task
+    suite = make_suite("pointmass-goal")
+    eps = [Episode(t, np.zeros((5, suite.obs_dim), np.float32), np.zeros((5, suite.action_dim), np.float32))
+           for t in suite.task_ids for _ in range(10)]
+    path = demo_cache_path(store.cache_dir(tmp_path), suite, 10, 0)
+    path.parent.mkdir(parents=True)
+    write_demos(path, eps, seconds=7.5 * len(eps))
+    assert read_demo_seconds(path) == pytest.approx(7.5)
+    assert "1 demo set(s)" in _estimate_line(tmp_path, capsys)
+    tp = throughput(tmp_path, "pointmass-goal")
+    assert tp["demo"] == pytest.approx(7.5) and "demo cache" in tp["source"]["demo"]
