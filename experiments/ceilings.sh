@@ -19,7 +19,12 @@ for s in "${suites[@]}"; do
                  $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set tokenizer.steps=6000 \
                     --set tokenizer.codebook_size=512 --set 'tokenizer.loss_scale="std"' --results "$root"
                  $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set tokenizer.steps=6000 \
-                    --set tokenizer.codebook_size=512 --set tokenizer.stages=1 --results "$root" ;;
+                    --set tokenizer.codebook_size=512 --set tokenizer.stages=1 --results "$root"
+                 # version 3's demos (a checkout of today): the wider VQ-VAE (128 channels, d_e 64) at S = 2, paired
+                 # with the first K = 512 line on the same starts (36.7 % -> 50.0 %)
+                 $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set tokenizer.steps=6000 \
+                    --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
+                    --results "$root" ;;
     *) $h ceiling --suite "$s" --episodes 10 --workers 2 --results "$root" ;;
   esac
 done
