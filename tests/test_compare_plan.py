@@ -186,3 +186,31 @@ def test_a_plan_estimate_counts_the_demos_it_must_generate_and_calibrates_on_cac
     assert "1 demo set(s)" in _estimate_line(tmp_path, capsys)
     tp = throughput(tmp_path, "pointmass-goal")
     assert tp["demo"] == pytest.approx(7.5) and "demo cache" in tp["source"]["demo"]
+
+
+def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
+    """Priorities 1-3 of issue 22 in libero-goal-powered (VQActFlow at w = 1, 2, 4, 8; Discrete Policy at
+    1 and 4; the critic at w = 4 with both step rules; MT-ACT, CFM and VQ-BeT), priority 4 in its extra
+    plan, at least 20 episodes per task, one recipe for every cell (so every pair of cells shares its
+    starts and its demos), and the extra plan's cells on the main plan's demos and tokenizer recipe.
+    Fails if a cell is dropped or a cell's protocol drifts from the others'."""
+    from harness.plans import load_plan, plan_cells
+
+    main_cells = plan_cells(load_plan("libero-goal-powered"), "libero-goal")
+    have = {(pc.cfg.method, pc.cfg.eval.cfg_weight, pc.cfg.eval.critic_lambda,
+             pc.cfg.eval.critic_step if pc.cfg.eval.critic_lambda else "-") for pc in main_cells}
+    want = {("vqactflow", w, 0.0, "-") for w in (1.0, 2.0, 4.0, 8.0)} | \
+           {("discrete_policy", w, 0.0, "-") for w in (1.0, 4.0)} | \
+           {("vqactflow", 4.0, 1.0, "eq11"), ("vqactflow", 4.0, 1.0, "unit")} | \
+           {(m, 1.0, 0.0, "-") for m in ("mtact", "cfm", "vqbet")}
+    assert have == want
+    extra = plan_cells(load_plan("libero-goal-powered-extra"), "libero-goal")
+    assert {(pc.cfg.tokenizer.codebook_size, pc.cfg.obs.mode, pc.cfg.eval.cfg_weight) for pc in extra} == \
+        {(128, "state", 1.0), (512, "image", 1.0), (512, "image", 4.0)}
+    for pc in main_cells + extra:
+        c, ref = pc.cfg, main_cells[0].cfg
+        assert c.data.suite == "libero-goal" and c.eval.episodes >= 20
+        assert (c.data.n_demos, c.data.demo_seed, c.train.steps, c.eval.episodes, c.eval.starts, c.eval.seed) == \
+            (ref.data.n_demos, ref.data.demo_seed, ref.train.steps, ref.eval.episodes, ref.eval.starts, ref.eval.seed)
+        if pc.cfg.method in ("vqactflow", "discrete_policy") and c.tokenizer.codebook_size == 512:
+            assert c.tokenizer == ref.tokenizer
