@@ -29,3 +29,11 @@ $h eval --method mtact --suite libero-goal --set eval.episodes=10 --set train.st
 T="--set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.stages=1"
 $h eval --method vqactflow --suite libero-goal --episodes 10 --workers 1 $T --results "$root"
 $h eval --method vqactflow --suite libero-goal --episodes 10 --workers 1 --cfg-weight 4 $T --results "$root"
+# 50 demos per task of version 3 (2026-12-18; 500 demos in 1387 s), 10 000 steps, 10 episodes per task:
+# MT-ACT, CFM, and VQActFlow through the wider K 512 / S 2 tokenizer (128 channels, d_e 64; "Ceilings")
+$h demos --suite libero-goal --n 50 --results "$root"
+N50="--set data.n_demos=50 --set train.steps=10000 --set eval.episodes=10"
+$h eval --method mtact --suite libero-goal $N50 --results "$root"
+$h eval --method cfm --suite libero-goal $N50 --results "$root"
+$h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
+    --set tokenizer.channels=128 --set tokenizer.embed_dim=64 --results "$root"

@@ -239,6 +239,17 @@ def _cfg_sweep(ctx: _Context):
 
 
 # ---- Fig. 3 ------------------------------------------------------------------------------------------
+RADAR_LABEL_WIDTH = 20  # characters per line of a task's label round the radar
+
+
+def task_label(task_id: str, width: int = RADAR_LABEL_WIDTH) -> str:
+    """A task id as words wrapped to ``width`` characters a line: libero-goal's ids run to 44 characters
+    ("open_the_top_drawer_and_put_the_bowl_inside") and, on one line, overprint their neighbours."""
+    import textwrap
+
+    return "\n".join(textwrap.wrap(task_id.replace("_", " "), width)) or task_id
+
+
 def _radar(ctx: _Context):
     import numpy as np
 
@@ -265,11 +276,12 @@ def _radar(ctx: _Context):
         ax.fill(a, np.nan_to_num(v), alpha=0.1, color=line.get_color())
     ctx.check(drawn)
     ax.set_xticks(angles)
-    ax.set_xticklabels(tasks, fontsize=7)
+    ax.set_xticklabels([task_label(t) for t in tasks], fontsize=7)
+    ax.tick_params(axis="x", pad=9)  # the wrapped labels clear the outer circle
     ax.set_ylim(0, 100)
     ax.set_yticks([25, 50, 75, 100])
     ax.tick_params(axis="y", labelsize=6)
-    ax.legend(fontsize=7, loc="upper right", bbox_to_anchor=(1.15, 1.12))
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3)  # below: clear of the labels
     ctx.title(fig)
     return fig
 

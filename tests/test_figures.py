@@ -101,3 +101,20 @@ def test_a_figure_of_unchanged_evaluations_is_not_redrawn(tmp_path, monkeypatch)
         figures.render("cfg-sweep", tmp_path)
     monkeypatch.setitem(figures._DRAW, "cfg-sweep", draw["cfg-sweep"])
     assert figures.render("cfg-sweep", tmp_path)[0].read_bytes() != png
+
+
+def test_radar_labels_are_wrapped_words_for_long_task_ids(tmp_path, monkeypatch):
+    """libero-goal's task ids (up to 44 characters) overprinted each other round the radar on one line:
+    the labels are words of at most RADAR_LABEL_WIDTH characters a line, every word kept."""
+    suite = make_suite("libero-goal")
+    write_eval(tmp_path, "libero-goal", "vqactflow", suite.task_ids, cfg_weight=1.0, K=512, episodes=2)
+    seen = []
+    real = figures._radar
+    monkeypatch.setitem(figures._DRAW, "radar", lambda ctx: seen.append(real(ctx)) or seen[-1])
+    figures.render("radar", tmp_path, suite="libero-goal")
+    labels = [t.get_text() for t in seen[0].axes[0].get_xticklabels()]
+    assert len(labels) == len(suite.task_ids)
+    for tid, lab in zip(suite.task_ids, labels):
+        assert lab.split() == tid.split("_")
+        assert max(len(line) for line in lab.splitlines()) <= figures.RADAR_LABEL_WIDTH, lab
+    assert max(len(t) for t in suite.task_ids) > figures.RADAR_LABEL_WIDTH  # the case the wrap is for
