@@ -160,10 +160,96 @@ def plan(root: Path, suite: str, detect: float, p: float = 0.5, seed_sd: float |
     return "\n".join(lines) + "\n"
 
 
+def measured_discordance(root: Path, suite: str) -> tuple[float | None, int, str]:
+    """The median share of discordant episode pairs (one cell succeeds, the other fails, on the same
+    seed, task and initial state) over pairs of complete cells of ``suite`` under ``root``: pairs that
+    share a trained policy (e.g. two CFG weights: what a CFG comparison pairs) where there are any, else
+    every pair of equal shape. Returns (share or None, pairs measured, which pairs)."""
+    from harness.paper_tables import suite_task_ids
+    from harness.tables import collect
+
+    cells = [c for c in collect(root, suite) if c.complete]
+    if len(cells) < 2:
+        return None, 0, ""
+    tasks = suite_task_ids(suite, cells)
+    outs = [(c, c.outcomes(tasks)) for c in cells]
+    train = lambda c: tuple(sorted({r.get("train_key", "") for r in c.rows}))
+    shared, other = [], []
+    for i in range(len(outs)):
+        for j in range(i + 1, len(outs)):
+            (a, oa), (b, ob) = outs[i], outs[j]
+            if oa.shape != ob.shape or np.isnan(oa).any() or np.isnan(ob).any():
+                continue
+            d = float((oa != ob).mean())
+            (shared if train(a) == train(b) and train(a) != ("",) else other).append(d)
+    if shared:
+        return float(np.median(shared)), len(shared), "pair(s) of cells of one trained policy"
+    if other:
+        return float(np.median(other)), len(other), "pair(s) of cells of different policies (none share one)"
+    return None, 0, ""
+
+
+def paired_plan(root: Path, suite: str, detect: float, discordance: float | None = None, cells: int = 2) -> str:
+    """Episodes per task for a paired comparison of two cells of one trained policy on shared starts
+    (e.g. two CFG weights): the paired difference of n episode pairs has variance (d - delta^2) / n for
+    a discordant share d, so n = (z_0.975 + z_0.8)^2 (d - delta^2) / delta^2. No seed term: both cells
+    share the policy. ``discordance``: d (default: measured under ``root``, else 0.25)."""
+    from harness.plans import fmt_duration, throughput
+    from harness.registry import make_suite
+    from harness.stats import z
+
+    delta = detect / 100
+    if not 0 < delta < 1:
+        raise ConfigError(f"--detect {detect}: give the difference to detect in points, between 0 and 100 (e.g. 8)")
+    if discordance is not None and not delta <= discordance <= 1:
+        raise ConfigError(f"--discordance {discordance}: the share of episode pairs that differ, between the "
+                          f"difference to detect ({delta:g}) and 1 (e.g. 0.2)")
+    T = len(make_suite(suite).task_ids)
+    source = "--discordance"
+    if discordance is None:
+        discordance, n_pairs, which = measured_discordance(root, suite)
+        source = f"measured: the median over {n_pairs} {which} under {root}" if discordance is not None else \
+            "assumed (no two complete cells of equal shape under the results root; pass --discordance)"
+        if discordance is None:
+            discordance = 0.25
+        discordance = max(discordance, delta)
+    k = z(0.975) + z(0.8)
+    tp = throughput(root, suite)
+    lines = [f"### plan: detect {detect:g} points between two cells of one policy on {suite} ({T} tasks), paired",
+             "", f"Two-sided test at the 5 % level with 80 % power on episode pairs that share their initial "
+             f"state (`harness compare`, `harness claims`), one training seed (both cells are the same policy "
+             f"under two inference settings, e.g. two CFG weights). Share of discordant pairs d = "
+             f"{discordance:.3f} ({source}).", "",
+             "| discordant share d | episodes per task | episodes per cell | detectable difference at 20 per task | "
+             f"time here ({cells} cells' episodes) |", "|---|---|---|---|---|"]
+    for d in sorted({round(x, 3) for x in (discordance, 0.1, 0.15, 0.2, 0.3) if x >= delta}):
+        n = math.ceil(k * k * (d - delta * delta) / (delta * delta))
+        E = max(1, math.ceil(n / T))
+        mde20 = _paired_mde(d, 20 * T, k)
+        mark = (" (given)" if source == "--discordance" else " (this root's)") if d == round(discordance, 3) else ""
+        lines.append(f"| {d:.3f}{mark} | {E} | {E * T} | {100 * mde20:.1f} points | "
+                     f"{fmt_duration(cells * E * T * tp['episode'] / 2)} |")
+    lines += ["", f"Time: the episodes at {tp['episode']:.2f} s each, 2 processes at a time (throughput: "
+                  f"{', '.join(sorted(set(tp['source'].values()))) or 'the defaults in harness/plans.py'}); the "
+                  f"policy's training is shared and not counted."]
+    return "\n".join(lines) + "\n"
+
+
+def _paired_mde(d: float, n: int, k: float) -> float:
+    """The true difference delta detected with power 80 % by n pairs at discordant share d:
+    k sqrt((d - delta^2) / n) = delta, solved for delta."""
+    return math.sqrt(k * k * d / (n + k * k))
+
+
 def cmd_plan(args) -> None:
     from harness.store import results_root
 
     suite = args.suite or "metaworld-goal"
+    if args.paired:
+        print(paired_plan(results_root(args.results), suite, args.detect, args.discordance))
+        return
+    if args.discordance is not None:
+        raise ConfigError("--discordance sizes a paired design: add --paired")
     print(plan(results_root(args.results), suite, args.detect, args.p, args.seed_sd, args.methods, args.max_seeds))
 
 
@@ -185,5 +271,9 @@ def add_parsers(sub) -> None:
                                                   "(default: measured from the results root, else 0.10)")
     p.add_argument("--methods", type=int, default=2, help="methods to train and evaluate (default 2)")
     p.add_argument("--max-seeds", type=int, default=6)
+    p.add_argument("--paired", action="store_true", help="size a paired comparison of two cells of one trained "
+                                                         "policy on shared initial states (e.g. two CFG weights)")
+    p.add_argument("--discordance", type=float, help="with --paired: the share of episode pairs whose outcomes "
+                                                      "differ (default: measured from the results root, else 0.25)")
     p.add_argument("--results", help="results root")
     p.set_defaults(fn=cmd_plan)

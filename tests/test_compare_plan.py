@@ -214,3 +214,30 @@ def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
             (ref.data.n_demos, ref.data.demo_seed, ref.train.steps, ref.eval.episodes, ref.eval.starts, ref.eval.seed)
         if pc.cfg.method in ("vqactflow", "discrete_policy") and c.tokenizer.codebook_size == 512:
             assert c.tokenizer == ref.tokenizer
+
+
+def test_paired_plan_sizes_episodes_from_the_discordant_share(tmp_path, capsys):
+    """harness plan --paired: n = (z.975 + z.8)^2 (d - delta^2) / delta^2 episode pairs (d = 0.2, 8 points:
+    238 pairs, 24 per libero-goal task); d measured from two cells of one trained policy (CFG weights),
+    preferred over pairs of different policies; --discordance without --paired is refused. Fails if the
+    formula, the measured share or the pair choice changes."""
+    from harness.analysis import measured_discordance, paired_plan
+
+    out = paired_plan(tmp_path, "libero-goal", 8, discordance=0.2)
+    assert "| 0.200 (given) | 24 | 240 |" in out
+    assert "| 0.100 | 12 | 120 | 6.1 points |" in out  # ceil(7.849 * 0.0936 / 0.0064) = 115 -> 12 per task
+    suite = make_suite("metaworld-goal")
+    T = suite.task_ids
+    # w = 1 succeeds on episodes 0-4 of 10, w = 4 on 1-5: 2 of 10 pairs differ in every task (d = 0.2)
+    write_eval(tmp_path, "metaworld-goal", "vqactflow", T, cfg_weight=1.0, K=128, episodes=10,
+               success=lambda t, e: e < 5)
+    write_eval(tmp_path, "metaworld-goal", "vqactflow", T, cfg_weight=4.0, K=128, episodes=10,
+               success=lambda t, e: 1 <= e < 6)
+    write_eval(tmp_path, "metaworld-goal", "mtact", T, episodes=10, success=lambda t, e: e >= 5)  # another policy
+    d, n, which = measured_discordance(tmp_path, "metaworld-goal")
+    assert (round(d, 6), n) == (0.2, 1) and "one trained policy" in which
+    assert main(["plan", "--suite", "metaworld-goal", "--detect", "8", "--paired", "--results", str(tmp_path)]) == 0
+    assert "d = 0.200 (measured" in capsys.readouterr().out
+    assert main(["plan", "--suite", "metaworld-goal", "--detect", "8", "--discordance", "0.2",
+                 "--results", str(tmp_path)]) != 0
+    assert "--paired" in capsys.readouterr().err
