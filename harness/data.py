@@ -52,11 +52,10 @@ def demo_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int, noise: f
     return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}{dart}-n{n_per_task}.npz"
 
 
-def write_demos(tmp: Path, episodes: list[Episode], attempts: dict[str, int] | None = None,
-                seconds: float | None = None) -> None:
+def write_demos(tmp: Path, episodes: list[Episode], attempts: dict[str, int] | None = None) -> None:
     """Write ``episodes`` to the file ``tmp`` (callers go through ``store.atomic_write``), with the
-    demonstrator's attempts per task where the suite counted them (``demo_attempts``) and the seconds
-    the generation took (what ``harness reproduce``'s estimate calibrates on; not part of any key)."""
+    demonstrator's attempts per task where the suite counted them (``demo_attempts``). The bytes depend
+    on the demos alone (a regenerated cache is identical); the time it took is in ``demo_timing_path``."""
     arrays: dict[str, np.ndarray] = {
         "task_ids": np.array([e.task_id for e in episodes]),
         "lengths": np.array([len(e.actions) for e in episodes], dtype=np.int64),
@@ -70,8 +69,6 @@ def write_demos(tmp: Path, episodes: list[Episode], attempts: dict[str, int] | N
     if attempts:
         arrays["attempt_tasks"] = np.array(list(attempts))
         arrays["attempt_counts"] = np.array(list(attempts.values()), dtype=np.int64)
-    if seconds is not None:
-        arrays["generation_s"] = np.array(float(seconds))
     with open(tmp, "wb") as f:  # a file object: numpy would otherwise append ".npz" to the name
         np.savez_compressed(f, **arrays)
 
@@ -84,12 +81,21 @@ def read_demo_attempts(path: Path) -> dict[str, int] | None:
         return {str(t): int(n) for t, n in zip(z["attempt_tasks"], z["attempt_counts"])}
 
 
-def read_demo_seconds(path: Path) -> float | None:
+def demo_timing_path(cache: Path) -> Path:
+    """The sidecar beside a demo cache file holding how long its generation took (what ``harness
+    reproduce``'s estimate calibrates on): timing never enters the cache's bytes."""
+    return cache.with_name(cache.name.removesuffix(".npz") + ".timing.json")
+
+
+def read_demo_seconds(cache: Path) -> float | None:
     """Seconds per demo the scripted generation of a demo cache file took, or None (not recorded)."""
-    with np.load(path, allow_pickle=False) as z:
-        if "generation_s" not in z.files or not len(z["lengths"]):
-            return None
-        return float(z["generation_s"]) / len(z["lengths"])
+    import json
+
+    try:
+        t = json.loads(demo_timing_path(cache).read_text())
+        return float(t["seconds"]) / int(t["demos"]) if int(t["demos"]) > 0 else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def read_demos(path: Path, suite, n_per_task: int) -> list[Episode]:

@@ -23,9 +23,9 @@ import torch
 
 from harness import store
 from harness.config import CriticConfig, RunConfig, from_dict, to_dict
-from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, image_cache_path, obs_vector,
-                          random_shift, read_demos, recorded_image_cache_path, spec_mode, split_episodes, uses_images,
-                          write_demos, write_images)
+from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, demo_timing_path, image_cache_path,
+                          obs_vector, random_shift, read_demos, recorded_image_cache_path, spec_mode, split_episodes,
+                          uses_images, write_demos, write_images)
 from harness.registry import METHODS, make_suite
 from harness.text import DIMS, embed
 from harness.tokenizer import VQVAE
@@ -71,8 +71,8 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
         kw = {"noise": noise} if noise else {}  # suites without demo_noise_dims keep the plain signature
         episodes = suite.generate_demos(n, seed, progress=progress, **kw)
         attempts = getattr(suite, "demo_attempts", None)  # suites that count their demonstrator's attempts
-        spent = time.perf_counter() - t0
-        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts, spent))
+        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
+        store.write_json(demo_timing_path(path), {"seconds": round(time.perf_counter() - t0, 3), "demos": len(episodes)})
     return suite, episodes, time.perf_counter() - t0
 
 

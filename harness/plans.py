@@ -157,10 +157,7 @@ def throughput(root: Path, suite: str) -> dict:
 
     demo = []
     for cache in root.glob(f"cache/demos/{suite}-v*.npz"):
-        try:
-            sec = read_demo_seconds(cache)
-        except (OSError, ValueError, KeyError):
-            continue
+        sec = read_demo_seconds(cache)  # None where the cache has no timing sidecar
         if sec is not None:
             demo.append(sec)
     med = statistics.median

@@ -165,12 +165,13 @@ def _estimate_line(root, capsys, plan="repro-ci"):
 def test_a_plan_estimate_counts_the_demos_it_must_generate_and_calibrates_on_cached_ones(tmp_path, capsys):
     """The printed estimate includes the scripted demos a plan still has to generate (libero-goal's 500
     demos are 23 min here, more than a tokenizer), drops them once the cache file exists, and takes the
-    seconds per demo a cache file recorded over the default. Fails if demos are left out of the estimate
+    seconds per demo a cache's timing sidecar recorded over the default (the cache's own bytes hold no
+    timing: tests/test_reliability.py regenerates one byte for byte). Fails if demos are left out of the estimate
     again, or the recorded seconds are not read."""
     import numpy as np
 
     from harness import store
-    from harness.data import demo_cache_path, read_demo_seconds, write_demos
+    from harness.data import demo_cache_path, demo_timing_path, read_demo_seconds, write_demos
     from harness.plans import throughput
     from suites.base import Episode
 
@@ -181,7 +182,9 @@ def test_a_plan_estimate_counts_the_demos_it_must_generate_and_calibrates_on_cac
            for t in suite.task_ids for _ in range(10)]
     path = demo_cache_path(store.cache_dir(tmp_path), suite, 10, 0)
     path.parent.mkdir(parents=True)
-    write_demos(path, eps, seconds=7.5 * len(eps))
+    write_demos(path, eps)
+    assert read_demo_seconds(path) is None  # no timing sidecar: the default stays
+    store.write_json(demo_timing_path(path), {"seconds": 7.5 * len(eps), "demos": len(eps)})
     assert read_demo_seconds(path) == pytest.approx(7.5)
     assert "1 demo set(s)" in _estimate_line(tmp_path, capsys)
     tp = throughput(tmp_path, "pointmass-goal")
