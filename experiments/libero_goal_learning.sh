@@ -37,3 +37,6 @@ $h eval --method mtact --suite libero-goal $N50 --results "$root"
 $h eval --method cfm --suite libero-goal $N50 --results "$root"
 $h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
     --set tokenizer.channels=128 --set tokenizer.embed_dim=64 --results "$root"
+$h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
+    --set tokenizer.channels=128 --set tokenizer.embed_dim=64 --cfg-weight 4 --results "$root"
+$h eval --method mtact --suite libero-goal $N50 --set eval.starts=train --results "$root"
