@@ -54,10 +54,10 @@ DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-m
                      "libero-goal": 12.0, "libero-90": 12.0, "libero-10": 12.0, "libero-spatial": 12.0,
                      "libero-object": 12.0, "robosuite-pick4": 6.0, "robosuite-bimanual": 25.0}
 # scripted demos, seconds per successful demo with the demonstrator's failed attempts (docs/results.md):
-# libero-goal version 3's 500 demos in 1387 s (Intel Xeon, 2026-12-18, beside one other job); the other
-# suites fall back to DEFAULT_DEMO_S_OTHER. A root's own demo caches calibrate it (``throughput``).
-DEFAULT_DEMO_S = {"libero-goal": 2.8, "libero-90": 2.8, "robosuite-pick4": 3.0, "robosuite-bimanual": 5.0,
-                  "metaworld-goal": 0.5, "metaworld-mt10": 0.5}
+# libero-goal version 3's 500 demos in 1387 s (Intel Xeon, 2026-12-18, beside one other job; libero-90
+# takes its figure, unmeasured), robosuite-pick4's 400 in 11 min (2026-12-18); the other suites fall back
+# to DEFAULT_DEMO_S_OTHER. A root's demo caches with a timing sidecar calibrate it (``throughput``).
+DEFAULT_DEMO_S = {"libero-goal": 2.8, "libero-90": 2.8, "robosuite-pick4": 1.7}
 DEFAULT_DEMO_S_OTHER = 1.0
 # image observations at the cpu preset (bench/vision_cost.py): a training step ~1.6x a state step, and
 # an episode renders a frame per step (~10-20 ms at 64² on llvmpipe, ~3x a state episode of metaworld)
@@ -208,18 +208,17 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     if not planned:
         return {"trainings": 0, "critics": 0, "tokenizers": 0, "episodes": 0, "demo_sets": 0, "seconds": 0.0,
                 "throughput": {}}
-    suites = {pc.cfg.data.suite for pc in planned}
+    suites = {s: make_suite(s) for s in {pc.cfg.data.suite for pc in planned}}
     tps = {s: throughput(root, s) for s in suites}
-    n_tasks = {s: len(make_suite(s).task_ids) for s in suites}
+    n_tasks = {s: len(obj.task_ids) for s, obj in suites.items()}
     tokenizers, runs, critics, demos, eval_s, episodes = {}, {}, {}, {}, 0.0, 0
     for pc in planned:
         cfg, cls = pc.cfg, method_class(pc.cfg)
         tp = tps[cfg.data.suite]
         run = store.run_dir(root, cfg, cls)
         if not cfg.data.demos:  # scripted demos, generated once per (suite, n, seed, noise) before any training
-            suite = make_suite(cfg.data.suite)
-            cache = demo_cache_path(store.cache_dir(root), suite, cfg.data.n_demos, cfg.data.demo_seed,
-                                    cfg.data.demo_noise)
+            cache = demo_cache_path(store.cache_dir(root), suites[cfg.data.suite], cfg.data.n_demos,
+                                    cfg.data.demo_seed, cfg.data.demo_noise)
             if not cache.exists():
                 demos[cache] = cfg.data.n_demos * n_tasks[cfg.data.suite] * tp["demo"]
         if cls.uses_tokenizer:
