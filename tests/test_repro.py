@@ -140,3 +140,34 @@ def test_the_cli_fails_on_a_changed_row_and_update_round_trips(tiny_run, results
     with pytest.raises(SystemExit, match="PENDING:1: expected '<suite> <method>'"):
         main(args)
     assert main(args + ["--update"]) == 0 and ref.read_text() == written and not pending.exists()
+
+
+def test_the_committed_references_hold_the_keys_the_code_computes_now():
+    """Every committed reference row (of a (suite, method) not listed as PENDING) carries the training and
+    evaluation keys this code computes for the repro plan's cells, without training anything. Regression:
+    VQ-BeT's method version 2 (commit 3e8c2e4) moved its keys, and only CI's last phase, an hour in, found
+    the stale reference rows; a key change now fails the default test run in a second, with the fix to run."""
+    import csv
+    from pathlib import Path
+
+    from harness.plans import eval_dir_of, load_plan, plan_cells
+    from harness.repro import PLAN, read_pending
+
+    plan = load_plan(PLAN)
+    computed = set()
+    for pc in plan_cells(plan, plan["suite"]):
+        ev = eval_dir_of(pc.cfg, Path("/nowhere"))
+        computed.add((pc.cfg.data.suite, pc.cfg.method, ev.parent.parent.name, ev.name))
+    committed = Path(__file__).resolve().parents[1] / "reference" / "repro"
+    for family in ("intel", "amd"):
+        pending, _ = read_pending(committed / family)
+        referenced = set()
+        for ref in sorted((committed / family).glob("*.csv")):
+            with ref.open(newline="") as f:
+                referenced |= {(r["suite"], r["method"], r["train_key"], r["eval_key"]) for r in csv.DictReader(f)}
+        now = {k for k in computed if k[:2] not in pending}
+        referenced = {k for k in referenced if k[:2] not in pending}
+        assert referenced == now, (
+            f"reference/repro/{family} holds keys the code no longer computes: stale {sorted(referenced - now)}, "
+            f"new {sorted(now - referenced)}; a change that moves results must update the reference in the same "
+            f"commit (`.ci/repro --update` on a machine of that family, else list '<suite> <method>' in its PENDING)")
