@@ -40,3 +40,10 @@ $h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 -
 $h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
     --set tokenizer.channels=128 --set tokenizer.embed_dim=64 --cfg-weight 4 --results "$root"
 $h eval --method mtact --suite libero-goal $N50 --set eval.starts=train --results "$root"
+# the latent scale (2026-12-18): the same VQActFlow on codes scaled to unit rms, w = 1 and 4 (37 %, 38 %); pair
+# with the two lines above. What the sampler does: experiments/sampled_codes.py <run dir> 512 1 4
+RMS='--set methods.vqactflow.latent_scale="codebook_rms"'
+$h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
+    --set tokenizer.channels=128 --set tokenizer.embed_dim=64 $RMS --results "$root"
+$h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
+    --set tokenizer.channels=128 --set tokenizer.embed_dim=64 $RMS --cfg-weight 4 --results "$root"

@@ -195,8 +195,8 @@ def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
     """Priorities 1-3 of issue 22 in libero-goal-powered (VQActFlow at w = 1, 2, 4, 8; Discrete Policy at
     1 and 4; the critic at w = 4 with both step rules; MT-ACT, CFM and VQ-BeT), priority 4 in its extra
     plan, at least 20 episodes per task, one recipe for every cell (so every pair of cells shares its
-    starts and its demos), and the extra plan's cells on the main plan's demos and tokenizer recipe.
-    Fails if a cell is dropped or a cell's protocol drifts from the others'."""
+    starts and its demos), the extra plan's cells on the main plan's demos and tokenizer recipe, and the
+    codebook flows on unit-rms codes. Fails if a cell is dropped or a cell's protocol drifts from the others'."""
     from harness.plans import load_plan, plan_cells
 
     main_cells = plan_cells(load_plan("libero-goal-powered"), "libero-goal")
@@ -217,6 +217,8 @@ def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
             (ref.data.n_demos, ref.data.demo_seed, ref.train.steps, ref.eval.episodes, ref.eval.starts, ref.eval.seed)
         if pc.cfg.method in ("vqactflow", "discrete_policy") and c.tokenizer.codebook_size == 512:
             assert c.tokenizer == ref.tokenizer
+        if pc.cfg.method in ("vqactflow", "discrete_policy"):  # the codebook flows on unit-rms codes (issue 21)
+            assert c.methods[pc.cfg.method]["latent_scale"] == "codebook_rms"
 
 
 def test_paired_plan_sizes_episodes_from_the_discordant_share(tmp_path, capsys):
