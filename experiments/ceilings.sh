@@ -24,7 +24,11 @@ for s in "${suites[@]}"; do
                  # with the first K = 512 line on the same starts (36.7 % -> 50.0 %)
                  $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set tokenizer.steps=6000 \
                     --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
-                    --results "$root" ;;
+                    --results "$root"
+                 # the same width at S = 1 (8 codes per chunk) on 50 demos per task (90 %)
+                 $h ceiling --suite libero-goal --episodes 3 --modes tokens --workers 1 --set data.n_demos=50 \
+                    --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 \
+                    --set tokenizer.embed_dim=64 --set tokenizer.stages=1 --results "$root" ;;
     *) $h ceiling --suite "$s" --episodes 10 --workers 2 --results "$root" ;;
   esac
 done

@@ -47,3 +47,7 @@ $h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 -
     --set tokenizer.channels=128 --set tokenizer.embed_dim=64 $RMS --results "$root"
 $h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
     --set tokenizer.channels=128 --set tokenizer.embed_dim=64 $RMS --cfg-weight 4 --results "$root"
+# 100 demos per task (2026-12-18; 1000 demos in 2819 s): MT-ACT at 10 000 steps (56 %, against 63 % on 50)
+$h demos --suite libero-goal --n 100 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=100 --set train.steps=10000 --set eval.episodes=10 \
+    --results "$root"
