@@ -51,3 +51,6 @@ $h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 -
 $h demos --suite libero-goal --n 100 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=100 --set train.steps=10000 --set eval.episodes=10 \
     --results "$root"
+# VQActFlow on unit-rms codes through the S = 1 tokenizer (ceiling 90 %): 37 %, equal to S = 2's
+$h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
+    --set tokenizer.channels=128 --set tokenizer.embed_dim=64 --set tokenizer.stages=1 $RMS --results "$root"
