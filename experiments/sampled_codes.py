@@ -8,13 +8,12 @@ and training chunks, for each CFG weight given:
 - the share of positions whose sampled code equals the tokenizer's code of the demo chunk, and the share
   of chunks right at every position;
 - per Euler step, the accuracy of the argmax of p (the policy's running preference) and its entropy;
-- the L1 of the decoded chunk against the demo chunk, beside the tokenizer's own reconstruction L1
-  (normalised action units), and against the chunk of a sampled code set of another task (a wrong-task
-  chunk scores high there);
+- the L1 of the decoded chunk against the demo chunk (all H steps and the first 8, the cpu preset's
+  n_exec), beside the tokenizer's own reconstruction L1 (normalised action units);
 - the same for "teacher forcing" at fixed t (x_t from the true codes), to compare with training's number.
 
 Usage: experiments/sampled_codes.py RUN_DIR [N_SAMPLES] [W ...]
-  RUN_DIR: a finished VQActFlow or Discrete Policy training (results/runs/<suite>/<method>/<key>); the demos
+  RUN_DIR: a finished VQActFlow training (results/runs/<suite>/vqactflow/<key>: it reads the logits); the demos
   are read from that root's cache. Default 512 samples, w = 1 and 4.
 """
 from __future__ import annotations
