@@ -193,7 +193,7 @@ def test_a_plan_estimate_counts_the_demos_it_must_generate_and_calibrates_on_cac
 
 def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
     """Priorities 1-3 of issue 22 in libero-goal-powered (VQActFlow at w = 1, 2, 4, 8; Discrete Policy at
-    1 and 4; the critic at w = 4 with both step rules; MT-ACT, CFM and VQ-BeT), priority 4 in its extra
+    1, 2 and 4; the critic at w = 2 and 4 with both step rules; MT-ACT, CFM and VQ-BeT), priority 4 in its extra
     plan, at least 20 episodes per task, one recipe for every cell (so every pair of cells shares its
     starts and its demos), the extra plan's cells on the main plan's demos and tokenizer recipe, and the
     codebook flows on unit-rms codes. Fails if a cell is dropped or a cell's protocol drifts from the others'."""
@@ -203,8 +203,8 @@ def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
     have = {(pc.cfg.method, pc.cfg.eval.cfg_weight, pc.cfg.eval.critic_lambda,
              pc.cfg.eval.critic_step if pc.cfg.eval.critic_lambda else "-") for pc in main_cells}
     want = {("vqactflow", w, 0.0, "-") for w in (1.0, 2.0, 4.0, 8.0)} | \
-           {("discrete_policy", w, 0.0, "-") for w in (1.0, 4.0)} | \
-           {("vqactflow", 4.0, 1.0, "eq11"), ("vqactflow", 4.0, 1.0, "unit")} | \
+           {("discrete_policy", w, 0.0, "-") for w in (1.0, 2.0, 4.0)} | \
+           {("vqactflow", w, 1.0, step) for w in (2.0, 4.0) for step in ("eq11", "unit")} | \
            {(m, 1.0, 0.0, "-") for m in ("mtact", "cfm", "vqbet")}
     assert have == want
     extra = plan_cells(load_plan("libero-goal-powered-extra"), "libero-goal")
