@@ -54,3 +54,12 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=100 --set train.st
 # VQActFlow on unit-rms codes through the S = 1 tokenizer (ceiling 90 %): 37 %, equal to S = 2's
 $h eval --method vqactflow --suite libero-goal $N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 \
     --set tokenizer.channels=128 --set tokenizer.embed_dim=64 --set tokenizer.stages=1 $RMS --results "$root"
+# eval-only probes of the unit-rms VQActFlow above (2026-12-18, pair each with its w = 1 line): replanning every 4 steps,
+# 20 Euler steps, and the training-start check; then its 3000-step point, and MT-ACT on 100 demos x 30 000 steps
+R50="$N50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 $RMS"
+$h eval --method vqactflow --suite libero-goal $R50 --set eval.n_exec=4 --results "$root"
+$h eval --method vqactflow --suite libero-goal $R50 --set eval.euler_steps=20 --results "$root"
+$h eval --method vqactflow --suite libero-goal $R50 --set eval.starts=train --results "$root"
+$h eval --method vqactflow --suite libero-goal $R50 --set train.steps=3000 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=100 --set train.steps=30000 --set eval.episodes=10 \
+    --results "$root"
