@@ -17,3 +17,7 @@ $h eval --method mtact --suite robosuite-pick4 --set eval.episodes=5 --set data.
 # data and steps together (5 / 20 and 5 / 20), and DART demos (data.demo_noise; 1 / 20 and 0 / 20)
 both --set data.n_demos=100 --set train.steps=10000
 both --set data.demo_noise=0.1
+# VQActFlow at the cpu preset on version 3, codes unscaled and at unit rms (2026-12-18: 0 of 20 both; cross-entropy 9.2 -> 4.7)
+$h eval --method vqactflow --suite robosuite-pick4 --set eval.episodes=5 --results "$root"
+$h eval --method vqactflow --suite robosuite-pick4 --set eval.episodes=5 --set 'methods.vqactflow.latent_scale="codebook_rms"' \
+    --results "$root"
