@@ -63,3 +63,5 @@ $h eval --method vqactflow --suite libero-goal $R50 --set eval.starts=train --re
 $h eval --method vqactflow --suite libero-goal $R50 --set train.steps=3000 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=100 --set train.steps=30000 --set eval.episodes=10 \
     --results "$root"
+# what the unit-rms sampler does per Euler step, held-out and training chunks (0.81 -> 0.73 per position)
+.venv/bin/python experiments/sampled_codes.py "$root"/runs/libero-goal/vqactflow/df2fca3fa95c0b3b 256 1
