@@ -209,7 +209,7 @@ def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
     assert have == want
     extra = plan_cells(load_plan("libero-goal-powered-extra"), "libero-goal")
     assert {(pc.cfg.tokenizer.codebook_size, pc.cfg.obs.mode, pc.cfg.eval.cfg_weight) for pc in extra} == \
-        {(128, "state", 1.0), (512, "image", 1.0), (512, "image", 4.0)}
+        {(128, "state", 1.0), (1024, "state", 1.0), (512, "image", 1.0), (512, "image", 4.0)}
     for pc in main_cells + extra:
         c, ref = pc.cfg, main_cells[0].cfg
         assert c.data.suite == "libero-goal" and c.eval.episodes >= 20
