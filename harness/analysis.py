@@ -2,8 +2,8 @@
 needed to detect a difference, and how long that takes here).
 
 A cell is named ``METHOD[:key=value,...]`` with keys ``w`` (CFG weight, default 1), ``lambda`` (critic
-lambda_max, default 0), ``step`` (critic step rule, eq11 or unit) and ``K`` (codebook size, default:
-the suite's main K), e.g. ``vqactflow:w=2``, ``vqactflow:w=1,lambda=0.3,step=unit``, ``discrete_policy``.
+lambda_max, default 0), ``step`` (critic step rule, eq11 or unit), ``K`` (codebook size, default:
+the suite's main K) and ``tau`` (eval.temperature, default 1), e.g. ``vqactflow:w=2``, ``vqactflow:w=1,lambda=0.3,step=unit``, ``discrete_policy``.
 """
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ import numpy as np
 from harness.config import ConfigError
 from harness.tables import TableError, pct
 
-_KEYS = {"w": "cfg_weight", "lambda": "critic_lambda", "λ": "critic_lambda", "step": "critic_step", "K": "K"}
+_KEYS = {"w": "cfg_weight", "lambda": "critic_lambda", "λ": "critic_lambda", "step": "critic_step", "K": "K",
+         "tau": "temperature", "τ": "temperature"}
 
 
 def parse_cell(text: str):
@@ -29,7 +30,7 @@ def parse_cell(text: str):
     for part in filter(None, rest.split(",")):
         key, eq, value = part.partition("=")
         if not eq or key.strip() not in _KEYS:
-            raise ConfigError(f"cell {text!r}: {part!r} is not key=value with key one of w, lambda, step, K "
+            raise ConfigError(f"cell {text!r}: {part!r} is not key=value with key one of w, lambda, step, K, tau "
                               f"(e.g. vqactflow:w=2,lambda=0.3,step=unit)")
         field = _KEYS[key.strip()]
         try:

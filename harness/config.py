@@ -189,6 +189,10 @@ class EvalConfig:
                                   "unit = the tangent gradient normalised to unit L2 norm per position, so lambda is "
                                   "the step length on the simplex (scale-free)", ("eq11", "unit"))
     euler_steps: int = _f(10, "Euler steps of the flow integration", ge=1)
+    temperature: float = _f(1.0, "sampling temperature tau of the code logits (methods guided on logits: VQActFlow): "
+                                 "p = softmax(h~ / tau) at every Euler step, after CFG and before the critic; 1 = the "
+                                 "paper's sampler, below 1 sharpens p towards its mode; part of the evaluation key "
+                                 "unless 1", gt=0.0)
     temporal_ensemble: float = _f(0.0, "temporal ensembling coefficient k (0 = off; needs n_exec = 1)", ge=0.0)
     workers: int = _f(1, "env worker processes (results do not depend on it)", ge=1)
     batch_envs: int = _f(1, "envs a worker steps in lockstep, one batched policy forward per plan (for GPUs); "

@@ -387,6 +387,12 @@ class EvalJob:
     done: frozenset = frozenset()  # (task, episode) already in episodes.csv when opened
 
 
+def guidance_arguments(ev) -> dict:
+    """``Guidance``'s fields (but the critic) from an ``[eval]`` section: the one place they are read."""
+    return dict(cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda, euler_steps=ev.euler_steps,
+                critic_step=ev.critic_step if ev.critic_lambda > 0 else "eq11", temperature=ev.temperature)
+
+
 def _eval_key(run_dir: Path, cfg, critic_dir: Path | None):
     """What keys an evaluation of the policy in ``run_dir`` with ``cfg``'s eval settings, read from small
     JSON files only: (eval dir, preimage, critic preimage, cfg with the moot critic step normalised,
@@ -400,8 +406,7 @@ def _eval_key(run_dir: Path, cfg, critic_dir: Path | None):
     if ev.critic_lambda == 0 and ev.critic_step != "eq11":  # no critic: its step rule is moot, one key
         ev = dataclasses.replace(ev, critic_step="eq11")
         cfg = dataclasses.replace(cfg, eval=ev)
-    guidance_args = dict(cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda, euler_steps=ev.euler_steps,
-                         critic_step=ev.critic_step)
+    guidance_args = guidance_arguments(ev)
     METHODS.load(trained["method"]).check_guidance(Guidance(**guidance_args))
     if ev.critic_lambda > 0 and (critic_dir is None or not (Path(critic_dir) / "critic.pt").exists()):
         raise FileNotFoundError(

@@ -134,11 +134,13 @@ class Selector:
     critic_lambda: float = 0.0
     K: int | None = None
     critic_step: str = "eq11"
+    temperature: float = 1.0  # eval.temperature (1 = the paper's sampler)
 
     @classmethod
     def of(cls, d: dict) -> "Selector":
         return cls(d["method"], float(d.get("cfg_weight", 1.0)), float(d.get("critic_lambda", 0.0)),
-                   None if d.get("K") is None else int(d["K"]), d.get("critic_step", "eq11"))
+                   None if d.get("K") is None else int(d["K"]), d.get("critic_step", "eq11"),
+                   float(d.get("temperature", 1.0)))
 
     def describe(self) -> str:
         parts = [self.method, f"w={self.cfg_weight:g}", f"λ={self.critic_lambda:g}"]
@@ -146,6 +148,8 @@ class Selector:
             parts.append(f"step={self.critic_step}")
         if self.K is not None:
             parts.append(f"K={self.K}")
+        if self.temperature != 1.0:
+            parts.append(f"τ={self.temperature:g}")
         return " ".join(parts)
 
     def command(self, suite: str) -> str:
@@ -157,6 +161,8 @@ class Selector:
         if self.critic_lambda:
             step = f" --set eval.critic_step={self.critic_step}" if self.critic_step != "eq11" else ""
             cmd = f"{cmd} --critic-lambda {self.critic_lambda:g}{step} --train-critic"
+        if self.temperature != 1.0:
+            cmd += f" --set eval.temperature={self.temperature:g}"
         return cmd
 
 
@@ -172,7 +178,8 @@ def select(cells: list[Cell], sel: Selector, suite_K: str) -> tuple[Cell | None,
     """The evaluation a selector names, and a note when several evaluations matched."""
     hits = [c for c in cells if c.method == sel.method and math.isclose(c.cfg_weight, sel.cfg_weight)
             and math.isclose(c.critic_lambda, sel.critic_lambda) and (sel.K is None or c.K == str(sel.K))
-            and (sel.critic_lambda == 0 or c.critic_step == sel.critic_step)]
+            and (sel.critic_lambda == 0 or c.critic_step == sel.critic_step)
+            and math.isclose(c.temperature, sel.temperature)]
     if sel.K is None and len({c.K for c in hits}) > 1:
         hits = [c for c in hits if c.K == suite_K] or hits
     if not hits:

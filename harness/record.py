@@ -186,14 +186,13 @@ def record(run_dir: Path, cfg, eval_dir: Path, n_record: int, n_video: int, crit
     from tqdm import tqdm
 
     from harness import evaluator
-    from harness.evaluator import _init_worker, read_rows
+    from harness.evaluator import _init_worker, guidance_arguments, read_rows
 
     rows = {(r["task"], int(r["episode"])): r for r in read_rows(eval_dir / "episodes.csv")}
     if not rows:
         raise FileNotFoundError(f"no episodes in {eval_dir / 'episodes.csv'}: evaluate first")
     ev = cfg.eval
-    guidance_args = dict(cfg_weight=ev.cfg_weight, critic_lambda=ev.critic_lambda, euler_steps=ev.euler_steps,
-                         critic_step=ev.critic_step if ev.critic_lambda > 0 else "eq11")
+    guidance_args = guidance_arguments(ev)
     _init_worker(str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None,
                  ev.device, ev.autocast)
     suite, method = evaluator._W["suite"], evaluator._W["policy"].cfg.method

@@ -220,7 +220,7 @@ SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)} 
 # values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
 LATER_DEFAULTS = {"data": {"demos": "", "demo_noise": 0.0},
                   "train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
-                  "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1, "starts": "eval"},
+                  "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1, "starts": "eval", "temperature": 1.0},
                   "tokenizer": {"loss_scale": "none"}}
 
 

@@ -52,6 +52,7 @@ class Evaluation:
     sequential: dict | None = None  # eval.until_ci > 0: the stopping record of the DONE marker
     starts: str = "eval"  # eval.starts: "train" = the training-start check (kept out of the ordinary cells)
     parameters: int | None = None  # the policy's trainable parameters (its summary.json); None before they were recorded
+    temperature: float = 1.0  # eval.temperature tau of the code logits (1 = the paper's sampler)
 
 
 @dataclass
@@ -72,6 +73,7 @@ class Cell:
     cfg_weight = property(lambda self: self._first("cfg_weight"))
     critic_lambda = property(lambda self: self._first("critic_lambda"))
     critic_step = property(lambda self: self._first("critic_step"))
+    temperature = property(lambda self: self._first("temperature"))
     K = property(lambda self: self._first("K"))
     fingerprint = property(lambda self: self._first("fingerprint"))
     fields = property(lambda self: self._first("fields"))
@@ -106,6 +108,8 @@ class Cell:
             parts.append(f"w={self.cfg_weight:g}")
         if self.critic_lambda:
             parts.append(f"λ={self.critic_lambda:g}" + (f" ({self.critic_step})" if self.critic_step != "eq11" else ""))
+        if self.temperature != 1.0:
+            parts.append(f"τ={self.temperature:g}")
         return " ".join(parts)
 
     def task_success(self, task: str) -> tuple[int, int]:
@@ -179,7 +183,7 @@ def _read_evaluation(meta_path: Path) -> Evaluation:
         critic_step=e.get("critic_step", "eq11"), K=rows[0]["K"] if rows else "", seed=seed, rows=rows,
         fingerprint=meta["fingerprint"], fields=meta["fingerprint_fields"], complete=(folder / "DONE").exists(),
         expected=expected, eval_dir=folder, cell_key=_cell_key(meta, folder), sequential=sequential,
-        starts=e.get("starts", "eval"),
+        starts=e.get("starts", "eval"), temperature=float(e.get("temperature", 1.0)),
     )
 
 

@@ -21,7 +21,8 @@ class Guidance:
     cfg_weight w: ``h~ = h_null + w (h_c - h_null)`` on the method's guided output (Eqs. 4 / 9); w = 1 is
     the plain conditional model. critic_lambda: lambda_max of Eq. 12 (0 = off). critic_step: "eq11"
     (Eq. 11 as written) or "unit" (the tangent gradient normalised per position). critic: a trained
-    critic with ``.guide(p, t, obs, text, lambda_max, step) -> p~``, or None.
+    critic with ``.guide(p, t, obs, text, lambda_max, step) -> p~``, or None. temperature: tau of
+    p = softmax(h~ / tau) for the methods guided on logits (not in the paper; 1 leaves Eq. 10 as written).
     """
 
     cfg_weight: float = 1.0  # w
@@ -29,6 +30,7 @@ class Guidance:
     euler_steps: int = 10  # N
     critic: Any = None
     critic_step: str = "eq11"
+    temperature: float = 1.0  # tau: p = softmax(h~ / tau) (methods guided on logits); 1 = the paper's sampler
 
 
 @dataclass(frozen=True)
@@ -116,3 +118,6 @@ class Method(nn.Module):
             )
         if guidance.critic_lambda != 0.0 and not cls.supports_critic:
             raise GuidanceError(f"method {cls.name!r} has no critic guidance: drop --critic-lambda")
+        if guidance.temperature != 1.0 and cls.guidance != "logits":
+            raise GuidanceError(f"method {cls.name!r} samples no code logits, so eval.temperature does not apply: "
+                                f"drop --set eval.temperature (or set it to 1)")

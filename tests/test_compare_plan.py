@@ -40,9 +40,24 @@ def test_compare_refuses_unpaired_cells_and_names_bad_input(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "needs a number" in err
     assert main(["compare", "vqactflow:x=1", "vqactflow", "--suite", "pointmass-goal", "--results", str(tmp_path)]) == 2
-    assert "key one of w, lambda, step, K" in capsys.readouterr().err
+    assert "key one of w, lambda, step, K, tau" in capsys.readouterr().err
     assert main(["compare", "vqactflow:w=5", "vqactflow", "--suite", "pointmass-goal", "--results", str(tmp_path)]) == 2
     assert "no evaluation of vqactflow w=5" in capsys.readouterr().err
+
+
+def test_a_temperature_cell_is_its_own_cell_and_never_stands_in_for_the_papers_sampler(tmp_path, capsys):
+    """eval.temperature != 1 is a sampler ablation: `compare` names it with tau=, its label says so, and a
+    selector without tau (the paper tables', the claims') never picks it, even when it is the only cell."""
+    write_eval(tmp_path, "pointmass-goal", "vqactflow", TASKS, K=32, episodes=10, temperature=0.25,
+               success=lambda t, e: e < 7)
+    assert main(["compare", "vqactflow", "vqactflow:tau=0.25", "--suite", "pointmass-goal",
+                 "--results", str(tmp_path)]) == 2
+    assert "no evaluation of vqactflow w=1" in capsys.readouterr().err  # tau = 1 is missing, not replaced
+    write_eval(tmp_path, "pointmass-goal", "vqactflow", TASKS, K=32, episodes=10, success=lambda t, e: e < 5)
+    assert main(["compare", "vqactflow", "vqactflow:tau=0.25", "--suite", "pointmass-goal",
+                 "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "B = vqactflow w=1 τ=0.25 vs A = vqactflow w=1" in out and "B - A = +20.0 points" in out
 
 
 def test_plan_prints_designs_that_reach_the_target(tmp_path, capsys):

@@ -215,3 +215,66 @@ def test_latent_scale_is_in_the_training_key_and_an_untrained_codebook_is_a_clea
         CodeLatent(untrained, "codebook_rms").scale()
     with pytest.raises(ValueError, match="latent_scale 'x' is not one of"):
         CodeLatent(untrained, "x")
+
+
+def test_temperature_divides_the_guided_logits_and_one_is_the_papers_sampler():
+    """eval.temperature tau: p = softmax(h~ / tau) with h~ the CFG-combined logits (Eq. 9), at every
+    Euler step, written out by hand as above; tau = 1 gives bit-for-bit the sampler without the option, and
+    a small tau ends on the codes of a greedy integration (p = one-hot of the argmax of h~)."""
+    policy = tiny_policy()
+    obs, text = torch.randn(3, 4), torch.randn(3, 384)
+    w, N, tau = 2.0, 5, 0.3
+    out = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N, temperature=tau), gens(3))
+    ctx, ctx_null = policy.context(obs, text), policy.conditioner.null_context(obs, text)
+    E = policy.tokenizer.codebook
+    E = E / E.pow(2).mean().sqrt()
+
+    def integrate(prob_of):
+        x = torch.stack([torch.randn(4, policy.tokenizer.embed_dim, generator=g) for g in gens(3)])
+        probs = []
+        with torch.no_grad():
+            for i in range(N):
+                t = i / N
+                h_c = policy.net(x, torch.full((3,), t), ctx)
+                h_null = policy.net(x, torch.full((3,), t), ctx_null)
+                p = prob_of(h_null + w * (h_c - h_null))
+                probs.append(p)
+                x = x + ((p @ E) - x) / (1 - t) / N
+        return torch.stack(probs, dim=1), torch.cdist(x.reshape(-1, x.shape[-1]), E).argmin(-1).view(3, -1)
+
+    probs, codes = integrate(lambda h: torch.softmax(h / tau, dim=-1))
+    torch.testing.assert_close(out.probs, probs, rtol=1e-4, atol=1e-5)
+    assert torch.equal(out.codes, codes)
+    plain = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N), gens(3))
+    assert not torch.allclose(plain.probs, out.probs, atol=1e-3)  # tau acts
+    # sharper: the entropy of p at the first step (from the same x_0) is lower at tau < 1
+    ent = lambda p: torch.special.entr(p).sum(-1).mean()  # noqa: E731
+    assert ent(out.probs[:, 0]) < ent(plain.probs[:, 0])
+    same = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N, temperature=1.0), gens(3))
+    assert torch.equal(same.probs, plain.probs) and torch.equal(same.codes, plain.codes)
+    _, greedy = integrate(lambda h: torch.nn.functional.one_hot(h.argmax(-1), h.shape[-1]).float())
+    cold = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N, temperature=1e-4), gens(3))
+    assert torch.equal(cold.codes, greedy)
+
+
+def test_temperature_is_in_the_evaluation_key_only_when_not_one_and_only_for_logit_methods():
+    import pytest
+
+    from harness.evaluator import guidance_arguments
+    from harness.registry import METHODS
+    from harness.store import eval_preimage, key_of
+    from methods.base import GuidanceError
+
+    pre = {tau: eval_preimage(resolve("cpu", overrides=[f"eval.temperature={tau}"]), "k", "v", 1) for tau in (1.0, 0.25)}
+    assert "temperature" not in pre[1.0]["eval"]  # every evaluation made before the option keeps its key
+    assert pre[1.0] == eval_preimage(resolve("cpu"), "k", "v", 1)
+    assert pre[0.25]["eval"]["temperature"] == 0.25 and key_of(pre[0.25]) != key_of(pre[1.0])
+    g = Guidance(**guidance_arguments(resolve("cpu", overrides=["eval.temperature=0.25"]).eval))
+    assert g.temperature == 0.25
+    METHODS.load("vqactflow").check_guidance(g)
+    for name in ("cfm", "mtact", "discrete_policy", "vqbet"):
+        with pytest.raises(GuidanceError, match="eval.temperature does not apply"):
+            METHODS.load(name).check_guidance(g)
+    from harness.config import ConfigError
+    with pytest.raises(ConfigError, match="temperature"):
+        resolve("cpu", overrides=["eval.temperature=0"])

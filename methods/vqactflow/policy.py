@@ -1,13 +1,14 @@
 """VQActFlow: variational flow matching over VQ-VAE action tokens (paper Sec. IV-B, IV-C).
 
 Training (Eqs. 3, 5, 6): the frozen tokenizer gives z_q (B, L, d_e) and indices k* (B, L); the flow runs
-on x_1 = z_q / s (``latent_scale``, methods/common/latent.py: s = the codebook's rms by default);
+on x_1 = z_q / s (``latent_scale``, methods/common/latent.py: s = 1 by default, the codebook's rms with
+``codebook_rms``);
 x_0 ~ N(0, I), t ~ U(0, 1), x_t = (1 - t) x_0 + t x_1; the DiT predicts logits h (B, L, K) and the
 loss is the cross-entropy to k*, summed over the L positions.
 
 Inference (Eqs. 7-10): at each Euler step p = softmax(h~) with h~ = h_null + w (h_c - h_null)
-(CFG on logits, one batched forward); optional critic guidance (Eqs. 11-12) adjusts p; the posterior
-mean mu = p @ (E / s) gives the velocity v = (mu - x) / (1 - t). The end point is quantised position-wise
+(CFG on logits, one batched forward; ``eval.temperature`` tau, not in the paper, makes it softmax(h~ / tau));
+optional critic guidance (Eqs. 11-12) adjusts p; the posterior mean mu = p @ (E / s) gives the velocity v = (mu - x) / (1 - t). The end point is quantised position-wise
 to the nearest code of E / s and decoded by the tokenizer.
 """
 from __future__ import annotations
@@ -86,7 +87,7 @@ class VQActFlow(Method):
         for t in time_grid(N):
             tb = torch.full((B,), t, device=text.device)
             h, h_c = guided_parts(self.net, x, tb, ctx, ctx_null, guidance.cfg_weight)  # (B, L, K), Eq. 9
-            p = h.softmax(-1)  # Eq. 10
+            p = (h if guidance.temperature == 1.0 else h / guidance.temperature).softmax(-1)  # Eq. 10 (tau = 1)
             if trace:
                 extra["cond"].append(h_c.softmax(-1))
                 extra["cfg"].append(p)
