@@ -65,3 +65,9 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=100 --set train.st
     --results "$root"
 # what the unit-rms sampler does per Euler step, held-out and training chunks (0.81 -> 0.73 per position)
 .venv/bin/python experiments/sampled_codes.py "$root"/runs/libero-goal/vqactflow/df2fca3fa95c0b3b 256 1
+# the sampler sharpened (2026-12-18): tau = 0.25 on the same policy (36 %, paired -1.0 with its w = 1 line), and what
+# tau does to the held-out sampled codes (0.73 -> 0.78 per position at tau 0.25)
+$h eval --method vqactflow --suite libero-goal $R50 --set eval.temperature=0.25 --results "$root"
+.venv/bin/python experiments/sampled_codes.py "$root"/runs/libero-goal/vqactflow/df2fca3fa95c0b3b 256 1 --tau 1,0.25,0.1
+# VQActFlow's 30 000-step point on the same recipe (the learning curve: 3000, 10 000, 30 000 steps)
+$h eval --method vqactflow --suite libero-goal $R50 --set train.steps=30000 --results "$root"

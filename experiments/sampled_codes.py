@@ -12,9 +12,10 @@ and training chunks, for each CFG weight given:
   n_exec), beside the tokenizer's own reconstruction L1 (normalised action units);
 - the same for "teacher forcing" at fixed t (x_t from the true codes), to compare with training's number.
 
-Usage: experiments/sampled_codes.py RUN_DIR [N_SAMPLES] [W ...]
+Usage: experiments/sampled_codes.py RUN_DIR [N_SAMPLES] [W ...] [--tau T1,T2,...]
   RUN_DIR: a finished VQActFlow training (results/runs/<suite>/vqactflow/<key>: it reads the logits); the demos
-  are read from that root's cache. Default 512 samples, w = 1 and 4.
+  are read from that root's cache. Default 512 samples, w = 1 and 4. --tau: the sampler also at these
+  temperatures (eval.temperature, p = softmax(h~ / tau)), held-out chunks only.
 """
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ from methods.base import Guidance  # noqa: E402
 from methods.common.flow import ot_path  # noqa: E402
 
 
-def measure(policy, ds: ChunkDataset, idx: torch.Tensor, w: float, euler: int) -> dict:
+def measure(policy, ds: ChunkDataset, idx: torch.Tensor, w: float, euler: int, tau: float = 1.0) -> dict:
     m = policy.method
     obs, task, target = ds.obs[idx], ds.task[idx], ds.actions[idx]
     text = policy.text[task]
@@ -41,7 +42,8 @@ def measure(policy, ds: ChunkDataset, idx: torch.Tensor, w: float, euler: int) -
         zq, k_star = m.tokenizer.codes(target)
         recon = m.tokenizer.decode(zq)
         gens = [torch.Generator().manual_seed(int(i)) for i in range(len(idx))]
-        s = m.sample(obs, text, Guidance(cfg_weight=w, euler_steps=euler), gens, trace=True)
+        s = m.sample(obs, text, Guidance(cfg_weight=w, euler_steps=euler, temperature=tau), gens,
+                     trace=True)
     right = (s.codes == k_star)
     p = s.trace["probs"]  # (B, N, L, K)
     step_acc = (p.argmax(-1) == k_star[:, None]).float().mean((0, 2)).numpy()
@@ -69,7 +71,7 @@ def teacher_forced(policy, ds: ChunkDataset, idx: torch.Tensor, ts=(0.0, 0.1, 0.
     return out
 
 
-def main(run_dir: str, n: int = 512, weights=(1.0, 4.0)) -> None:
+def main(run_dir: str, n: int = 512, weights=(1.0, 4.0), taus=()) -> None:
     run = Path(run_dir)
     policy = load_policy(run)
     cfg = policy.cfg
@@ -89,8 +91,15 @@ def main(run_dir: str, n: int = 512, weights=(1.0, 4.0)) -> None:
                   f"per chunk; decoded L1 {r['l1']:.4f} (first 8 steps {r['first_step_l1']:.4f}; tokenizer's "
                   f"reconstruction {r['recon_l1']:.4f})")
             print(f"    per Euler step, argmax accuracy {r['step_acc']}  entropy {r['step_entropy']}")
+            for tau in taus if name == "val" else ():
+                r = measure(policy, ds, idx, w, 10, tau)
+                print(f"[{name}] w = {w:g}, tau = {tau:g}: sampled codes right {r['pos_acc']:.3f} per position, "
+                      f"{r['chunk_acc']:.3f} per chunk; decoded L1 {r['l1']:.4f}")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 512,
-         tuple(float(w) for w in sys.argv[3:]) or (1.0, 4.0))
+    args, taus = sys.argv[1:], ()
+    if "--tau" in args:
+        i = args.index("--tau")
+        taus, args = tuple(float(t) for t in args[i + 1].split(",")), args[:i] + args[i + 2:]
+    main(args[0], int(args[1]) if len(args) > 1 else 512, tuple(float(w) for w in args[2:]) or (1.0, 4.0), taus)
