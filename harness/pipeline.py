@@ -252,14 +252,20 @@ def ensure_images(cfg: RunConfig, root: Path, suite, episodes, progress: bool = 
                 envs[e.task_id] = suite.make_camera_env(e.task_id, cameras, size)
             env = envs[e.task_id]
             obs, _ = env.reset(seed=e.start[0], options={"init_index": e.start[1]})
+            demo = replay_demonstrator(suite, env, e)
             out = {c: [] for c in cameras}
             for t, a in enumerate(e.actions):
                 if not np.array_equal(np.asarray(obs["state"], np.float32), e.obs[t]):
-                    raise store.ArtefactError(f"replaying a {e.task_id} demo from its start diverged at step {t}: "
-                                              f"the simulator is not deterministic here, images cannot be rendered")
+                    raise store.ArtefactError(
+                        f"replaying a {e.task_id} demo from its start diverged at step {t} "
+                        f"({'its demonstrator re-run' if demo else 'its recorded actions'}): the simulator is not "
+                        f"deterministic here, or the cached demos were made by another demonstrator or machine; "
+                        f"images cannot be rendered (regenerate the demos: remove {store.cache_dir(root) / 'demos'})")
                 for c in cameras:
                     out[c].append(obs[c])
                 if t + 1 < len(e.actions):
+                    if demo is not None:
+                        a = demo(t, a)
                     obs, *_ = env.step(a)
             bar.update(1)
             return {c: np.stack(v) for c, v in out.items()}
@@ -272,6 +278,34 @@ def ensure_images(cfg: RunConfig, root: Path, suite, episodes, progress: bool = 
                 env.close()
         images = ImageStore.check(path, episodes, cameras, size)
     return images, store.file_record(path)
+
+
+def replay_demonstrator(suite, env, e):
+    """What a demo's replay steps the env with: ``next_action(t, recorded)`` from the suite's demonstrator
+    re-run from the demo's start (``env`` just reset there), or None for a suite without one (recorded
+    demos: their recorded actions are replayed).
+
+    The demos record actions as float32, and the demonstrators execute their own float64 actions. On a
+    contact-rich suite (LIBERO) the rounding alone moves a replay of the recorded actions off the demo, by
+    up to centimetres within 200 steps. So the replay asks the demonstrator for each action, checks that it
+    is the recorded one in float32, and executes the demonstrator's own action, as the demo was made; the
+    caller checks every state bit for bit."""
+    from suites.base import CameraObs
+
+    try:  # the demonstrator drives an env of make_env's (a CameraObs wraps one)
+        demo = suite.demonstrator(env.env if isinstance(env, CameraObs) else env, e.task_id, e.start[0])
+    except NotImplementedError:
+        return None
+
+    def next_action(t: int, recorded: np.ndarray) -> np.ndarray:
+        a = demo.act()
+        if a is None or not np.array_equal(np.asarray(a, np.float32), recorded):
+            raise store.ArtefactError(
+                f"re-running the {e.task_id} demonstrator from a demo's start gave another action at step {t} "
+                f"than the cached demo: the demos were made by another demonstrator version; regenerate them")
+        return a
+
+    return next_action
 
 
 def ensure_recorded_images(cfg: RunConfig, root: Path, suite, episodes, cameras: tuple[str, ...],

@@ -197,3 +197,68 @@ def test_a_tiny_image_policy_learns_pointmass_through_the_cli(tmp_path, tiny_run
     rows = read_rows(ev)
     rate = sum(int(r["success"]) for r in rows) / len(rows)
     assert len(rows) == 40 and rate >= 0.8, rate
+
+
+def test_demo_frames_replay_the_demonstrators_own_actions_not_their_float32_record(tmp_path):
+    """Regression (libero-goal's image setting, 2026-12-18): the demonstrators execute float64 actions and
+    the demos store them as float32, so a replay of the recorded actions left a contact-rich simulator's
+    trajectory at step 1 ("diverged at step 1") and no frames could be rendered. Here the dynamics see the
+    rounding directly (x += 1e6 (a - float32(a))): replaying the recorded actions diverges, re-running
+    the demonstrator reproduces every state bit for bit. A demonstrator that no longer gives the
+    recorded actions is a one-line error, not frames of another trajectory."""
+    from harness.pipeline import ensure_images
+    from suites.base import Episode
+    from suites.pointmass import PointmassEnv, PointmassGoal
+
+    class Sensitive(PointmassEnv):
+        def step(self, action):
+            a = np.asarray(action, np.float64)
+            self.pos = self.pos + 1e6 * (a - a.astype(np.float32))
+            return super().step(a)
+
+    class Float64:
+        def __init__(self, inner, shift):
+            self.inner, self.shift = inner, shift
+
+        def act(self):
+            return self.inner.act().astype(np.float64) + self.shift  # not representable in float32
+
+    class Rounding(PointmassGoal):
+        name, shift = "pointmass-rounding", 1e-3 / 3
+
+        def make_env(self, task_id):
+            self.task(task_id)
+            return Sensitive(task_id)
+
+        def demonstrator(self, env, task_id, env_seed):
+            return Float64(super().demonstrator(env, task_id, env_seed), self.shift)
+
+        def generate_demos(self, n_per_task, seed, progress=True, noise=0.0):
+            out = []
+            for task in self.tasks[:2]:
+                env_seed, k = self.demo_init(task.id, 0, seed)
+                env = self.make_env(task.id)
+                obs, _ = env.reset(seed=env_seed, options={"init_index": k})
+                demo, O, A = self.demonstrator(env, task.id, env_seed), [], []
+                for _ in range(12):  # as every suite's rollout: execute a, record float32(a)
+                    a = demo.act()
+                    O.append(obs)
+                    A.append(a.astype(np.float32))
+                    obs, *_ = env.step(a)
+                out.append(Episode(task.id, np.stack(O), np.stack(A), True, start=(env_seed, k)))
+            return out
+
+    suite = Rounding()
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=["obs.mode=image", "obs.image_size=16", "data.n_demos=1"])
+    episodes = suite.generate_demos(1, cfg.data.demo_seed)
+    images, _ = ensure_images(cfg, tmp_path, suite, episodes, progress=False)
+    assert images is not None
+    env = suite.make_env(episodes[0].task_id)  # what the old replay did: the recorded actions
+    env.reset(seed=episodes[0].start[0], options={"init_index": episodes[0].start[1]})
+    assert not np.array_equal(env.step(episodes[0].actions[0])[0], episodes[0].obs[1])
+
+    class Drifted(Rounding):
+        shift = 2e-3  # another demonstrator version: other actions from the same starts
+
+    with pytest.raises(store.ArtefactError, match="gave another action at step 0"):
+        ensure_images(cfg, tmp_path / "drifted", Drifted(), episodes, progress=False)
