@@ -267,17 +267,53 @@ def ensure_images(cfg: RunConfig, root: Path, suite, episodes, progress: bool = 
                     if demo is not None:
                         a = demo(t, a)
                     obs, *_ = env.step(a)
-            bar.update(1)
             return {c: np.stack(v) for c, v in out.items()}
 
+        parts = path.parent / f"{path.name}.parts"  # one file per rendered demo: a stopped render resumes
+
+        def resumable(e):
+            out = read_demo_frames(parts, e, cameras, size)
+            if out is None:
+                out = frames(e)
+                f = parts / f"{demo_digest(e)}.npz"
+                store.atomic_write(f, lambda tmp: _savez(tmp, out))
+            bar.update(1)
+            return out
+
         try:
-            store.atomic_write(path, lambda tmp: write_images(tmp, episodes, frames, cameras, size))
+            store.atomic_write(path, lambda tmp: write_images(tmp, episodes, resumable, cameras, size))
         finally:
             bar.close()
             for env in envs.values():
                 env.close()
         images = ImageStore.check(path, episodes, cameras, size)
+        shutil.rmtree(parts, ignore_errors=True)
     return images, store.file_record(path)
+
+
+def demo_digest(e) -> str:
+    """A demo's identity for its rendered frames: its task, observations and actions."""
+    return store.digest(np.frombuffer(e.task_id.encode(), np.uint8), e.obs, e.actions)
+
+
+def read_demo_frames(parts: Path, e, cameras: tuple[str, ...], size: int) -> dict | None:
+    """A demo's frames rendered by an earlier, stopped build of the image cache (``parts``/<digest>.npz),
+    or None when there is none or it cannot be read whole (it is then rendered again)."""
+    f = parts / f"{demo_digest(e)}.npz"
+    if not f.exists():
+        return None
+    try:
+        with np.load(f) as z:
+            out = {c: z[c] for c in cameras}
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+    ok = all(v.shape == (len(e.actions), size, size, 3) and v.dtype == np.uint8 for v in out.values())
+    return out if ok else None
+
+
+def _savez(tmp: Path, frames: dict) -> None:
+    with open(tmp, "wb") as fh:  # a file object: np.savez would append ".npz" to a path
+        np.savez_compressed(fh, **frames)
 
 
 def replay_demonstrator(suite, env, e):

@@ -262,3 +262,51 @@ def test_demo_frames_replay_the_demonstrators_own_actions_not_their_float32_reco
 
     with pytest.raises(store.ArtefactError, match="gave another action at step 0"):
         ensure_images(cfg, tmp_path / "drifted", Drifted(), episodes, progress=False)
+
+
+def test_a_stopped_demo_render_resumes_where_it_stopped_and_gives_the_same_frames(tmp_path):
+    """The image cache is one file written at the end (LIBERO's 500 demos take about 1.5 h here), so each
+    rendered demo is also kept on its own (``<cache>.parts/<demo digest>.npz``): a render stopped after
+    two demos re-renders only the others, the cache equals an uninterrupted build frame for frame, and
+    the parts are removed once the cache is whole."""
+    import h5py
+
+    from harness.pipeline import ensure_demos, ensure_images
+    from suites.pointmass import PointmassGoal
+
+    resets = []
+
+    class Counting(PointmassGoal):
+        stop_after = None
+
+        def make_camera_env(self, task_id, cameras=(), image_size=64, vector="state"):
+            env = super().make_camera_env(task_id, cameras, image_size, vector)
+            inner_reset = env.reset
+
+            def reset(**kw):
+                if self.stop_after is not None and len(resets) >= self.stop_after:
+                    raise KeyboardInterrupt  # the session ends mid-render
+                resets.append(1)
+                return inner_reset(**kw)
+
+            env.reset = reset
+            return env
+
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=["obs.mode=image", "obs.image_size=16", "data.n_demos=2"])
+    _, episodes, _ = ensure_demos(cfg, tmp_path / "a", progress=False)
+    stopped = Counting()
+    stopped.stop_after = 2
+    with pytest.raises(KeyboardInterrupt):
+        ensure_images(cfg, tmp_path / "a", stopped, episodes, progress=False)
+    (parts,) = (tmp_path / "a" / "cache" / "demos").glob("*.parts")
+    assert len(list(parts.glob("*.npz"))) == 2 and not list(parts.parent.glob("*.h5"))
+    resets.clear()
+    ensure_images(cfg, tmp_path / "a", Counting(), episodes, progress=False)
+    assert len(resets) == len(episodes) - 2  # only the demos not rendered before
+    assert not parts.exists()
+    resets.clear()
+    ensure_images(cfg, tmp_path / "b", Counting(), episodes, progress=False)  # uninterrupted
+    assert len(resets) == len(episodes)
+    ((a,), (b,)) = [list((tmp_path / r / "cache" / "demos").glob("*.h5")) for r in ("a", "b")]
+    with h5py.File(a) as fa, h5py.File(b) as fb:
+        assert np.array_equal(fa["top"][:], fb["top"][:]) and fa["top"].shape[0] == sum(len(e.actions) for e in episodes)
