@@ -62,6 +62,19 @@ DEFAULT_DEMO_S_OTHER = 1.0
 # image observations at the cpu preset (bench/vision_cost.py): a training step ~1.6x a state step, and
 # an episode renders a frame per step (~10-20 ms at 64² on llvmpipe, ~3x a state episode of metaworld)
 IMAGE_TRAIN_FACTOR, IMAGE_EPISODE_FACTOR = 1.6, 3.0
+# seconds to render one scripted demo's frames into the image cache (its demonstrator re-run with the
+# cameras on): libero-goal, agentview + wrist at 64², 12 s per demo beside one training (Intel Xeon,
+# 2026-12-18); other suites' demos are shorter and cheaper to render. A stopped render's parts
+# (``<cache>.parts``, one file per demo) calibrate it: their write times' spread per demo.
+DEFAULT_RENDER_S = {"libero-goal": 12.0, "libero-90": 12.0}
+DEFAULT_RENDER_S_OTHER = 1.0
+
+
+def render_progress(cache: Path) -> tuple[int, float | None]:
+    """(demos already rendered, seconds per demo measured from their write times, None below 3 parts)
+    of a stopped build of the image cache ``cache``."""
+    times = sorted(f.stat().st_mtime for f in Path(f"{cache}.parts").glob("*.npz"))
+    return len(times), ((times[-1] - times[0]) / (len(times) - 1) if len(times) >= 3 else None)
 
 
 def plan_names() -> list[str]:
@@ -201,7 +214,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     time), then episodes (``jobs`` processes). A partly finished evaluation is counted whole (an upper
     bound)."""
     from harness import store
-    from harness.data import demo_cache_path
+    from harness.data import demo_cache_path, image_cache_path
     from harness.pipeline import critic_dir, method_class, policy_done
     from harness.registry import make_suite
 
@@ -211,7 +224,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     suites = {s: make_suite(s) for s in {pc.cfg.data.suite for pc in planned}}
     tps = {s: throughput(root, s) for s in suites}
     n_tasks = {s: len(obj.task_ids) for s, obj in suites.items()}
-    tokenizers, runs, critics, demos, eval_s, episodes = {}, {}, {}, {}, 0.0, 0
+    tokenizers, runs, critics, demos, renders, eval_s, episodes = {}, {}, {}, {}, {}, 0.0, 0
     for pc in planned:
         cfg, cls = pc.cfg, method_class(pc.cfg)
         tp = tps[cfg.data.suite]
@@ -226,6 +239,14 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
             if not (tdir / "report.json").exists():
                 tokenizers[tdir] = cfg.tokenizer.steps * tp["tokenizer"]
         images = cfg.obs.mode not in ("state", "proprio")
+        if images and not cfg.data.demos and not policy_done(run):  # the scripted demos' frames, rendered once
+            suite = suites[cfg.data.suite]
+            cache = image_cache_path(store.cache_dir(root), suite, cfg.data.n_demos, cfg.data.demo_seed,
+                                     suite.camera_names(cfg.obs.cameras), cfg.obs.image_size)
+            if not cache.exists() and cache not in renders:
+                done, measured = render_progress(cache)
+                per = measured or DEFAULT_RENDER_S.get(cfg.data.suite, DEFAULT_RENDER_S_OTHER)
+                renders[cache] = (max(0, cfg.data.n_demos * n_tasks[cfg.data.suite] - done), per)
         if not policy_done(run):
             runs[run] = cfg.train.steps * tp["s_per_step"].get(cfg.method, max(tp["s_per_step"].values())) * (
                 IMAGE_TRAIN_FACTOR if images else 1.0)
@@ -237,11 +258,13 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
             episodes += cfg.eval.episodes * n_tasks[cfg.data.suite]
             eval_s += cfg.eval.episodes * n_tasks[cfg.data.suite] * tp["episode"] * (IMAGE_EPISODE_FACTOR if images else 1.0)
     par = max(1, jobs)
-    seconds = (sum(demos.values()) + sum(tokenizers.values()) / min(par, max(1, len(tokenizers)))
+    seconds = (sum(demos.values()) + sum(n * per for n, per in renders.values())
+               + sum(tokenizers.values()) / min(par, max(1, len(tokenizers)))
                + (sum(runs.values()) + sum(critics.values())) / min(par, max(1, len(runs))) + eval_s / par)
     merged = {"source": {k: v for t in tps.values() for k, v in t.get("source", {}).items()}}
     return {"trainings": len(runs), "critics": len(critics), "tokenizers": len(tokenizers), "episodes": episodes,
-            "demo_sets": len(demos), "seconds": seconds, "throughput": merged}
+            "demo_sets": len(demos), "renders": sum(n for n, _ in renders.values()), "seconds": seconds,
+            "throughput": merged}
 
 
 def fmt_duration(seconds: float) -> str:
@@ -260,7 +283,9 @@ def describe(plan: dict, planned: list[PlannedCell], est: dict, suite: str) -> s
              f"  evaluations: {len(planned)} = {len(planned) // len(seeds)} cells x {len(seeds)} training seed(s) "
              f"({', '.join(f'{k} {v}' for k, v in by_sweep.items())}); seeds {', '.join(map(str, seeds))}; "
              f"overrides: {', '.join(plan.get('overrides', [])) or 'none'}",
-             f"  to compute: {est.get('demo_sets', 0)} demo set(s), {est['tokenizers']} tokenizer(s), "
+             f"  to compute: {est.get('demo_sets', 0)} demo set(s), "
+             + (f"{est['renders']} demo(s) to render for images, " if est.get("renders") else "")
+             + f"{est['tokenizers']} tokenizer(s), "
              f"{est['trainings']} policy training(s), "
              f"{est['critics']} critic(s), {est['episodes']} episode(s); estimated {fmt_duration(est['seconds'])} "
              f"with {plan.get('jobs', 1)} job(s) (throughput: {', '.join(sorted(est.get('throughput', {}).get('source', {}).values())) or 'the defaults in harness/plans.py'})"]

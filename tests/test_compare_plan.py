@@ -206,6 +206,36 @@ def test_a_plan_estimate_counts_the_demos_it_must_generate_and_calibrates_on_cac
     assert tp["demo"] == pytest.approx(7.5) and "demo cache" in tp["source"]["demo"]
 
 
+def test_a_plan_estimate_counts_the_demo_frames_it_must_render_and_calibrates_on_a_stopped_render(tmp_path, capsys):
+    """An image cell of scripted demos first renders every demo's frames (libero-goal: about 12 s per demo
+    here, 1 h 35 min for 500, more than its training): the estimate counts them, and a stopped render's
+    parts (one file per demo) both shrink the count and give the measured seconds per demo. Fails if the
+    render is left out of the estimate again (it was, until 2026-12-18)."""
+    import os
+
+    from harness import store
+    from harness.data import image_cache_path
+    from harness.plans import DEFAULT_RENDER_S, estimate, load_plan, plan_cells
+
+    line = _estimate_line(tmp_path, capsys, plan="libero-goal-powered-extra")
+    assert "500 demo(s) to render for images" in line, line
+    cells = plan_cells(load_plan("libero-goal-powered-extra"), "libero-goal")
+    image = [pc for pc in cells if pc.cfg.obs.mode == "image"]
+    before = estimate(image, tmp_path, 2)
+    suite, cfg = make_suite("libero-goal"), image[0].cfg
+    cache = image_cache_path(store.cache_dir(tmp_path), suite, cfg.data.n_demos, cfg.data.demo_seed,
+                             suite.camera_names(cfg.obs.cameras), cfg.obs.image_size)
+    parts = cache.parent / f"{cache.name}.parts"
+    parts.mkdir(parents=True)
+    for i in range(4):  # four demos rendered 30 s apart, then the render stopped
+        f = parts / f"{i:016x}.npz"
+        f.write_bytes(b"x")
+        os.utime(f, (1e9 + 30 * i, 1e9 + 30 * i))
+    after = estimate(image, tmp_path, 2)
+    assert (before["renders"], after["renders"]) == (500, 496)
+    assert after["seconds"] - before["seconds"] == pytest.approx(496 * 30 - 500 * DEFAULT_RENDER_S["libero-goal"])
+
+
 def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
     """Priorities 1-3 of issue 22 in libero-goal-powered (VQActFlow at w = 1, 2, 4, 8; Discrete Policy at
     1, 2 and 4; the critic at w = 2 and 4 with both step rules; MT-ACT, CFM and VQ-BeT), priority 4 in its extra
