@@ -137,30 +137,39 @@ def test_frozen_tokenizer_never_updates_its_codebook():
     assert torch.equal(before, policy.tokenizer.codebook)
 
 
-def test_cfg_at_w_3_equals_a_hand_integration_of_eq_9_on_the_logits():
-    """At w != 1 the sampler combines the LOGITS, h~ = h_null + w (h_c - h_null) (Eq. 9), then p = softmax
-    (Eq. 10), mu = p E (Eq. 7), v = (mu - x) / (1 - t) (Eq. 8): written out here with two separate
-    forward passes (the sampler batches them), so a sampler that guided the probabilities, the velocity,
-    or used (1 + w) would differ."""
-    policy = tiny_policy()
-    obs, text = torch.randn(3, 4), torch.randn(3, 384)
-    w, N = 3.0, 5
-    out = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N), gens(3))
+def hand_integration(policy, obs, text, w, N, prob_of=lambda h: torch.softmax(h, dim=-1)):
+    """Eqs. 7-10 written out with two separate forward passes (the sampler batches them): h~ = h_null +
+    w (h_c - h_null) (Eq. 9), p = prob_of(h~) (Eq. 10: softmax), mu = p E (Eq. 7) on the codes in flow
+    space E / s, v = (mu - x) / (1 - t) (Eq. 8), from the noise of gens(B). Returns (probs (B, N, L, K),
+    the end codes (B, L))."""
+    B = obs.shape[0]
     ctx, ctx_null = policy.context(obs, text), policy.conditioner.null_context(obs, text)
     E = policy.tokenizer.codebook
-    E = E / E.pow(2).mean().sqrt()  # the codes in flow space (latent_scale = codebook_rms, the default)
-    x = torch.stack([torch.randn(4, policy.tokenizer.embed_dim, generator=g) for g in gens(3)])
+    E = E / E.pow(2).mean().sqrt()  # the codes in flow space (latent_scale = codebook_rms, tiny_policy's)
+    x = torch.stack([torch.randn(4, policy.tokenizer.embed_dim, generator=g) for g in gens(B)])
     probs = []
     with torch.no_grad():
         for i in range(N):
             t = i / N
-            h_c = policy.net(x, torch.full((3,), t), ctx)
-            h_null = policy.net(x, torch.full((3,), t), ctx_null)
-            p = torch.softmax(h_null + w * (h_c - h_null), dim=-1)
+            h_c = policy.net(x, torch.full((B,), t), ctx)
+            h_null = policy.net(x, torch.full((B,), t), ctx_null)
+            p = prob_of(h_null + w * (h_c - h_null))
             probs.append(p)
             x = x + ((p @ E) - x) / (1 - t) / N
-    torch.testing.assert_close(out.probs, torch.stack(probs, dim=1), rtol=1e-4, atol=1e-5)
-    assert torch.equal(torch.cdist(x.reshape(-1, x.shape[-1]), E).argmin(-1).view(3, -1), out.codes)
+    return torch.stack(probs, dim=1), torch.cdist(x.reshape(-1, x.shape[-1]), E).argmin(-1).view(B, -1)
+
+
+def test_cfg_at_w_3_equals_a_hand_integration_of_eq_9_on_the_logits():
+    """At w != 1 the sampler combines the LOGITS (Eq. 9), then p = softmax (Eq. 10), mu = p E (Eq. 7),
+    v = (mu - x) / (1 - t) (Eq. 8), as ``hand_integration`` writes them out, so a sampler that guided the
+    probabilities, the velocity, or used (1 + w) would differ."""
+    policy = tiny_policy()
+    obs, text = torch.randn(3, 4), torch.randn(3, 384)
+    w, N = 3.0, 5
+    out = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N), gens(3))
+    probs, codes = hand_integration(policy, obs, text, w, N)
+    torch.testing.assert_close(out.probs, probs, rtol=1e-4, atol=1e-5)
+    assert torch.equal(codes, out.codes)
     # and the guided probabilities are not the conditional ones: w acts
     cond = policy.sample(obs, text, Guidance(cfg_weight=1.0, euler_steps=N), gens(3))
     assert not torch.allclose(cond.probs, out.probs, atol=1e-3)
@@ -219,30 +228,13 @@ def test_latent_scale_is_in_the_training_key_and_an_untrained_codebook_is_a_clea
 
 def test_temperature_divides_the_guided_logits_and_one_is_the_papers_sampler():
     """eval.temperature tau: p = softmax(h~ / tau) with h~ the CFG-combined logits (Eq. 9), at every
-    Euler step, written out by hand as above; tau = 1 gives bit-for-bit the sampler without the option, and
-    a small tau ends on the codes of a greedy integration (p = one-hot of the argmax of h~)."""
+    Euler step (``hand_integration``); tau = 1 gives bit-for-bit the sampler without the option, and a
+    small tau ends on the codes of a greedy integration (p = one-hot of the argmax of h~)."""
     policy = tiny_policy()
     obs, text = torch.randn(3, 4), torch.randn(3, 384)
     w, N, tau = 2.0, 5, 0.3
     out = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N, temperature=tau), gens(3))
-    ctx, ctx_null = policy.context(obs, text), policy.conditioner.null_context(obs, text)
-    E = policy.tokenizer.codebook
-    E = E / E.pow(2).mean().sqrt()
-
-    def integrate(prob_of):
-        x = torch.stack([torch.randn(4, policy.tokenizer.embed_dim, generator=g) for g in gens(3)])
-        probs = []
-        with torch.no_grad():
-            for i in range(N):
-                t = i / N
-                h_c = policy.net(x, torch.full((3,), t), ctx)
-                h_null = policy.net(x, torch.full((3,), t), ctx_null)
-                p = prob_of(h_null + w * (h_c - h_null))
-                probs.append(p)
-                x = x + ((p @ E) - x) / (1 - t) / N
-        return torch.stack(probs, dim=1), torch.cdist(x.reshape(-1, x.shape[-1]), E).argmin(-1).view(3, -1)
-
-    probs, codes = integrate(lambda h: torch.softmax(h / tau, dim=-1))
+    probs, codes = hand_integration(policy, obs, text, w, N, lambda h: torch.softmax(h / tau, dim=-1))
     torch.testing.assert_close(out.probs, probs, rtol=1e-4, atol=1e-5)
     assert torch.equal(out.codes, codes)
     plain = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N), gens(3))
@@ -252,7 +244,8 @@ def test_temperature_divides_the_guided_logits_and_one_is_the_papers_sampler():
     assert ent(out.probs[:, 0]) < ent(plain.probs[:, 0])
     same = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N, temperature=1.0), gens(3))
     assert torch.equal(same.probs, plain.probs) and torch.equal(same.codes, plain.codes)
-    _, greedy = integrate(lambda h: torch.nn.functional.one_hot(h.argmax(-1), h.shape[-1]).float())
+    _, greedy = hand_integration(policy, obs, text, w, N,
+                                 lambda h: torch.nn.functional.one_hot(h.argmax(-1), h.shape[-1]).float())
     cold = policy.sample(obs, text, Guidance(cfg_weight=w, euler_steps=N, temperature=1e-4), gens(3))
     assert torch.equal(cold.codes, greedy)
 
