@@ -71,3 +71,4 @@ $h eval --method vqactflow --suite libero-goal $R50 --set eval.temperature=0.25 
 .venv/bin/python experiments/sampled_codes.py "$root"/runs/libero-goal/vqactflow/df2fca3fa95c0b3b 256 1 --tau 1,0.25,0.1
 # VQActFlow's 30 000-step point on the same recipe (the learning curve: 3000, 10 000, 30 000 steps)
 $h eval --method vqactflow --suite libero-goal $R50 --set train.steps=30000 --results "$root"
+.venv/bin/python experiments/sampled_codes.py "$root"/runs/libero-goal/vqactflow/9d6d20ad2b082233 256 1
