@@ -779,12 +779,17 @@ class LiberoSuite(Suite):
             raise NotImplementedError(f"{self.name}: no scripted demonstrator for {task_id!r}")
         return ScriptDemonstrator(SCRIPTS[self.seed_name](env, task_id))
 
-    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
+    # DART (``data.demo_noise``) perturbs the hand's OSC position deltas, not its orientation or the gripper:
+    # with the orientation deltas perturbed too the plate push failed every start (0 of 4 at sigma = 0.05,
+    # the fingers ride out of the plate's rim), with the position deltas alone 5 of 6 (docs/results.md)
+    demo_noise_dims = (0, 1, 2)
+
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0) -> list[Episode]:
         """Scripted demos (``suites.libero_demos``) for the tasks that have a demonstrator; a task without
-        one is an error naming it (use recorded demonstrations for those)."""
+        one is an error naming it (use recorded demonstrations for those). ``noise``: ``data.demo_noise``."""
         from .libero_demos import generate_demos
 
-        return generate_demos(self, n_per_task, seed, progress=progress)
+        return generate_demos(self, n_per_task, seed, progress=progress, noise=noise)
 
 
 class LiberoGoal(LiberoSuite):

@@ -311,6 +311,31 @@ def test_one_demonstrator_succeeds_in_the_default_run(libero):
     assert ep["actions"].shape == (ep["steps"], 7)
 
 
+def test_dart_demos_record_the_scripts_action_at_the_states_the_noise_reached(libero):
+    """DART on LIBERO (``data.demo_noise``): replaying a noisy rollout with its seeded noise stream, the
+    script's action at every recorded state is the recorded action, the observations are the recorded
+    ones, and they are not the clean rollout's. Fails if the demo records the executed (noisy) action, if
+    the noise never reaches the env, or if the noise stream is not the start's."""
+    from suites.base import dart_action, stable_seed
+    from suites.libero_demos import goal_script, rollout
+
+    env = _env(libero, GOAL, BOWL_STOVE, cameras=())
+    seed, k = GOAL.demo_init(BOWL_STOVE, 0, 0)
+    steps, dims = 40, GOAL.demo_noise_dims
+    clean = rollout(env, BOWL_STOVE, seed, k, steps)
+    noisy = rollout(env, BOWL_STOVE, seed, k, steps, noise=0.1, noise_dims=dims)
+    obs, _ = env.reset(seed=seed, options={"init_index": k})
+    script, rng = goal_script(env, BOWL_STOVE), np.random.default_rng(stable_seed("dart", seed, k))
+    for t in range(noisy["steps"]):
+        a = script.action()
+        assert np.array_equal(np.asarray(obs["state"] if isinstance(obs, dict) else obs, np.float32), noisy["obs"][t])
+        assert np.array_equal(a.astype(np.float32), noisy["actions"][t])
+        obs, *_ = env.step(dart_action(a, 0.1, dims, rng))
+    assert np.array_equal(clean["obs"][0], noisy["obs"][0])
+    assert not np.allclose(clean["obs"][-1], noisy["obs"][-1], atol=1e-3)
+    assert dims == (0, 1, 2)  # the hand's position deltas; orientation (3-5) and gripper (6) are not perturbed
+
+
 # The one script that fails on many layouts (docs/suites-libero.md: 25/81 of the sampled training starts;
 # scripts version 3, eval init states 0-11: 5/12 here). Where the bowl stands close to the cabinet, the
 # open top drawer's handle overhangs it and the outer finger lands on the handle. Its check is a rate over
