@@ -24,8 +24,8 @@ import torch
 from harness import store
 from harness.config import CriticConfig, RunConfig, from_dict, to_dict
 from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, demo_timing_path, image_cache_path,
-                          obs_vector, random_shift, read_demos, recorded_image_cache_path, spec_mode, split_episodes,
-                          uses_images, write_demos, write_images)
+                          obs_vector, random_shift, read_demo_attempts, read_demos, recorded_image_cache_path, spec_mode,
+                          split_episodes, uses_images, write_demos, write_images)
 from harness.registry import METHODS, make_suite
 from harness.text import DIMS, embed
 from harness.tokenizer import VQVAE
@@ -69,11 +69,44 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
     episodes = store.load_artefact(path, lambda p: read_demos(p, suite, n), "demo cache")
     if episodes is None:
         kw = {"noise": noise} if noise else {}  # suites without demo_noise_dims keep the plain signature
+        resume, reused = smaller_demo_cache(suite, path, n, seed, noise), 0
+        if resume is not None:
+            kw["resume"], reused = resume[1], sum(len(d) for d, _ in resume[1].values())
+            if progress:
+                log(f"[demos] {suite.name}: going on from the {resume[0]} demos per task of {resume[2].name}")
         episodes = suite.generate_demos(n, seed, progress=progress, **kw)
         attempts = getattr(suite, "demo_attempts", None)  # suites that count their demonstrator's attempts
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
-        store.write_json(demo_timing_path(path), {"seconds": round(time.perf_counter() - t0, 3), "demos": len(episodes)})
+        store.write_json(demo_timing_path(path), {"seconds": round(time.perf_counter() - t0, 3),
+                                                  "demos": len(episodes) - reused})
     return suite, episodes, time.perf_counter() - t0
+
+
+def smaller_demo_cache(suite, path: Path, n: int, seed: int, noise: float):
+    """(m, {task: (its m demos, the attempts they took)}, file) from the largest cached scripted-demo file of
+    the same (suite, version, seed, noise) with m < n demos per task and its attempts recorded, for a suite
+    whose ``generate_demos`` takes ``resume=`` (``suites.base.scripted_demos``): its demos are the first m
+    of the n asked for, so generation goes on from there. None when there is none (or it is unreadable)."""
+    import inspect
+    import re
+
+    if "resume" not in inspect.signature(suite.generate_demos).parameters:
+        return None
+    pattern = re.compile(re.escape(path.name.rsplit("-n", 1)[0]) + r"-n(\d+)\.npz")
+    found = sorted(((int(m.group(1)), f) for f in path.parent.glob("*.npz")
+                    if (m := pattern.fullmatch(f.name)) and int(m.group(1)) < n), reverse=True)
+    for m, f in found:
+        try:
+            attempts = read_demo_attempts(f)
+            if not attempts:
+                continue
+            demos = read_demos(f, suite, m)
+        except Exception:  # an unreadable smaller cache is no reason to fail: generate from scratch
+            continue
+        if set(attempts) != set(suite.task_ids):
+            continue
+        return m, {t: ([e for e in demos if e.task_id == t], attempts[t]) for t in suite.task_ids}, f
+    return None
 
 
 def recorded_demo_cache_path(cache_dir: Path, suite, digest: str, n_per_task: int, vector: str = "state") -> Path:

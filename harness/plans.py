@@ -215,7 +215,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     bound)."""
     from harness import store
     from harness.data import demo_cache_path, image_cache_path
-    from harness.pipeline import critic_dir, method_class, policy_done
+    from harness.pipeline import critic_dir, method_class, policy_done, smaller_demo_cache
     from harness.registry import make_suite
 
     if not planned:
@@ -232,8 +232,11 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
         if not cfg.data.demos:  # scripted demos, generated once per (suite, n, seed, noise) before any training
             cache = demo_cache_path(store.cache_dir(root), suites[cfg.data.suite], cfg.data.n_demos,
                                     cfg.data.demo_seed, cfg.data.demo_noise)
-            if not cache.exists():
-                demos[cache] = cfg.data.n_demos * n_tasks[cfg.data.suite] * tp["demo"]
+            if not cache.exists() and cache not in demos:  # a smaller cache of the same demos: only the rest
+                smaller = smaller_demo_cache(suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed,
+                                             cfg.data.demo_noise)
+                have = smaller[0] if smaller else 0
+                demos[cache] = (cfg.data.n_demos - have) * n_tasks[cfg.data.suite] * tp["demo"]
         if cls.uses_tokenizer:
             tdir = store.tokenizer_dir(root, cfg)
             if not (tdir / "report.json").exists():

@@ -126,13 +126,17 @@ def dart_action(action: np.ndarray, sigma: float, dims: tuple[int, ...], rng: np
 
 
 def scripted_demos(suite: "Suite", n_per_task: int, seed: int, attempt, progress: bool = True,
-                   tasks=None) -> list[Episode]:
+                   tasks=None, resume: dict[str, tuple[list[Episode], int]] | None = None) -> list[Episode]:
     """``n_per_task`` successful scripted demos of each task (``tasks``, default all) from the suite's
     ``demo_init`` starts, the one loop every suite's ``generate_demos`` runs. ``attempt(env, task_id,
     env_seed, init_index)`` rolls the demonstrator out once and returns an ``Episode``, or None when it
     failed; a failed attempt moves on to the next start. ``suite.demo_attempts`` records each task's
     attempts (``harness demos`` prints the rates); a task needing more than ``max_demo_attempts(n)``
-    attempts raises RuntimeError naming the task, its rate and the fixes."""
+    attempts raises RuntimeError naming the task, its rate and the fixes.
+
+    ``resume``: {task: (its first demos, the attempts they took)} from a smaller run of the same (suite,
+    version, seed, noise), e.g. a cached n = 50 when n = 100 is asked for; each task goes on from that
+    attempt, so the result equals a fresh run's (every attempt is a pure function of its start)."""
     from tqdm import tqdm
 
     tasks = tuple(tasks or suite.task_ids)
@@ -141,9 +145,14 @@ def scripted_demos(suite: "Suite", n_per_task: int, seed: int, attempt, progress
     bar = tqdm(total=n_per_task * len(tasks), desc=f"demos {suite.name}", disable=not progress)
     try:
         for tid in tasks:
+            done, idx = (resume or {}).get(tid, ([], 0))
+            if len(done) >= n_per_task:
+                raise ValueError(f"resume holds {len(done)} demos of {tid!r}, not fewer than the {n_per_task} asked for")
+            episodes.extend(done)
+            bar.update(len(done))
+            got = len(done)
             env = suite.make_env(tid)
             try:
-                got, idx = 0, 0
                 while got < n_per_task:
                     if idx >= max_demo_attempts(n_per_task):
                         raise RuntimeError(
@@ -295,7 +304,8 @@ class Suite(ABC):
     @abstractmethod
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """Roll out the scripted experts: ``n_per_task`` successful demos of every task (suites with
-        ``demo_noise_dims`` also take ``noise=sigma``: ``dart_action``)."""
+        ``demo_noise_dims`` also take ``noise=sigma``: ``dart_action``; suites built on ``scripted_demos``
+        also take ``resume=``, which ``harness.pipeline.ensure_demos`` uses to extend a smaller cache)."""
 
     def demonstrator(self, env, task_id: str, env_seed: int):
         """The scripted demonstrator of one episode: ``env`` (made by ``make_env(task_id)``) has just been

@@ -784,12 +784,14 @@ class LiberoSuite(Suite):
     # the fingers ride out of the plate's rim), with the position deltas alone 5 of 6 (docs/results.md)
     demo_noise_dims = (0, 1, 2)
 
-    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0) -> list[Episode]:
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0,
+                       resume=None) -> list[Episode]:
         """Scripted demos (``suites.libero_demos``) for the tasks that have a demonstrator; a task without
-        one is an error naming it (use recorded demonstrations for those). ``noise``: ``data.demo_noise``."""
+        one is an error naming it (use recorded demonstrations for those). ``noise``: ``data.demo_noise``;
+        ``resume``: go on from a smaller run (``scripted_demos``)."""
         from .libero_demos import generate_demos
 
-        return generate_demos(self, n_per_task, seed, progress=progress, noise=noise)
+        return generate_demos(self, n_per_task, seed, progress=progress, noise=noise, resume=resume)
 
 
 class LiberoGoal(LiberoSuite):

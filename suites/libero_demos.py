@@ -734,7 +734,7 @@ def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail:
 
 
 def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tasks=None,
-                   noise: float = 0.0) -> list[Episode]:
+                   noise: float = 0.0, resume=None) -> list[Episode]:
     """``n_per_task`` successful scripted demos per task from ``suite.demo_init`` starts (LIBERO's sampler,
     never an evaluation state; ``scripted_demos``, which caps the attempts per task at
     ``suites.base.max_demo_attempts(n)``). ``noise``: ``data.demo_noise`` (DART, ``rollout``)."""
@@ -750,7 +750,7 @@ def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tas
                      noise_dims=suite.demo_noise_dims)
         return Episode(tid, ep["obs"], ep["actions"], True, start=(s, k)) if ep["success_step"] is not None else None
 
-    return scripted_demos(suite, n_per_task, seed, attempt, progress=progress, tasks=tasks)
+    return scripted_demos(suite, n_per_task, seed, attempt, progress=progress, tasks=tasks, resume=resume)
 
 
 def measure(suite, tasks=None, n_demo: int = 5, n_eval: int = 5, seed: int = 0, log=print) -> dict:

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
 
-from suites.base import Episode, Suite, Task, dart_action, stable_seed
+from suites.base import Episode, Suite, Task, dart_action, scripted_demos, stable_seed
 
 GOALS = {
     "top-left": (-0.6, 0.6),
@@ -116,13 +115,12 @@ class PointmassGoal(Suite):
 
     demo_noise_dims = (0, 1)
 
-    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0) -> list[Episode]:
-        """``n_per_task`` demos per task; ``noise``: ``data.demo_noise`` (DART: ``dart_action``)."""
-        episodes = []
-        jobs = [(t.id, i) for t in self.tasks for i in range(n_per_task)]
-        for task_id, i in tqdm(jobs, desc=f"demos {self.name}", disable=not progress, leave=False):
-            env_seed, init_index = self.demo_init(task_id, i, seed)
-            env = self.make_env(task_id)
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0,
+                       resume=None) -> list[Episode]:
+        """``n_per_task`` demos per task (``scripted_demos``; every attempt is kept, a miss as a failed
+        demo); ``noise``: ``data.demo_noise`` (DART: ``dart_action``); ``resume``: go on from a smaller run."""
+
+        def attempt(env, task_id, env_seed, init_index):
             obs, _ = env.reset(seed=env_seed, options={"init_index": init_index})
             rng = np.random.default_rng(env_seed)
             dart = np.random.default_rng(stable_seed("dart", env_seed, init_index)) if noise else None
@@ -136,6 +134,6 @@ class PointmassGoal(Suite):
                     extra += 1
                     if extra > 5:  # a few steps past first success, so chunks near the end stay valid
                         break
-            episodes.append(Episode(task_id, np.stack(obs_l), np.stack(act_l), success=extra > 0,
-                                    start=(env_seed, init_index)))
-        return episodes
+            return Episode(task_id, np.stack(obs_l), np.stack(act_l), success=extra > 0, start=(env_seed, init_index))
+
+        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, resume=resume)
