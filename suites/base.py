@@ -142,14 +142,14 @@ def scripted_demos(suite: "Suite", n_per_task: int, seed: int, attempt, progress
     tasks = tuple(tasks or suite.task_ids)
     episodes: list[Episode] = []
     suite.demo_attempts = {}
-    bar = tqdm(total=n_per_task * len(tasks), desc=f"demos {suite.name}", disable=not progress)
+    resumed = sum(len((resume or {}).get(t, ((),))[0]) for t in tasks)
+    bar = tqdm(total=n_per_task * len(tasks), initial=resumed, desc=f"demos {suite.name}", disable=not progress)
     try:
         for tid in tasks:
             done, idx = (resume or {}).get(tid, ([], 0))
             if len(done) >= n_per_task:
                 raise ValueError(f"resume holds {len(done)} demos of {tid!r}, not fewer than the {n_per_task} asked for")
-            episodes.extend(done)
-            bar.update(len(done))
+            episodes.extend(done)  # counted in the bar's start (``initial``), not in its rate
             got = len(done)
             env = suite.make_env(tid)
             try:
