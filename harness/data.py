@@ -131,6 +131,13 @@ def image_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int, cameras
     return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}-n{n_per_task}-{'+'.join(cameras)}-{size}.h5"
 
 
+def image_parts_dir(cache: Path) -> Path:
+    """Where a stopped build of the image cache ``cache`` keeps its rendered demos (one ``<demo digest>.npz``
+    each, removed once the cache is whole): the render resumes from it and plan estimates calibrate on it."""
+    cache = Path(cache)
+    return cache.parent / f"{cache.name}.parts"
+
+
 def recorded_image_cache_path(cache_dir: Path, suite, digest: str, n_per_task: int, cameras: tuple[str, ...],
                               size: int, reader: str) -> Path:
     """The frames of recorded demos: keyed by the files' content digest, the cameras, the size and the

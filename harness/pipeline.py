@@ -24,8 +24,8 @@ import torch
 from harness import store
 from harness.config import CriticConfig, RunConfig, from_dict, to_dict
 from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, demo_timing_path, image_cache_path,
-                          obs_vector, random_shift, read_demo_attempts, read_demos, recorded_image_cache_path, spec_mode,
-                          split_episodes, uses_images, write_demos, write_images)
+                          image_parts_dir, obs_vector, random_shift, read_demo_attempts, read_demos,
+                          recorded_image_cache_path, spec_mode, split_episodes, uses_images, write_demos, write_images)
 from harness.registry import METHODS, make_suite
 from harness.text import DIMS, embed
 from harness.tokenizer import VQVAE
@@ -302,7 +302,7 @@ def ensure_images(cfg: RunConfig, root: Path, suite, episodes, progress: bool = 
                     obs, *_ = env.step(a)
             return {c: np.stack(v) for c, v in out.items()}
 
-        parts = path.parent / f"{path.name}.parts"  # one file per rendered demo: a stopped render resumes
+        parts = image_parts_dir(path)  # one file per rendered demo: a stopped render resumes
 
         def resumable(e):
             out = read_demo_frames(parts, e, cameras, size)
@@ -356,7 +356,7 @@ def replay_demonstrator(suite, env, e):
 
     The demos record actions as float32, and the demonstrators execute their own float64 actions. On a
     contact-rich suite (LIBERO) the rounding alone moves a replay of the recorded actions off the demo, by
-    up to centimetres within 200 steps. So the replay asks the demonstrator for each action, checks that it
+    up to 0.09 in a state entry within 250 steps (``experiments/replay_drift.py``). So the replay asks the demonstrator for each action, checks that it
     is the recorded one in float32, and executes the demonstrator's own action, as the demo was made; the
     caller checks every state bit for bit."""
     from suites.base import CameraObs

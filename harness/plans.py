@@ -73,7 +73,9 @@ DEFAULT_RENDER_S_OTHER = 1.0
 def render_progress(cache: Path) -> tuple[int, float | None]:
     """(demos already rendered, seconds per demo measured from their write times, None below 3 parts)
     of a stopped build of the image cache ``cache``."""
-    times = sorted(f.stat().st_mtime for f in Path(f"{cache}.parts").glob("*.npz"))
+    from harness.data import image_parts_dir
+
+    times = sorted(f.stat().st_mtime for f in image_parts_dir(cache).glob("*.npz"))
     return len(times), ((times[-1] - times[0]) / (len(times) - 1) if len(times) >= 3 else None)
 
 
