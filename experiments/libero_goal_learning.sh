@@ -72,3 +72,13 @@ $h eval --method vqactflow --suite libero-goal $R50 --set eval.temperature=0.25 
 # VQActFlow's 30 000-step point on the same recipe (the learning curve: 3000, 10 000, 30 000 steps)
 $h eval --method vqactflow --suite libero-goal $R50 --set train.steps=30000 --results "$root"
 .venv/bin/python experiments/sampled_codes.py "$root"/runs/libero-goal/vqactflow/9d6d20ad2b082233 256 1
+# DART demos (data.demo_noise = 0.05 on the hand's position deltas), 50 per task: MT-ACT and VQActFlow at the
+# recipes of their 10 000-step points above, paired against those on the same starts
+D50="$N50 --set data.demo_noise=0.05"
+$h demos --suite libero-goal --n 50 --set data.demo_noise=0.05 --results "$root"
+$h eval --method mtact --suite libero-goal $D50 --results "$root"
+$h eval --method vqactflow --suite libero-goal $R50 --set data.demo_noise=0.05 --results "$root"
+# 200 demos per task (going on from the 100-demo cache), MT-ACT 30 000 steps
+$h demos --suite libero-goal --n 200 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=30000 --set eval.episodes=10 \
+    --results "$root"
