@@ -109,9 +109,10 @@ def stable_seed(*parts: object) -> int:
 
 def max_demo_attempts(n_per_task: int) -> int:
     """Rollouts a task's demonstrator may take to reach ``n_per_task`` successes: enough for one that
-    succeeds on about a third of its starts (failed attempts only cost time; the demos a successful run
-    produces do not depend on the cap)."""
-    return 4 * n_per_task + 20
+    succeeds on about a fifth of its starts (failed attempts only cost time; the demos a successful run
+    produces do not depend on the cap). 6n + 20 since 2026-12-18: LIBERO's top-drawer script under DART
+    noise succeeds on 20 % of its starts (45 of 50 demos in 4n + 20 = 220 attempts)."""
+    return 6 * n_per_task + 20
 
 
 def dart_action(action: np.ndarray, sigma: float, dims: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
