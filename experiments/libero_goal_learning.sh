@@ -78,7 +78,7 @@ D50="$N50 --set data.demo_noise=0.05"
 $h demos --suite libero-goal --n 50 --set data.demo_noise=0.05 --results "$root"
 $h eval --method mtact --suite libero-goal $D50 --results "$root"
 $h eval --method vqactflow --suite libero-goal $R50 --set data.demo_noise=0.05 --results "$root"
-# 200 demos per task (going on from the 100-demo cache), MT-ACT 30 000 steps
+# 200 demos per task (going on from the 100-demo cache), MT-ACT 10 000 steps (paired against 100 demos x 10 000)
 $h demos --suite libero-goal --n 200 --results "$root"
-$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=30000 --set eval.episodes=10 \
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=10000 --set eval.episodes=10 \
     --results "$root"
