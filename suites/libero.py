@@ -780,8 +780,9 @@ class LiberoSuite(Suite):
         return ScriptDemonstrator(SCRIPTS[self.seed_name](env, task_id))
 
     # DART (``data.demo_noise``) perturbs the hand's OSC position deltas, not its orientation or the gripper:
-    # with the orientation deltas perturbed too the plate push failed every start (0 of 4 at sigma = 0.05,
-    # the fingers ride out of the plate's rim), with the position deltas alone 5 of 6 (docs/results.md)
+    # with the orientation deltas perturbed too the plate push failed every start (0 of 6 at sigma = 0.05,
+    # the fingers ride out of the plate's rim), with the position deltas alone 5 of 6, clean 6 of 6
+    # (``experiments/dart_rates.py``; docs/protocol.md)
     demo_noise_dims = (0, 1, 2)
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0,
