@@ -86,7 +86,6 @@ def test_ensure_demos_extends_a_smaller_cache_to_the_bytes_of_a_fresh_run(tmp_pa
 
 
 def test_a_cache_of_other_demos_is_never_extended(tmp_path, monkeypatch):
-
     ensure_demos(resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=2", "data.demo_seed=1"]), tmp_path,
                  progress=False)
     ensure_demos(resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=2", "data.demo_noise=0.2"]), tmp_path,
