@@ -82,3 +82,6 @@ $h eval --method vqactflow --suite libero-goal $R50 --set data.demo_noise=0.05 -
 $h demos --suite libero-goal --n 200 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=10000 --set eval.episodes=10 \
     --results "$root"
+# the DART pair for VQActFlow at 20 episodes per task (the same two policies)
+$h eval --method vqactflow --suite libero-goal $R50 --set eval.episodes=20 --results "$root"
+$h eval --method vqactflow --suite libero-goal $R50 --set data.demo_noise=0.05 --set eval.episodes=20 --results "$root"
