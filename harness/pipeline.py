@@ -93,8 +93,8 @@ def smaller_demo_cache(suite, path: Path, n: int, seed: int, noise: float):
     if "resume" not in inspect.signature(suite.generate_demos).parameters:
         return None
     pattern = re.compile(re.escape(path.name.rsplit("-n", 1)[0]) + r"-n(\d+)\.npz")
-    found = sorted(((int(m.group(1)), f) for f in path.parent.glob("*.npz")
-                    if (m := pattern.fullmatch(f.name)) and int(m.group(1)) < n), reverse=True)
+    found = sorted(((int(hit.group(1)), f) for f in path.parent.glob("*.npz")
+                    if (hit := pattern.fullmatch(f.name)) and int(hit.group(1)) < n), reverse=True)
     for m, f in found:
         try:
             attempts = read_demo_attempts(f)
@@ -356,9 +356,9 @@ def replay_demonstrator(suite, env, e):
 
     The demos record actions as float32, and the demonstrators execute their own float64 actions. On a
     contact-rich suite (LIBERO) the rounding alone moves a replay of the recorded actions off the demo, by
-    up to 0.09 in a state entry within 250 steps (``experiments/replay_drift.py``). So the replay asks the demonstrator for each action, checks that it
-    is the recorded one in float32, and executes the demonstrator's own action, as the demo was made; the
-    caller checks every state bit for bit."""
+    up to 0.09 in a state entry within 250 steps (``experiments/replay_drift.py``). So the replay asks the
+    demonstrator for each action, checks that it is the recorded one in float32, and executes the
+    demonstrator's own action, as the demo was made; the caller checks every state bit for bit."""
     from suites.base import CameraObs
 
     try:  # the demonstrator drives an env of make_env's (a CameraObs wraps one)
