@@ -67,7 +67,7 @@ def cmd_config(args) -> None:
 def cmd_demos(args) -> None:
     from harness.pipeline import ensure_demos
 
-    cfg = _cfg(args, **{"data.n_demos": args.n})
+    cfg = _cfg(args, **{"data.n_demos": args.n, "eval.workers": args.workers})
     suite, episodes, seconds = ensure_demos(cfg, _root(args), progress=not args.quiet)
     lengths = {}
     for e in episodes:
@@ -393,6 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demos", help="generate (or find cached) scripted-expert demos and describe them")
     _common(p, method=False)
     p.add_argument("--n", type=int, help="demos per task (overrides data.n_demos)")
+    p.add_argument("--workers", type=int, help="processes generating the demos, one task each (default "
+                                               "eval.workers; the demos do not depend on it)")
     p.add_argument("--ambiguity", action="store_true",
                    help="also print, per task, the share of training samples whose observation has a near-twin "
                         "with a clearly different target (a demonstrator acting on state the policy cannot see)")

@@ -88,12 +88,13 @@ def demo_timing_path(cache: Path) -> Path:
 
 
 def read_demo_seconds(cache: Path) -> float | None:
-    """Seconds per demo the scripted generation of a demo cache file took, or None (not recorded)."""
+    """Process-seconds per demo the scripted generation of a demo cache file took (its wall time times the
+    processes that generated it, ``"workers"``, 1 where not recorded), or None (not recorded)."""
     import json
 
     try:
         t = json.loads(demo_timing_path(cache).read_text())
-        return float(t["seconds"]) / int(t["demos"]) if int(t["demos"]) > 0 else None
+        return float(t["seconds"]) * int(t.get("workers", 1)) / int(t["demos"]) if int(t["demos"]) > 0 else None
     except (OSError, ValueError, KeyError, TypeError):
         return None
 

@@ -41,9 +41,16 @@ def log(msg: str) -> None:
 
 
 # ---- demos ---------------------------------------------------------------------------------------
-def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
-    """(suite, demos, seconds): from the cache file of (suite, version, seed, n), generated on a miss.
-    With ``data.demos`` set, the recorded demos it names instead (``ensure_recorded_demos``)."""
+# scripted demos are generated in eval.workers processes when one process would take at least this long
+# (harness.plans.throughput's seconds per demo): below it, spawning the pool costs more than it saves
+PARALLEL_DEMOS_S = 60.0
+
+
+def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int | None = None):
+    """(suite, demos, seconds): from the cache file of (suite, version, seed, n), generated on a miss in
+    ``workers`` processes (default: ``eval.workers`` where one process would take ``PARALLEL_DEMOS_S`` or
+    more, else 1; one task per process, ``generate_demos``: the demos do not depend on it). With
+    ``data.demos`` set, the recorded demos it names instead (``ensure_recorded_demos``)."""
     if cfg.data.demos:
         return ensure_recorded_demos(cfg, root, progress)
     suite = make_suite(cfg.data.suite)
@@ -74,12 +81,63 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True):
             kw["resume"], reused = resume[1], sum(len(d) for d, _ in resume[1].values())
             if progress:
                 log(f"[demos] {suite.name}: going on from the {resume[0]} demos per task of {resume[2].name}")
-        episodes = suite.generate_demos(n, seed, progress=progress, **kw)
-        attempts = getattr(suite, "demo_attempts", None)  # suites that count their demonstrator's attempts
+        if workers is None:  # a pool pays only where the demos take a while (spawning a process costs seconds)
+            from harness.plans import throughput
+
+            serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * throughput(root, suite.name)["demo"]
+            workers = cfg.eval.workers if serial_s >= PARALLEL_DEMOS_S else 1
+        episodes, attempts, used = generate_demos(suite, n, seed, kw, max(1, workers), progress)
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
         store.write_json(demo_timing_path(path), {"seconds": round(time.perf_counter() - t0, 3),
-                                                  "demos": len(episodes) - reused})
+                                                  "demos": len(episodes) - reused, "workers": used})
     return suite, episodes, time.perf_counter() - t0
+
+
+def generate_demos(suite, n: int, seed: int, kw: dict, workers: int = 1, progress: bool = True):
+    """(demos, {task: attempts} or None, processes used): ``suite.generate_demos(n, seed, **kw)``, or with
+    ``workers`` > 1 on a suite whose ``generate_demos`` takes ``tasks=``, each task in its own call in a
+    pool of spawned processes (``_task_demos``). Every attempt is a pure function of its start, so the
+    demos and their order (the suite's task order) are those of one process."""
+    import inspect
+
+    tasks = tuple(suite.task_ids)
+    workers = min(workers, len(tasks))
+    if workers <= 1 or "tasks" not in inspect.signature(suite.generate_demos).parameters:
+        episodes = suite.generate_demos(n, seed, progress=progress, **kw)
+        return episodes, getattr(suite, "demo_attempts", None), 1  # suites that count their attempts
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm import tqdm
+
+    from harness.procs import init_worker
+
+    resume = kw.pop("resume", None) or {}
+    bar = tqdm(total=n * len(tasks), initial=sum(len(resume.get(t, ((),))[0]) for t in tasks),
+               desc=f"demos {suite.name} ({workers} processes, a task each)", disable=not progress)
+    by_task = {}
+    try:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=init_worker) as pool:
+            futures = {pool.submit(_task_demos, suite.name, n, seed, kw, t, resume.get(t)): t for t in tasks}
+            for fut in as_completed(futures):
+                t = futures[fut]
+                by_task[t] = fut.result()
+                bar.update(len(by_task[t][0]) - len(resume.get(t, ((),))[0]))
+                bar.set_postfix_str(f"{len(by_task)}/{len(tasks)} tasks")
+    finally:
+        bar.close()
+    episodes = [e for t in tasks for e in by_task[t][0]]
+    attempts = {t: by_task[t][1] for t in tasks} if all(by_task[t][1] is not None for t in tasks) else None
+    suite.demo_attempts = attempts
+    return episodes, attempts, workers
+
+
+def _task_demos(suite_name: str, n: int, seed: int, kw: dict, task: str, resume):
+    """One task's demos in a worker process: (demos, the attempts they took or None)."""
+    suite = make_suite(suite_name)
+    episodes = suite.generate_demos(n, seed, progress=False, tasks=(task,),
+                                    **kw, **({"resume": {task: resume}} if resume else {}))
+    return episodes, (getattr(suite, "demo_attempts", None) or {}).get(task)
 
 
 def smaller_demo_cache(suite, path: Path, n: int, seed: int, noise: float):

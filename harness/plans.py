@@ -56,8 +56,10 @@ DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-m
 # scripted demos, seconds per successful demo with the demonstrator's failed attempts (docs/results.md):
 # libero-goal version 3's 500 demos in 1387 s (Intel Xeon, 2026-12-18, beside one other job; libero-90
 # takes its figure, unmeasured), robosuite-pick4's 400 in 11 min (2026-12-18); the other suites fall back
-# to DEFAULT_DEMO_S_OTHER. A root's demo caches with a timing sidecar calibrate it (``throughput``).
-DEFAULT_DEMO_S = {"libero-goal": 2.8, "libero-90": 2.8, "robosuite-pick4": 1.7}
+# to DEFAULT_DEMO_S_OTHER (metaworld-goal and pointmass-goal measured on AMD EPYC, 2026-12-22, alone). A
+# root's demo caches with a timing sidecar calibrate it (``throughput``), in process-seconds per demo.
+DEFAULT_DEMO_S = {"libero-goal": 2.8, "libero-90": 2.8, "robosuite-pick4": 1.7, "metaworld-goal": 0.24,
+                  "pointmass-goal": 0.002}
 DEFAULT_DEMO_S_OTHER = 1.0
 # image observations at the cpu preset (bench/vision_cost.py): a training step ~1.6x a state step, and
 # an episode renders a frame per step (~10-20 ms at 64² on llvmpipe, ~3x a state episode of metaworld)
@@ -212,12 +214,12 @@ def eval_dir_of(cfg, root: Path) -> Path:
 
 def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     """What ``planned`` still has to compute under ``root`` and the estimated wall time (seconds):
-    scripted demos (one process), tokenizers (one at a time), then policies and critics (``jobs`` at a
+    scripted demos (``eval.workers`` processes, a task each), tokenizers (one at a time), then policies and critics (``jobs`` at a
     time), then episodes (``jobs`` processes). A partly finished evaluation is counted whole (an upper
     bound)."""
     from harness import store
     from harness.data import demo_cache_path, image_cache_path
-    from harness.pipeline import critic_dir, method_class, policy_done, smaller_demo_cache
+    from harness.pipeline import PARALLEL_DEMOS_S, critic_dir, method_class, policy_done, smaller_demo_cache
     from harness.registry import make_suite
 
     if not planned:
@@ -238,7 +240,9 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
                 smaller = smaller_demo_cache(suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed,
                                              cfg.data.demo_noise)
                 have = smaller[0] if smaller else 0
-                demos[cache] = (cfg.data.n_demos - have) * n_tasks[cfg.data.suite] * tp["demo"]
+                serial = (cfg.data.n_demos - have) * n_tasks[cfg.data.suite] * tp["demo"]
+                demos[cache] = serial / (min(max(1, cfg.eval.workers), n_tasks[cfg.data.suite])
+                                         if serial >= PARALLEL_DEMOS_S else 1)  # a task per process
         if cls.uses_tokenizer:
             tdir = store.tokenizer_dir(root, cfg)
             if not (tdir / "report.json").exists():

@@ -306,7 +306,8 @@ class Suite(ABC):
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """Roll out the scripted experts: ``n_per_task`` successful demos of every task (suites with
         ``demo_noise_dims`` also take ``noise=sigma``: ``dart_action``; suites built on ``scripted_demos``
-        also take ``resume=``, which ``harness.pipeline.ensure_demos`` uses to extend a smaller cache)."""
+        also take ``resume=``, which ``harness.pipeline.ensure_demos`` uses to extend a smaller cache, and
+        ``tasks=``, which it uses to generate the tasks in parallel worker processes)."""
 
     def demonstrator(self, env, task_id: str, env_seed: int):
         """The scripted demonstrator of one episode: ``env`` (made by ``make_env(task_id)``) has just been

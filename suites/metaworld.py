@@ -422,9 +422,11 @@ class _MetaworldSuite(Suite):
     def demonstrator(self, env: MetaworldEnv, task_id: str, env_seed: int) -> "EnvExpert":
         return EnvExpert(env)
 
-    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, resume=None) -> list[Episode]:
-        """``n_per_task`` successful expert demos per task from ``demo_init`` starts (``scripted_demos``;
-        ``resume`` goes on from a smaller run), each cut ``DEMO_TAIL_STEPS`` steps after its first success."""
+    def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, resume=None,
+                       tasks=None) -> list[Episode]:
+        """``n_per_task`` successful expert demos per task (``tasks``, default all) from ``demo_init`` starts
+        (``scripted_demos``; ``resume`` goes on from a smaller run), each cut ``DEMO_TAIL_STEPS`` steps after
+        its first success."""
 
         def attempt(env, tid, env_seed, k):
             ep = _expert_rollout(env, env_seed, k, self.max_steps, tail=DEMO_TAIL_STEPS)
@@ -432,7 +434,7 @@ class _MetaworldSuite(Suite):
                 return None
             return Episode(tid, ep["obs"], ep["actions"], True, start=(env_seed, k))
 
-        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, resume=resume)
+        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, tasks=tasks, resume=resume)
 
 
 class EnvExpert:

@@ -116,8 +116,8 @@ class PointmassGoal(Suite):
     demo_noise_dims = (0, 1)
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0,
-                       resume=None) -> list[Episode]:
-        """``n_per_task`` demos per task (``scripted_demos``; every attempt is kept, a miss as a failed
+                       resume=None, tasks=None) -> list[Episode]:
+        """``n_per_task`` demos per task (``tasks``, default all; ``scripted_demos``; every attempt is kept, a miss as a failed
         demo); ``noise``: ``data.demo_noise`` (DART: ``dart_action``); ``resume``: go on from a smaller run."""
 
         def attempt(env, task_id, env_seed, init_index):
@@ -136,4 +136,4 @@ class PointmassGoal(Suite):
                         break
             return Episode(task_id, np.stack(obs_l), np.stack(act_l), success=extra > 0, start=(env_seed, init_index))
 
-        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, resume=resume)
+        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, tasks=tasks, resume=resume)

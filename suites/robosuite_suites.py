@@ -360,8 +360,8 @@ class RobosuiteSuite(Suite):
         return EnvExpert(env)
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0,
-                       resume=None) -> list[Episode]:
-        """``n_per_task`` successful demos per task from ``demo_init`` starts (``scripted_demos``: failed
+                       resume=None, tasks=None) -> list[Episode]:
+        """``n_per_task`` successful demos per task (``tasks``, default all) from ``demo_init`` starts (``scripted_demos``: failed
         attempts are dropped and counted; ``resume`` goes on from a smaller run), each cut ``DEMO_TAIL_STEPS``
         after its first success. ``noise``: ``data.demo_noise`` (DART, ``dart_action`` on
         ``demo_noise_dims``), seeded by each start."""
@@ -371,7 +371,7 @@ class RobosuiteSuite(Suite):
                                 noise_dims=self.demo_noise_dims)
             return Episode(tid, ep["obs"], ep["actions"], True, start=(s, k)) if ep["success_step"] is not None else None
 
-        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, resume=resume)
+        return scripted_demos(self, n_per_task, seed, attempt, progress=progress, tasks=tasks, resume=resume)
 
     def outcome(self, task_id: str, summary: EpisodeSummary) -> str:
         """As ``Suite.outcome``; an engaged target that missed its goal is ``missed_grasp``."""

@@ -336,6 +336,21 @@ def test_dart_demos_record_the_scripts_action_at_the_states_the_noise_reached(li
     assert dims == (0, 1, 2)  # the hand's position deltas; orientation (3-5) and gripper (6) are not perturbed
 
 
+def test_demos_in_two_worker_processes_equal_one_process(libero):
+    """``harness demos --workers 2`` on LIBERO (``harness.pipeline.generate_demos``): a demo made in a
+    worker process that built another task's env before is the demo of one process, bit for bit (fails
+    if a LIBERO demo depended on what the process built before it, or if the workers' order leaked)."""
+    from harness.pipeline import generate_demos
+    from harness.registry import make_suite
+
+    name = f"libero-goal@{BOWL_STOVE}+turn_on_the_stove+put_the_bowl_on_the_plate"
+    one, att_one, _ = generate_demos(make_suite(name), 1, 0, {"noise": 0.05}, workers=1, progress=False)
+    two, att_two, used = generate_demos(make_suite(name), 1, 0, {"noise": 0.05}, workers=2, progress=False)
+    assert used == 2 and att_one == att_two and len(two) == 3
+    assert [(e.task_id, e.start) for e in one] == [(e.task_id, e.start) for e in two]
+    assert all(np.array_equal(x.obs, y.obs) and np.array_equal(x.actions, y.actions) for x, y in zip(one, two))
+
+
 # The one script that fails on many layouts (docs/suites-libero.md: 25/81 of the sampled training starts;
 # scripts version 3, eval init states 0-11: 5/12 here). Where the bowl stands close to the cabinet, the
 # open top drawer's handle overhangs it and the outer finger lands on the handle. Its check is a rate over
