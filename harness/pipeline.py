@@ -106,23 +106,23 @@ def generate_demos(suite, n: int, seed: int, kw: dict, workers: int = 1, progres
         episodes = suite.generate_demos(n, seed, progress=progress, **kw)
         return episodes, getattr(suite, "demo_attempts", None), 1  # suites that count their attempts
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from tqdm import tqdm
 
     from harness.procs import init_worker
 
+    kw = dict(kw)
     resume = kw.pop("resume", None) or {}
-    bar = tqdm(total=n * len(tasks), initial=sum(len(resume.get(t, ((),))[0]) for t in tasks),
+    reused = {t: len(resume.get(t, ((),))[0]) for t in tasks}
+    bar = tqdm(total=n * len(tasks), initial=sum(reused.values()),
                desc=f"demos {suite.name} ({workers} processes, a task each)", disable=not progress)
     by_task = {}
-    try:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=init_worker) as pool:
-            futures = {pool.submit(_task_demos, suite.name, n, seed, kw, t, resume.get(t)): t for t in tasks}
-            for fut in as_completed(futures):
-                t = futures[fut]
-                by_task[t] = fut.result()
-                bar.update(len(by_task[t][0]) - len(resume.get(t, ((),))[0]))
+    jobs = [(suite.name, n, seed, kw, t, resume.get(t)) for t in tasks]
+    try:  # leaving the pool terminates it: a task that fails (or ^C) stops the others at once
+        with mp.get_context("spawn").Pool(workers, initializer=init_worker) as pool:
+            for t, demos, attempts in pool.imap_unordered(_task_demos, jobs):
+                by_task[t] = (demos, attempts)
+                bar.update(len(demos) - reused[t])
                 bar.set_postfix_str(f"{len(by_task)}/{len(tasks)} tasks")
     finally:
         bar.close()
@@ -132,12 +132,13 @@ def generate_demos(suite, n: int, seed: int, kw: dict, workers: int = 1, progres
     return episodes, attempts, workers
 
 
-def _task_demos(suite_name: str, n: int, seed: int, kw: dict, task: str, resume):
-    """One task's demos in a worker process: (demos, the attempts they took or None)."""
+def _task_demos(job):
+    """One task's demos in a worker process: (task, demos, the attempts they took or None)."""
+    suite_name, n, seed, kw, task, resume = job
     suite = make_suite(suite_name)
     episodes = suite.generate_demos(n, seed, progress=False, tasks=(task,),
                                     **kw, **({"resume": {task: resume}} if resume else {}))
-    return episodes, (getattr(suite, "demo_attempts", None) or {}).get(task)
+    return task, episodes, (getattr(suite, "demo_attempts", None) or {}).get(task)
 
 
 def smaller_demo_cache(suite, path: Path, n: int, seed: int, noise: float):

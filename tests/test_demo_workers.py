@@ -84,3 +84,17 @@ def test_harness_demos_workers_flag(tmp_path, monkeypatch, capsys):
     assert "8 demos (2 per task)" in capsys.readouterr().out
     cache = demo_cache_path(store.cache_dir(tmp_path), make_suite("pointmass-goal"), 2, 0)
     assert json.loads(demo_timing_path(cache).read_text())["workers"] == 3
+
+
+def test_an_error_in_a_worker_is_raised_in_the_parent():
+    """A worker's exception (here: the suite it rebuilds by name has no such task) reaches the caller as
+    itself, with its message, and the pool is gone (``with Pool`` terminates it)."""
+
+    class Named:  # a suite whose name a worker cannot rebuild
+        name, task_ids = "pointmass-goal@nope", ("a", "b")
+
+        def generate_demos(self, n_per_task, seed, progress=True, tasks=None):
+            raise AssertionError("the parent never generates: the workers do")
+
+    with pytest.raises(ValueError, match="no task 'nope'"):
+        generate_demos(Named(), 1, 0, {}, workers=2, progress=False)
