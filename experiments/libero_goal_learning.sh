@@ -85,3 +85,17 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.st
 # the DART pair for VQActFlow at 20 episodes per task (the same two policies)
 $h eval --method vqactflow --suite libero-goal $R50 --set eval.episodes=20 --results "$root"
 $h eval --method vqactflow --suite libero-goal $R50 --set data.demo_noise=0.05 --set eval.episodes=20 --results "$root"
+# (2026-12-22, AMD EPYC, a new results root: the demos regenerated in two processes, --workers 2)
+# MT-ACT on 200 demos per task x 30 000 steps (against 100 x 30 000: 70.0 % on Intel)
+$h demos --suite libero-goal --n 200 --workers 2 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=30000 --set eval.episodes=10 \
+    --results "$root"
+# VQActFlow on DART demos through the S = 1 tokenizer (8 codes per chunk; its clean ceiling 90 %), and the
+# ceilings of that tokenizer and of the clean S = 2 one at 50 demos per task
+$h demos --suite libero-goal --n 50 --set data.demo_noise=0.05 --workers 2 --results "$root"
+$h eval --method vqactflow --suite libero-goal $R50 --set data.demo_noise=0.05 --set tokenizer.stages=1 --workers 2 \
+    --results "$root"
+TOK="--set data.n_demos=50 --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64"
+$h ceiling --suite libero-goal --episodes 10 --modes tokens $TOK --set tokenizer.stages=1 --set data.demo_noise=0.05 \
+    --workers 2 --results "$root"
+$h ceiling --suite libero-goal --episodes 10 --modes tokens $TOK --results "$root"
