@@ -99,6 +99,29 @@ def read_demo_seconds(cache: Path) -> float | None:
         return None
 
 
+# scripted demos, seconds per successful demo with the demonstrator's failed attempts (docs/results.md):
+# libero-goal version 3's 500 demos in 1387 s (Intel Xeon, 2026-12-18, beside one other job; libero-90
+# takes its figure, unmeasured), robosuite-pick4's 400 in 11 min (2026-12-18); the other suites fall back
+# to DEFAULT_DEMO_S_OTHER (metaworld-goal and pointmass-goal measured on AMD EPYC, 2026-12-22, alone). A
+# root's demo caches with a timing sidecar calibrate it (``demo_seconds``), in process-seconds per demo.
+DEFAULT_DEMO_S = {"libero-goal": 2.8, "libero-90": 2.8, "robosuite-pick4": 1.7, "metaworld-goal": 0.24,
+                  "pointmass-goal": 0.002}
+DEFAULT_DEMO_S_OTHER = 1.0
+
+
+def demo_seconds(root: Path, suite: str) -> tuple[float, str | None]:
+    """(process-seconds per scripted demo of ``suite``, where the figure comes from): the median over the
+    demo caches under ``root`` with a timing sidecar, else ``DEFAULT_DEMO_S`` (source None). What
+    ``harness.plans.throughput`` estimates with and ``harness.pipeline.ensure_demos`` sizes its pool by."""
+    import statistics
+
+    measured = [sec for cache in (root / "cache" / "demos").glob(f"{suite}-v*.npz")
+                if (sec := read_demo_seconds(cache)) is not None]  # None where the cache has no sidecar
+    if measured:
+        return statistics.median(measured), f"median of {len(measured)} demo cache(s) of {suite}"
+    return DEFAULT_DEMO_S.get(suite, DEFAULT_DEMO_S_OTHER), None
+
+
 def read_demos(path: Path, suite, n_per_task: int) -> list[Episode]:
     """The demos in ``path``, checked against ``suite``: every key present, lengths consistent with the
     arrays, the suite's obs/action sizes, known task ids, ``n_per_task`` demos of each task. Raises

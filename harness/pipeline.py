@@ -82,9 +82,9 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
             if progress:
                 log(f"[demos] {suite.name}: going on from the {resume[0]} demos per task of {resume[2].name}")
         if workers is None:  # a pool pays only where the demos take a while (spawning a process costs seconds)
-            from harness.plans import throughput
+            from harness.data import demo_seconds
 
-            serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * throughput(root, suite.name)["demo"]
+            serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * demo_seconds(root, suite.name)[0]
             workers = cfg.eval.workers if serial_s >= PARALLEL_DEMOS_S else 1
         episodes, attempts, used = generate_demos(suite, n, seed, kw, max(1, workers), progress)
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))

@@ -53,14 +53,6 @@ DEFAULT_EPISODE_S = {"pointmass-goal": 0.05, "metaworld-goal": 1.1, "metaworld-m
                      # simulator and robot; not measured on their own).
                      "libero-goal": 12.0, "libero-90": 12.0, "libero-10": 12.0, "libero-spatial": 12.0,
                      "libero-object": 12.0, "robosuite-pick4": 6.0, "robosuite-bimanual": 25.0}
-# scripted demos, seconds per successful demo with the demonstrator's failed attempts (docs/results.md):
-# libero-goal version 3's 500 demos in 1387 s (Intel Xeon, 2026-12-18, beside one other job; libero-90
-# takes its figure, unmeasured), robosuite-pick4's 400 in 11 min (2026-12-18); the other suites fall back
-# to DEFAULT_DEMO_S_OTHER (metaworld-goal and pointmass-goal measured on AMD EPYC, 2026-12-22, alone). A
-# root's demo caches with a timing sidecar calibrate it (``throughput``), in process-seconds per demo.
-DEFAULT_DEMO_S = {"libero-goal": 2.8, "libero-90": 2.8, "robosuite-pick4": 1.7, "metaworld-goal": 0.24,
-                  "pointmass-goal": 0.002}
-DEFAULT_DEMO_S_OTHER = 1.0
 # image observations at the cpu preset (bench/vision_cost.py): a training step ~1.6x a state step, and
 # an episode renders a frame per step (~10-20 ms at 64² on llvmpipe, ~3x a state episode of metaworld)
 IMAGE_TRAIN_FACTOR, IMAGE_EPISODE_FACTOR = 1.6, 3.0
@@ -170,19 +162,15 @@ def throughput(root: Path, suite: str) -> dict:
                 ep += [float(r["wall_s"]) for r in csv.DictReader(f) if r.get("wall_s")]
         except (OSError, ValueError, KeyError):
             continue
-    from harness.data import read_demo_seconds
+    from harness.data import demo_seconds
 
-    demo = []
-    for cache in root.glob(f"cache/demos/{suite}-v*.npz"):
-        sec = read_demo_seconds(cache)  # None where the cache has no timing sidecar
-        if sec is not None:
-            demo.append(sec)
+    demo, demo_source = demo_seconds(root, suite)
     med = statistics.median
     out = {"s_per_step": dict(DEFAULT_S_PER_STEP), "tokenizer": DEFAULT_TOKENIZER_S_PER_STEP,
            "critic": DEFAULT_CRITIC_S_PER_STEP, "episode": DEFAULT_EPISODE_S.get(suite, 1.5),
-           "demo": DEFAULT_DEMO_S.get(suite, DEFAULT_DEMO_S_OTHER), "source": {}}
-    if demo:
-        out["demo"], out["source"]["demo"] = med(demo), f"median of {len(demo)} demo cache(s) of {suite}"
+           "demo": demo, "source": {}}
+    if demo_source:
+        out["source"]["demo"] = demo_source
     for m, v in per_method.items():
         out["s_per_step"][m] = med(v)
         out["source"][m] = f"median of {len(v)} run(s) under {root}"
