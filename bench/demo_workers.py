@@ -31,9 +31,9 @@ def main() -> int:
 
     kw = {"noise": args.noise} if args.noise else {}
     t0 = time.perf_counter()
-    one, att_one, _ = generate_demos(make_suite(args.suite), args.n, 0, kw, workers=1, progress=False)
+    one, att_one, _, _ = generate_demos(make_suite(args.suite), args.n, 0, kw, workers=1, progress=False)
     t1 = time.perf_counter()
-    many, att_many, used = generate_demos(make_suite(args.suite), args.n, 0, kw, workers=args.workers,
+    many, att_many, used, _ = generate_demos(make_suite(args.suite), args.n, 0, kw, workers=args.workers,
                                           progress=False)
     t2 = time.perf_counter()
     same = ([(e.task_id, e.start) for e in one] == [(e.task_id, e.start) for e in many] and att_one == att_many

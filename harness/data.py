@@ -81,6 +81,13 @@ def read_demo_attempts(path: Path) -> dict[str, int] | None:
         return {str(t): int(n) for t, n in zip(z["attempt_tasks"], z["attempt_counts"])}
 
 
+def demo_parts_dir(cache: Path) -> Path:
+    """Where a long scripted-demo generation keeps each finished task's demos (``<task>.npz``, removed once
+    the cache file ``cache`` is whole): a stopped run goes on from them (``harness.pipeline.generate_demos``)."""
+    cache = Path(cache)
+    return cache.parent / f"{cache.name}.parts"
+
+
 def demo_timing_path(cache: Path) -> Path:
     """The sidecar beside a demo cache file holding how long its generation took (what ``harness
     reproduce``'s estimate calibrates on): timing never enters the cache's bytes."""

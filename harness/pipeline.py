@@ -23,8 +23,8 @@ import torch
 
 from harness import store
 from harness.config import CriticConfig, RunConfig, from_dict, to_dict
-from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, demo_timing_path, image_cache_path,
-                          image_parts_dir, obs_vector, random_shift, read_demo_attempts, read_demos,
+from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, demo_parts_dir, demo_timing_path,
+                          image_cache_path, image_parts_dir, obs_vector, random_shift, read_demo_attempts, read_demos,
                           recorded_image_cache_path, spec_mode, split_episodes, uses_images, write_demos, write_images)
 from harness.registry import METHODS, make_suite
 from harness.text import DIMS, embed
@@ -81,59 +81,101 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
             kw["resume"], reused = resume[1], sum(len(d) for d, _ in resume[1].values())
             if progress:
                 log(f"[demos] {suite.name}: going on from the {resume[0]} demos per task of {resume[2].name}")
-        if workers is None:  # a pool pays only where the demos take a while (spawning a process costs seconds)
-            from harness.data import demo_seconds
+        from harness.data import demo_seconds
 
-            serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * demo_seconds(root, suite.name)[0]
-            workers = cfg.eval.workers if serial_s >= PARALLEL_DEMOS_S else 1
-        episodes, attempts, used = generate_demos(suite, n, seed, kw, max(1, workers), progress)
+        serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * demo_seconds(root, suite.name)[0]
+        long = serial_s >= PARALLEL_DEMOS_S  # a pool pays only then (spawning a process costs seconds)
+        if workers is None:
+            workers = cfg.eval.workers if long else 1
+        parts = demo_parts_dir(path) if long else None
+        episodes, attempts, used, made = generate_demos(suite, n, seed, kw, max(1, workers), progress, parts)
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
         store.write_json(demo_timing_path(path), {"seconds": round(time.perf_counter() - t0, 3),
-                                                  "demos": len(episodes) - reused, "workers": used})
+                                                  "demos": made, "workers": used})
+        if parts is not None:
+            shutil.rmtree(parts, ignore_errors=True)
     return suite, episodes, time.perf_counter() - t0
 
 
-def generate_demos(suite, n: int, seed: int, kw: dict, workers: int = 1, progress: bool = True):
-    """(demos, {task: attempts} or None, processes used): ``suite.generate_demos(n, seed, **kw)``, or with
-    ``workers`` > 1 on a suite whose ``generate_demos`` takes ``tasks=``, each task in its own call in a
-    pool of spawned processes (``_task_demos``). Every attempt is a pure function of its start, so the
-    demos and their order (the suite's task order) are those of one process."""
+def generate_demos(suite, n: int, seed: int, kw: dict, workers: int = 1, progress: bool = True,
+                   parts: Path | None = None):
+    """(demos, {task: attempts} or None, processes used, demos generated here): ``suite.generate_demos(n,
+    seed, **kw)``, or, on a suite whose ``generate_demos`` takes ``tasks=``, a task per call (``_task_demos``)
+    with ``workers`` > 1 or ``parts`` set: in a pool of ``workers`` spawned processes, each finished task's
+    demos kept in ``parts`` (``demo_parts_dir``: a stopped run goes on from its finished tasks). Every
+    attempt is a pure function of its start, so the demos and their order (the suite's task order) are
+    those of one process."""
     import inspect
 
     tasks = tuple(suite.task_ids)
     workers = min(workers, len(tasks))
-    if workers <= 1 or "tasks" not in inspect.signature(suite.generate_demos).parameters:
+    per_task = "tasks" in inspect.signature(suite.generate_demos).parameters
+    kw = dict(kw)
+    if not per_task or (workers <= 1 and parts is None):
         episodes = suite.generate_demos(n, seed, progress=progress, **kw)
-        return episodes, getattr(suite, "demo_attempts", None), 1  # suites that count their attempts
-    import multiprocessing as mp
-
+        made = len(episodes) - sum(len(d) for d, _ in (kw.get("resume") or {}).values())
+        return episodes, getattr(suite, "demo_attempts", None), 1, made  # suites that count their attempts
     from tqdm import tqdm
 
-    from harness.procs import init_worker
-
-    kw = dict(kw)
     resume = kw.pop("resume", None) or {}
-    reused = {t: len(resume.get(t, ((),))[0]) for t in tasks}
-    bar = tqdm(total=n * len(tasks), initial=sum(reused.values()),
-               desc=f"demos {suite.name} ({workers} processes, a task each)", disable=not progress)
-    by_task = {}
-    jobs = [(suite.name, n, seed, kw, t, resume.get(t)) for t in tasks]
-    try:  # leaving the pool terminates it: a task that fails (or ^C) stops the others at once
-        with mp.get_context("spawn").Pool(workers, initializer=init_worker) as pool:
-            for t, demos, attempts in pool.imap_unordered(_task_demos, jobs):
-                by_task[t] = (demos, attempts)
-                bar.update(len(demos) - reused[t])
-                bar.set_postfix_str(f"{len(by_task)}/{len(tasks)} tasks")
+    by_task = _demo_parts(parts, suite, n) if parts is not None else {}
+    reused = {t: len(by_task[t][0]) if t in by_task else len(resume.get(t, ((),))[0]) for t in tasks}
+    jobs = [(suite.name, n, seed, kw, t, resume.get(t)) for t in tasks if t not in by_task]
+    bar = tqdm(total=n * len(tasks), initial=sum(reused.values()), disable=not progress,
+               desc=f"demos {suite.name} ({min(workers, max(1, len(jobs)))} process(es), a task each)")
+    if by_task and progress:
+        log(f"[demos] {suite.name}: {len(by_task)} of {len(tasks)} tasks' demos from {parts}")
+
+    def finished(t, demos, attempts):
+        by_task[t] = (demos, attempts)
+        if parts is not None:
+            parts.mkdir(parents=True, exist_ok=True)
+            store.atomic_write(parts / f"{t}.npz",
+                               lambda tmp: write_demos(tmp, demos, None if attempts is None else {t: attempts}))
+        bar.update(len(demos) - reused[t])
+        bar.set_postfix_str(f"{len(by_task)}/{len(tasks)} tasks")
+
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            for job in jobs:
+                finished(*_task_demos(job))
+        else:  # leaving the pool terminates it: a task that fails (or ^C) stops the others at once
+            import multiprocessing as mp
+
+            from harness.procs import init_worker
+
+            with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=init_worker) as pool:
+                for result in pool.imap_unordered(_task_demos, jobs):
+                    finished(*result)
     finally:
         bar.close()
     episodes = [e for t in tasks for e in by_task[t][0]]
     attempts = {t: by_task[t][1] for t in tasks} if all(by_task[t][1] is not None for t in tasks) else None
     suite.demo_attempts = attempts
-    return episodes, attempts, workers
+    made = len(episodes) - sum(reused.values())
+    return episodes, attempts, (min(workers, len(jobs)) if len(jobs) > 1 else 1), made
+
+
+def _demo_parts(parts: Path, suite, n: int) -> dict:
+    """{task: (its n demos, attempts or None)} from the readable files in ``parts`` (one per finished task);
+    a file that does not read as n demos of its task is ignored (that task is generated again)."""
+    from types import SimpleNamespace
+
+    out = {}
+    for t in suite.task_ids:
+        f = parts / f"{t}.npz"
+        if not f.exists():
+            continue
+        try:
+            view = SimpleNamespace(task_ids=(t,), obs_dim=suite.obs_dim, action_dim=suite.action_dim)
+            out[t] = (read_demos(f, view, n), (read_demo_attempts(f) or {}).get(t))
+        except Exception:  # a torn or foreign file: generate the task again
+            continue
+    return out
 
 
 def _task_demos(job):
-    """One task's demos in a worker process: (task, demos, the attempts they took or None)."""
+    """One task's demos (in a worker process or in this one): (task, demos, the attempts they took or None)."""
     suite_name, n, seed, kw, task, resume = job
     suite = make_suite(suite_name)
     episodes = suite.generate_demos(n, seed, progress=False, tasks=(task,),

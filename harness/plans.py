@@ -206,7 +206,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     time), then episodes (``jobs`` processes). A partly finished evaluation is counted whole (an upper
     bound)."""
     from harness import store
-    from harness.data import demo_cache_path, image_cache_path
+    from harness.data import demo_cache_path, demo_parts_dir, image_cache_path
     from harness.pipeline import PARALLEL_DEMOS_S, critic_dir, method_class, policy_done, smaller_demo_cache
     from harness.registry import make_suite
 
@@ -228,7 +228,8 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
                 smaller = smaller_demo_cache(suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed,
                                              cfg.data.demo_noise)
                 have = smaller[0] if smaller else 0
-                serial = (cfg.data.n_demos - have) * n_tasks[cfg.data.suite] * tp["demo"]
+                finished = len(list(demo_parts_dir(cache).glob("*.npz")))  # a stopped run's finished tasks
+                serial = (cfg.data.n_demos - have) * max(0, n_tasks[cfg.data.suite] - finished) * tp["demo"]
                 demos[cache] = serial / (min(max(1, cfg.eval.workers), n_tasks[cfg.data.suite])
                                          if serial >= PARALLEL_DEMOS_S else 1)  # a task per process
         if cls.uses_tokenizer:

@@ -110,3 +110,21 @@ def test_the_plan_estimate_counts_only_the_demos_still_to_generate(tmp_path):
     assert extended["demo_sets"] == fresh["demo_sets"] == 1
     # everything but the demos costs the same; 3 of 5 demos per task are left to generate, not 5
     assert extended["seconds"] - 3 * 4 * per_cached == pytest.approx(fresh["seconds"] - 5 * 4 * per)
+
+
+def test_the_plan_estimate_leaves_out_a_stopped_runs_finished_tasks(tmp_path):
+    from harness.data import demo_parts_dir, write_demos
+    from harness.plans import PlannedCell, estimate
+    from suites.pointmass import PointmassGoal
+
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=5"])
+    planned = [PlannedCell("demos", None, cfg)]
+    before = estimate(planned, tmp_path, 1)["seconds"]
+    suite = PointmassGoal()
+    parts = demo_parts_dir(demo_cache_path(store.cache_dir(tmp_path), suite, 5, 0))
+    parts.mkdir(parents=True)
+    write_demos(parts / f"{suite.task_ids[0]}.npz", [Episode(suite.task_ids[0], np.zeros((2, suite.obs_dim), np.float32),
+                                                              np.zeros((2, suite.action_dim), np.float32), True)])
+    from harness.data import demo_seconds
+
+    assert before - estimate(planned, tmp_path, 1)["seconds"] == pytest.approx(5 * demo_seconds(tmp_path, suite.name)[0])

@@ -29,18 +29,18 @@ def _same(a, b) -> None:
 
 def test_workers_give_the_demos_of_one_process_with_noise_and_resume():
     suite = make_suite("pointmass-goal")
-    one, att_one, used_one = generate_demos(suite, 3, 0, {"noise": 0.2}, workers=1, progress=False)
-    two, att_two, used_two = generate_demos(make_suite("pointmass-goal"), 3, 0, {"noise": 0.2}, workers=2,
+    one, att_one, used_one, _ = generate_demos(suite, 3, 0, {"noise": 0.2}, workers=1, progress=False)
+    two, att_two, used_two, _ = generate_demos(make_suite("pointmass-goal"), 3, 0, {"noise": 0.2}, workers=2,
                                             progress=False)
     assert (used_one, used_two) == (1, 2)
     _same(one, two)
     assert att_one == att_two and list(att_two) == list(suite.task_ids)
-    clean, _, _ = generate_demos(make_suite("pointmass-goal"), 3, 0, {}, workers=1, progress=False)
+    clean, _, _, _ = generate_demos(make_suite("pointmass-goal"), 3, 0, {}, workers=1, progress=False)
     assert not np.array_equal(clean[0].obs, two[0].obs)  # the noise reached the workers
     small = make_suite("pointmass-goal")
-    first, att_small, _ = generate_demos(small, 1, 0, {"noise": 0.2}, workers=1, progress=False)
+    first, att_small, _, _ = generate_demos(small, 1, 0, {"noise": 0.2}, workers=1, progress=False)
     resume = {t: ([e for e in first if e.task_id == t], att_small[t]) for t in small.task_ids}
-    more, att_more, _ = generate_demos(make_suite("pointmass-goal"), 3, 0, {"noise": 0.2, "resume": resume},
+    more, att_more, _, _ = generate_demos(make_suite("pointmass-goal"), 3, 0, {"noise": 0.2, "resume": resume},
                                        workers=2, progress=False)
     _same(one, more)
     assert att_more == att_one
@@ -51,8 +51,8 @@ def test_a_subset_suite_in_workers():
     attempt counts come back from the workers."""
     name = "metaworld-goal@reach+pick-place"
     pytest.importorskip("metaworld")
-    one, att_one, _ = generate_demos(make_suite(name), 2, 0, {}, workers=1, progress=False)
-    two, att_two, used = generate_demos(make_suite(name), 2, 0, {}, workers=2, progress=False)
+    one, att_one, _, _ = generate_demos(make_suite(name), 2, 0, {}, workers=1, progress=False)
+    two, att_two, used, _ = generate_demos(make_suite(name), 2, 0, {}, workers=2, progress=False)
     assert used == 2 and att_one == att_two and set(att_two) == {"reach", "pick-place"}
     _same(one, two)
 
@@ -98,3 +98,40 @@ def test_an_error_in_a_worker_is_raised_in_the_parent():
 
     with pytest.raises(ValueError, match="no task 'nope'"):
         generate_demos(Named(), 1, 0, {}, workers=2, progress=False)
+
+
+def test_a_stopped_generation_goes_on_from_its_finished_tasks(tmp_path, monkeypatch):
+    """With ``parts`` (a long generation), each finished task's demos are kept in ``demo_parts_dir``: a run
+    stopped in its third task goes on from the two finished ones, generating only the rest, to the demos of
+    one uninterrupted process; ``ensure_demos`` removes the parts once the cache is whole. Fails if parts
+    are not written, not read back (every task generated again), read back wrong (the equality), or left."""
+    import harness.pipeline as P
+    from harness.data import demo_parts_dir
+
+    fresh, att_fresh, *_ = generate_demos(make_suite("pointmass-goal"), 2, 0, {}, workers=1, progress=False)
+    parts, calls, real = tmp_path / "parts", [], P._task_demos
+
+    def stops_at_the_third(job):
+        calls.append(job[4])
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(job)
+
+    monkeypatch.setattr(P, "_task_demos", stops_at_the_third)
+    with pytest.raises(KeyboardInterrupt):
+        generate_demos(make_suite("pointmass-goal"), 2, 0, {}, workers=1, progress=False, parts=parts)
+    tasks = make_suite("pointmass-goal").task_ids
+    assert sorted(f.stem for f in parts.glob("*.npz")) == sorted(tasks[:2])
+    calls.clear()
+    monkeypatch.setattr(P, "_task_demos", lambda job: calls.append(job[4]) or real(job))
+    again, att_again, _, made = generate_demos(make_suite("pointmass-goal"), 2, 0, {}, workers=1, progress=False,
+                                               parts=parts)
+    assert calls == list(tasks[2:]) and made == 2 * len(tasks[2:])
+    _same(fresh, again)
+    assert att_again == att_fresh
+    monkeypatch.setattr(P, "_task_demos", real)  # the pool's workers pickle it by name
+    monkeypatch.setattr(P, "PARALLEL_DEMOS_S", 0.0)
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=2"])
+    ensure_demos(cfg, tmp_path / "root", progress=False)
+    cache = demo_cache_path(store.cache_dir(tmp_path / "root"), make_suite("pointmass-goal"), 2, 0)
+    assert cache.exists() and not demo_parts_dir(cache).exists()

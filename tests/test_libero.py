@@ -344,8 +344,8 @@ def test_demos_in_two_worker_processes_equal_one_process(libero):
     from harness.registry import make_suite
 
     name = f"libero-goal@{BOWL_STOVE}+turn_on_the_stove+put_the_bowl_on_the_plate"
-    one, att_one, _ = generate_demos(make_suite(name), 1, 0, {"noise": 0.05}, workers=1, progress=False)
-    two, att_two, used = generate_demos(make_suite(name), 1, 0, {"noise": 0.05}, workers=2, progress=False)
+    one, att_one, _, _ = generate_demos(make_suite(name), 1, 0, {"noise": 0.05}, workers=1, progress=False)
+    two, att_two, used, _ = generate_demos(make_suite(name), 1, 0, {"noise": 0.05}, workers=2, progress=False)
     assert used == 2 and att_one == att_two and len(two) == 3
     assert [(e.task_id, e.start) for e in one] == [(e.task_id, e.start) for e in two]
     assert all(np.array_equal(x.obs, y.obs) and np.array_equal(x.actions, y.actions) for x, y in zip(one, two))
