@@ -91,7 +91,7 @@ $h demos --suite libero-goal --n 200 --workers 2 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=30000 --set eval.episodes=10 \
     --results "$root"
 # VQActFlow on DART demos through the S = 1 tokenizer (8 codes per chunk; its clean ceiling 90 %), and the
-# ceilings of that tokenizer and of the clean S = 2 one at 50 demos per task
+# ceiling of that tokenizer (the clean S = 2 one's at 50 demos per task is still to run: the second ceiling line)
 $h demos --suite libero-goal --n 50 --set data.demo_noise=0.05 --workers 2 --results "$root"
 $h eval --method vqactflow --suite libero-goal $R50 --set data.demo_noise=0.05 --set tokenizer.stages=1 --workers 2 \
     --results "$root"

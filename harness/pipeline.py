@@ -48,8 +48,8 @@ PARALLEL_DEMOS_S = 60.0
 
 def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int | None = None):
     """(suite, demos, seconds): from the cache file of (suite, version, seed, n), generated on a miss in
-    ``workers`` processes (default: ``eval.workers`` where one process would take ``PARALLEL_DEMOS_S`` or
-    more, else 1; one task per process, ``generate_demos``: the demos do not depend on it). With
+    ``workers`` processes (default ``eval.workers``) where one process would take ``PARALLEL_DEMOS_S`` or
+    more, else in this one (one task per process, ``generate_demos``: the demos do not depend on it). With
     ``data.demos`` set, the recorded demos it names instead (``ensure_recorded_demos``)."""
     if cfg.data.demos:
         return ensure_recorded_demos(cfg, root, progress)
@@ -85,8 +85,7 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
 
         serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * demo_seconds(root, suite.name)[0]
         long = serial_s >= PARALLEL_DEMOS_S  # a pool pays only then (spawning a process costs seconds)
-        if workers is None:
-            workers = cfg.eval.workers if long else 1
+        workers = (workers or cfg.eval.workers) if long else 1
         parts = demo_parts_dir(path) if long else None
         episodes, attempts, used, made = generate_demos(suite, n, seed, kw, max(1, workers), progress, parts)
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))

@@ -202,7 +202,7 @@ def eval_dir_of(cfg, root: Path) -> Path:
 
 def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     """What ``planned`` still has to compute under ``root`` and the estimated wall time (seconds):
-    scripted demos (``eval.workers`` processes, a task each), tokenizers (one at a time), then policies and critics (``jobs`` at a
+    scripted demos (``jobs`` or ``eval.workers`` processes, a task each), tokenizers (one at a time), then policies and critics (``jobs`` at a
     time), then episodes (``jobs`` processes). A partly finished evaluation is counted whole (an upper
     bound)."""
     from harness import store
@@ -230,7 +230,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
                 have = smaller[0] if smaller else 0
                 finished = len(list(demo_parts_dir(cache).glob("*.npz")))  # a stopped run's finished tasks
                 serial = (cfg.data.n_demos - have) * max(0, n_tasks[cfg.data.suite] - finished) * tp["demo"]
-                demos[cache] = serial / (min(max(1, cfg.eval.workers), n_tasks[cfg.data.suite])
+                demos[cache] = serial / (min(max(1, jobs, cfg.eval.workers), n_tasks[cfg.data.suite])
                                          if serial >= PARALLEL_DEMOS_S else 1)  # a task per process
         if cls.uses_tokenizer:
             tdir = store.tokenizer_dir(root, cfg)

@@ -157,14 +157,17 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
         if method_class(cfg).uses_tokenizer:
             tokenizers.setdefault(store.tokenizer_dir(root, cfg), cfg)
     todo = [cfg for d, cfg in tokenizers.items() if not (d / "report.json").exists()]
-    if todo:  # demos once, in this process, before any parallel stage reads them
-        from harness.pipeline import ensure_demos
-
-        for cfg in {(c.data.suite, c.data.n_demos, c.data.demo_seed): c for c in todo}.values():
-            ensure_demos(cfg, root, progress)
-    stage(tokenize_task, todo, f"training {len(todo)} tokenizers")
     runs = {store.run_dir(root, cfg, method_class(cfg)): cfg for cfg in configs}
-    todo = [cfg for run, cfg in runs.items() if not policy_done(run)]
+    to_train = [cfg for run, cfg in runs.items() if not policy_done(run)]
+    # the scripted demos once, in this process (eval.workers processes where that pays), before any parallel
+    # stage reads them: two jobs generating the same demos would each pay for them
+    from harness.pipeline import ensure_demos
+
+    for cfg in {(c.data.suite, c.data.n_demos, c.data.demo_seed, c.data.demo_noise): c
+                for c in todo + to_train if not c.data.demos}.values():
+        ensure_demos(cfg, root, progress, workers=max(getattr(backend, "jobs", 1), cfg.eval.workers))
+    stage(tokenize_task, todo, f"training {len(todo)} tokenizers")
+    todo = to_train
     stage(train_task, todo, f"training {len(todo)} policies")
     critics = {}
     for cfg in configs:

@@ -135,3 +135,31 @@ def test_a_stopped_generation_goes_on_from_its_finished_tasks(tmp_path, monkeypa
     ensure_demos(cfg, tmp_path / "root", progress=False)
     cache = demo_cache_path(store.cache_dir(tmp_path / "root"), make_suite("pointmass-goal"), 2, 0)
     assert cache.exists() and not demo_parts_dir(cache).exists()
+
+
+def test_a_sweep_makes_every_demo_set_once_before_its_parallel_stages(tmp_path, monkeypatch):
+    """``sweeps.prepare`` generates the demos of every cell still to train (methods without a tokenizer
+    too), one call per (suite, n, seed, noise) with the sweep's processes, before any parallel stage.
+    Regression: only the tokenizer cells' demos were made first, keyed without the noise, so two MT-ACT
+    jobs generated the same demos side by side and a DART cell's were never made up front."""
+    import harness.pipeline as P
+    from harness.sweeps import prepare
+
+    made = []
+    monkeypatch.setattr(P, "ensure_demos", lambda cfg, root, progress=True, workers=None:
+                        made.append((cfg.data.demo_noise, cfg.method, workers)))
+
+    class Stop(Exception):
+        pass
+
+    class Backend:  # stops at the first stage: only the demos step runs
+        name, jobs = "local", 2
+
+        def map(self, *args, **kwargs):
+            raise Stop
+
+    cfgs = [resolve("cpu", suite="pointmass-goal", method=m, overrides=[f"data.demo_noise={z}"])
+            for m in ("mtact", "cfm") for z in (0.0, 0.1)]
+    with pytest.raises(Stop):
+        prepare(cfgs, tmp_path, jobs=2, progress=False, backend=Backend())
+    assert sorted((z, w) for z, _, w in made) == [(0.0, 2), (0.1, 2)]
