@@ -41,8 +41,8 @@ def log(msg: str) -> None:
 
 
 # ---- demos ---------------------------------------------------------------------------------------
-# scripted demos are generated in eval.workers processes when one process would take at least this long
-# (harness.plans.throughput's seconds per demo): below it, spawning the pool costs more than it saves
+# scripted demos are generated a task per call, in eval.workers processes, each finished task kept, when one
+# process would take at least this long (harness.data.demo_seconds): below it, a pool costs more than it saves
 PARALLEL_DEMOS_S = 60.0
 
 
