@@ -46,6 +46,12 @@ def log(msg: str) -> None:
 PARALLEL_DEMOS_S = 60.0
 
 
+def demo_processes(serial_s: float, workers: int, n_tasks: int) -> int:
+    """The processes a scripted-demo generation of ``serial_s`` seconds in one process runs in (the one rule
+    ``ensure_demos`` follows and ``harness.plans.estimate`` counts with)."""
+    return min(max(1, workers), n_tasks) if serial_s >= PARALLEL_DEMOS_S else 1
+
+
 def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int | None = None):
     """(suite, demos, seconds): from the cache file of (suite, version, seed, n), generated on a miss in
     ``workers`` processes (default ``eval.workers``) where one process would take ``PARALLEL_DEMOS_S`` or
@@ -85,9 +91,9 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
 
         serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * demo_seconds(root, suite.name)[0]
         long = serial_s >= PARALLEL_DEMOS_S  # a pool pays only then (spawning a process costs seconds)
-        workers = (workers or cfg.eval.workers) if long else 1
+        workers = demo_processes(serial_s, workers or cfg.eval.workers, len(suite.task_ids))
         parts = demo_parts_dir(path) if long else None
-        episodes, attempts, used, made = generate_demos(suite, n, seed, kw, max(1, workers), progress, parts)
+        episodes, attempts, used, made = generate_demos(suite, n, seed, kw, workers, progress, parts)
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
         store.write_json(demo_timing_path(path), {"seconds": round(time.perf_counter() - t0, 3),
                                                   "demos": made, "workers": used})

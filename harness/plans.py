@@ -202,12 +202,12 @@ def eval_dir_of(cfg, root: Path) -> Path:
 
 def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     """What ``planned`` still has to compute under ``root`` and the estimated wall time (seconds):
-    scripted demos (``jobs`` or ``eval.workers`` processes, a task each), tokenizers (one at a time), then policies and critics (``jobs`` at a
-    time), then episodes (``jobs`` processes). A partly finished evaluation is counted whole (an upper
-    bound)."""
+    scripted demos (``jobs`` or ``eval.workers`` processes, a task each: ``demo_processes``), tokenizers
+    (one at a time), then policies and critics (``jobs`` at a time), then episodes (``jobs`` processes). A
+    partly finished evaluation is counted whole (an upper bound)."""
     from harness import store
     from harness.data import demo_cache_path, demo_parts_dir, image_cache_path
-    from harness.pipeline import PARALLEL_DEMOS_S, critic_dir, method_class, policy_done, smaller_demo_cache
+    from harness.pipeline import critic_dir, demo_processes, method_class, policy_done, smaller_demo_cache
     from harness.registry import make_suite
 
     if not planned:
@@ -230,8 +230,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
                 have = smaller[0] if smaller else 0
                 finished = len(list(demo_parts_dir(cache).glob("*.npz")))  # a stopped run's finished tasks
                 serial = (cfg.data.n_demos - have) * max(0, n_tasks[cfg.data.suite] - finished) * tp["demo"]
-                demos[cache] = serial / (min(max(1, jobs, cfg.eval.workers), n_tasks[cfg.data.suite])
-                                         if serial >= PARALLEL_DEMOS_S else 1)  # a task per process
+                demos[cache] = serial / demo_processes(serial, max(jobs, cfg.eval.workers), n_tasks[cfg.data.suite])
         if cls.uses_tokenizer:
             tdir = store.tokenizer_dir(root, cfg)
             if not (tdir / "report.json").exists():
