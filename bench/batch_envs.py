@@ -20,9 +20,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> None:
-    from harness import store
-    from harness.config import RunConfig, from_dict
-    from harness.evaluator import TIMING_COLUMNS, evaluate, read_rows
+    from harness.protocol import store
+    from harness.protocol.config import RunConfig, from_dict
+    from harness.stages.evaluator import TIMING_COLUMNS, evaluate, read_rows
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--run", help="a trained run directory (default: train the tests' tiny pointmass policy)")
@@ -44,8 +44,8 @@ def main() -> None:
         from tests.conftest import TINY, tiny_args
 
         assert cli(["train", "--results", str(work), *tiny_args()]) == 0
-        from harness.config import resolve
-        from harness.pipeline import method_class
+        from harness.protocol.config import resolve
+        from harness.stages.pipeline import method_class
 
         cfg = resolve("cpu", suite="pointmass-goal", overrides=TINY)
         run = store.run_dir(work, cfg, method_class(cfg))

@@ -21,8 +21,8 @@ import time
 STAGES = {
     "tokenizer (100 steps)": """
 import torch
-from harness.config import resolve
-from harness.tokenizer import VQVAE
+from harness.protocol.config import resolve
+from harness.stages.tokenizer import VQVAE
 cfg = resolve("cpu")
 torch.manual_seed(0)
 tok = VQVAE(4, 16, cfg.tokenizer)
@@ -33,8 +33,8 @@ for _ in range(100):
 """,
     "training (20 steps, VQActFlow 4x256)": """
 import torch
-from harness.config import resolve
-from harness.tokenizer import VQVAE
+from harness.protocol.config import resolve
+from harness.stages.tokenizer import VQVAE
 from methods.base import PolicySpec
 from methods.vqactflow.policy import VQActFlow
 cfg = resolve("cpu")
@@ -47,8 +47,8 @@ for _ in range(20):
 """,
     "inference (30 chunks, w = 2)": """
 import torch
-from harness.config import resolve
-from harness.tokenizer import VQVAE
+from harness.protocol.config import resolve
+from harness.stages.tokenizer import VQVAE
 from methods.base import Guidance, PolicySpec
 from methods.vqactflow.policy import VQActFlow
 cfg = resolve("cpu")

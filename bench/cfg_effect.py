@@ -24,7 +24,7 @@ import torch
 
 def main() -> None:
     from harness.cliargs import _cfg, _common, _root
-    from harness.pipeline import build_data, ensure_policy, load_policy
+    from harness.stages.pipeline import build_data, ensure_policy, load_policy
     from methods.base import Guidance
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

@@ -34,7 +34,7 @@ GOALS = {"critic": 1.15, "cfg+critic": 1.3}
 
 
 def part0(preset: str, rounds: int) -> None:
-    from harness.bench import latency
+    from harness.scale.bench import latency
 
     rows = latency(preset, rounds, threads=1, progress=False)
     print(f"per chunk, preset {preset}, batch 1, 1 thread, medians of {rounds} interleaved rounds")
@@ -47,7 +47,7 @@ def part0(preset: str, rounds: int) -> None:
 
 
 def part1(preset: str, repeats: int) -> None:
-    from harness.bench import build
+    from harness.scale.bench import build
 
     cfg, policy, critic = build(preset)
     critic.requires_grad_(False)
@@ -85,8 +85,8 @@ def part1(preset: str, repeats: int) -> None:
 
 
 def part2(run: Path, critic_dir: Path, chunks: int) -> None:
-    from harness.pipeline import load_critic, load_policy
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
+    from harness.stages.pipeline import load_critic, load_policy
     from methods.base import Guidance
 
     policy = load_policy(run)
@@ -146,7 +146,7 @@ def _encoder(x, enc):
 
 
 def part3(preset: str, repeats: int) -> None:
-    from harness.bench import build
+    from harness.scale.bench import build
 
     cfg, policy, critic = build(preset)
     critic.requires_grad_(False)

@@ -24,7 +24,7 @@ import torch
 
 def main() -> None:
     from harness.cliargs import _cfg, _common, _root
-    from harness.pipeline import ensure_critic, load_critic, load_policy
+    from harness.stages.pipeline import ensure_critic, load_critic, load_policy
     from methods.base import Guidance
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -78,8 +78,8 @@ def main() -> None:
 def effect(cfg, root, policy, critic, N: int, n: int) -> None:
     """The guidance scale, and what guidance does on held-out observations for both step rules: how
     many chunks change codes, and the critic score (at t = 1) of the chosen codes."""
-    from harness.pipeline import build_data
-    from harness.registry import METHODS
+    from harness.protocol.registry import METHODS
+    from harness.stages.pipeline import build_data
     from methods.base import Guidance
 
     if n <= 0:

@@ -14,8 +14,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> None:
-    from harness.config import resolve
-    from harness.pipeline import ensure_tokenizer
+    from harness.protocol.config import resolve
+    from harness.stages.pipeline import ensure_tokenizer
     from tests.test_distributed import SETS, _losses, _run
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

@@ -1,5 +1,5 @@
 """Scripted demos in one process against ``--workers`` processes, a task each
-(``harness.pipeline.generate_demos``), side by side in one run: checks the two are the same demos bit
+(``harness.stages.pipeline.generate_demos``), side by side in one run: checks the two are the same demos bit
 for bit and prints both wall times and their ratio (numbers in docs/suites-libero.md).
 
     MUJOCO_GL=egl .venv/bin/python bench/demo_workers.py --suite libero-goal --n 1
@@ -26,8 +26,8 @@ def main() -> int:
     args = p.parse_args()
     import numpy as np
 
-    from harness.pipeline import generate_demos
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
+    from harness.stages.pipeline import generate_demos
 
     kw = {"noise": args.noise} if args.noise else {}
     t0 = time.perf_counter()

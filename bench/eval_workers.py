@@ -24,9 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> None:
-    from harness import store
-    from harness.config import RunConfig, from_dict
-    from harness.evaluator import evaluate
+    from harness.protocol import store
+    from harness.protocol.config import RunConfig, from_dict
+    from harness.stages.evaluator import evaluate
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--run", required=True, help="a trained run directory")

@@ -40,7 +40,7 @@ def main(argv=None) -> None:
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--out", help="costs JSON to write")
     a = ap.parse_args(argv)
-    from harness.plans import DEFAULT_COSTS
+    from harness.scale.plans import DEFAULT_COSTS
 
     root = Path(a.results)
     lat = _latency(root, a.device)

@@ -41,10 +41,10 @@ def accuracy_by_t(policy, data, bins: int = 5, seed: int = 0) -> list[float]:
 
 
 def main(argv=None) -> None:
-    from harness.config import resolve
-    from harness.evaluator import evaluate, read_rows
-    from harness.pipeline import build_data, ensure_policy, load_policy
-    from harness.store import results_root
+    from harness.protocol.config import resolve
+    from harness.protocol.store import results_root
+    from harness.stages.evaluator import evaluate, read_rows
+    from harness.stages.pipeline import build_data, ensure_policy, load_policy
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--suite", default="pointmass-goal")

@@ -1,4 +1,4 @@
-"""Moved into the harness: ``harness claims`` (harness/claims.py, docs/statistics.md). This wrapper is
+"""Moved into the harness: ``harness claims`` (harness/analysis/claims.py, docs/statistics.md). This wrapper is
 kept so that older notes still run; it passes its arguments through (``--suite`` defaults to
 metaworld-goal, as this script's did):
 

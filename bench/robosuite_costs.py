@@ -40,7 +40,7 @@ def _step_ms(env, action_dim: int, steps: int, seed: int) -> tuple[float, float]
 
 
 def measure(suite_name: str, episodes: int, steps: int, camera: bool) -> list[dict]:
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
     from suites.robosuite_suites import expert_rollout
 
     suite = make_suite(suite_name)

@@ -34,9 +34,9 @@ VARIANTS = ("default", "foreach", "fused", "compile")
 
 
 def build(method: str, preset: str):
-    from harness.config import resolve
-    from harness.registry import METHODS
-    from harness.tokenizer import VQVAE
+    from harness.protocol.config import resolve
+    from harness.protocol.registry import METHODS
+    from harness.stages.tokenizer import VQVAE
     from methods.base import PolicySpec
 
     cfg = resolve(preset, method=method)
@@ -55,7 +55,7 @@ def batch_of(cfg) -> dict:
 
 
 class Trainer:
-    """One method under one variant, stepping exactly as ``harness.trainer.train`` does."""
+    """One method under one variant, stepping exactly as ``harness.stages.trainer.train`` does."""
 
     def __init__(self, method: str, preset: str, variant: str):
         method, _, stage = method.partition(":")
@@ -88,7 +88,7 @@ class Trainer:
 
 
 def main() -> None:
-    from harness.registry import METHODS
+    from harness.protocol.registry import METHODS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--preset", default="cpu")

@@ -17,8 +17,8 @@ import torch
 
 
 def build(mode: str, encoder: str, size: int):
-    from harness.config import resolve
-    from harness.tokenizer import VQVAE
+    from harness.protocol.config import resolve
+    from harness.stages.tokenizer import VQVAE
     from methods.base import PolicySpec
     from methods.vqactflow.policy import VQActFlow
 
@@ -79,7 +79,7 @@ def main() -> None:
     try:
         import numpy as np
 
-        from harness.registry import make_suite
+        from harness.protocol.registry import make_suite
 
         suite = make_suite("metaworld-goal")
         env = suite.make_env("reach")

@@ -1,7 +1,7 @@
 """The conflicting pairs behind `harness demos --ambiguity --skip-adjacent` (issue 21, docs/results.md
 "libero-goal's scripted demos"): for one task, the training samples whose observations are twins
 (rms distance <= OBS_TOL, normalised) while their next actions differ by more than ACT_TOL rms, with the
-adjacent steps of a demo left out as `harness.data.ambiguity(..., skip_adjacent=True)` does. Prints how
+adjacent steps of a demo left out as `harness.stages.data.ambiguity(..., skip_adjacent=True)` does. Prints how
 many pairs lie within one demo, how far apart they are, and a few pairs (demo, step, action).
 
 Usage: experiments/ambiguity_pairs.py SUITE TASK [RESULTS_ROOT] [OBS_TOL] [ACT_TOL]
@@ -17,8 +17,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from harness.config import resolve  # noqa: E402
-from harness.pipeline import build_data  # noqa: E402
+from harness.protocol.config import resolve  # noqa: E402
+from harness.stages.pipeline import build_data  # noqa: E402
 
 
 def main(suite: str, task: str, root: str = "results", obs_tol: float = 0.005, act_tol: float = 0.5) -> None:

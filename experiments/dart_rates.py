@@ -19,7 +19,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 def main(argv: list[str]) -> None:
     if len(argv) not in (3, 4):
         sys.exit(__doc__)
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
     from suites.libero_demos import rollout
 
     suite = make_suite("libero-goal")

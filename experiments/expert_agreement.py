@@ -19,15 +19,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from harness import evaluator as ev  # noqa: E402
-from harness.pipeline import training_starts  # noqa: E402
+from harness.stages import evaluator as ev  # noqa: E402
+from harness.stages.pipeline import training_starts  # noqa: E402
 
 WINDOW = 20
 
 
 def main(run_dir: str, per_task: int = 2, starts: str = "eval") -> None:
     run = Path(run_dir)
-    from harness.pipeline import load_policy
+    from harness.stages.pipeline import load_policy
 
     cfg = load_policy(run).cfg
     ev._init_worker(str(run), {"cfg_weight": 1.0, "critic_lambda": 0.0}, 1, None,

@@ -23,8 +23,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from harness.pipeline import ensure_demos, load_policy  # noqa: E402
-from harness.registry import make_suite  # noqa: E402
+from harness.protocol.registry import make_suite  # noqa: E402
+from harness.stages.pipeline import ensure_demos, load_policy  # noqa: E402
 from methods.base import Guidance  # noqa: E402
 
 TIMES = (0, 40, 80)

@@ -3,7 +3,7 @@
 
     python experiments/paired_episodes.py A/episodes.csv B/episodes.csv
 
-Prints each file's success, the paired difference with ``harness.stats.paired``'s stratified bootstrap
+Prints each file's success, the paired difference with ``harness.protocol.stats.paired``'s stratified bootstrap
 interval, the discordant pairs (only A, only B) and McNemar's exact two-sided p on them.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from harness.stats import paired
+from harness.protocol.stats import paired
 
 
 def read(path: str) -> dict[tuple[str, int], int]:

@@ -19,7 +19,7 @@ py="$here/.venv/bin/python"
 v1="$out/worktree-v1"
 [ -d "$v1" ] || git worktree add -f "$v1" 215852f >/dev/null
 # the CLI's --skip-adjacent came after 215852f: version 1's suite with this tree's demos command
-cp harness/cli.py harness/data.py "$v1/harness/"
+cp harness/cli.py harness/stages/data.py "$v1/harness/"
 amb() {  # $1 = results root
   $py -m harness demos --suite robosuite-pick4 --ambiguity --results "$1"
   $py -m harness demos --suite robosuite-pick4 --ambiguity --obs-tol 0.005 --act-tol 0.5 --results "$1"

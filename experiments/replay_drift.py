@@ -3,7 +3,7 @@ demonstrator's own (float64) actions (docs/vision.md, "Demo images are rendered 
 
 For the first K demos of every task: the largest |state - demo state| over the replay of the stored actions,
 and the step where it occurs; beside it, the same for a replay that re-runs the demonstrator
-(``harness.pipeline.replay_demonstrator``, what the image cache does), which must be 0.
+(``harness.stages.pipeline.replay_demonstrator``, what the image cache does), which must be 0.
 
 Usage: experiments/replay_drift.py ROOT SUITE N_DEMOS [K]   (e.g. results/lg_powered libero-goal 50 1)
   ROOT: a results root whose cache holds the suite's scripted demos (`harness demos --suite SUITE --n N_DEMOS`).
@@ -18,8 +18,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from harness.config import resolve  # noqa: E402
-from harness.pipeline import ensure_demos, replay_demonstrator  # noqa: E402
+from harness.protocol.config import resolve  # noqa: E402
+from harness.stages.pipeline import ensure_demos, replay_demonstrator  # noqa: E402
 
 
 def drift(suite, env, e, rerun: bool) -> tuple[float, int]:

@@ -28,8 +28,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from harness.data import ChunkDataset, split_episodes  # noqa: E402
-from harness.pipeline import ensure_demos, load_policy  # noqa: E402
+from harness.stages.data import ChunkDataset, split_episodes  # noqa: E402
+from harness.stages.pipeline import ensure_demos, load_policy  # noqa: E402
 from methods.base import Guidance  # noqa: E402
 from methods.common.flow import ot_path  # noqa: E402
 

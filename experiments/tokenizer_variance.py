@@ -12,8 +12,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import torch  # noqa: E402
 
-from harness.config import resolve  # noqa: E402
-from harness.pipeline import build_data, ensure_tokenizer  # noqa: E402
+from harness.protocol.config import resolve  # noqa: E402
+from harness.stages.pipeline import build_data, ensure_tokenizer  # noqa: E402
 
 p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 p.add_argument("suite")

@@ -1,4 +1,11 @@
-"""VQActFlow benchmark harness: config, registry, trainer, evaluator, run store, tables, CLI."""
+"""VQActFlow benchmark harness, grouped by the data flow (each layer imports only the ones before it):
+
+    protocol/   config, registry, run store, statistics
+    stages/     demos and samples, tokenizer, trainer, stage runner (pipeline), evaluator, ceilings, recordings
+    scale/      sweeps, reproduction plans and estimates, local and Ray backends, repro check, latency bench
+    analysis/   tables, paper tables and figures, claims, comparisons and power plans, report, runs
+    cli.py      the ``harness`` command line (with cliargs.py and base_errors.py)
+"""
 import os as _os
 
 # Rendering is headless. MuJoCo reads MUJOCO_GL when it is first imported, so the harness sets it

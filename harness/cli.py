@@ -22,7 +22,7 @@ from harness.cliargs import (
 # ---- commands ------------------------------------------------------------------------------------
 def _listing(registry, line) -> None:
     """Print ``line(entry)`` for every entry; a broken plugin is reported after the others, as the error."""
-    from harness.registry import PluginError
+    from harness.protocol.registry import PluginError
 
     broken = None
     for e in registry.entries():
@@ -35,7 +35,7 @@ def _listing(registry, line) -> None:
 
 
 def cmd_suites(args) -> None:
-    from harness.registry import SUITES
+    from harness.protocol.registry import SUITES
 
     def line(e):
         extra = f"  [extra: {e.extra}]" if e.extra else ""
@@ -49,13 +49,13 @@ def cmd_suites(args) -> None:
 
 
 def cmd_methods(args) -> None:
-    from harness.registry import METHODS
+    from harness.protocol.registry import METHODS
 
     _listing(METHODS, lambda e: f"{e.name:16s} guidance: {e.guidance or 'none':9s} {e.summary}")
 
 
 def cmd_config(args) -> None:
-    from harness.config import describe_fields, to_dict
+    from harness.protocol.config import describe_fields, to_dict
 
     if args.keys:
         for key, default, help in describe_fields():
@@ -65,7 +65,7 @@ def cmd_config(args) -> None:
 
 
 def cmd_demos(args) -> None:
-    from harness.pipeline import ensure_demos
+    from harness.stages.pipeline import ensure_demos
 
     cfg = _cfg(args, **{"data.n_demos": args.n, "eval.workers": args.workers})
     suite, episodes, seconds = ensure_demos(cfg, _root(args), progress=not args.quiet)
@@ -76,8 +76,8 @@ def cmd_demos(args) -> None:
           f"{sum(sum(v) for v in lengths.values())} steps, {seconds:.1f} s")
     attempts = None
     if not cfg.data.demos:
-        from harness import store
-        from harness.data import demo_cache_path, read_demo_attempts
+        from harness.protocol import store
+        from harness.stages.data import demo_cache_path, read_demo_attempts
 
         attempts = read_demo_attempts(demo_cache_path(store.cache_dir(_root(args)), suite, cfg.data.n_demos,
                                                       cfg.data.demo_seed, cfg.data.demo_noise))
@@ -89,8 +89,8 @@ def cmd_demos(args) -> None:
         print(f"  {t.id:28s} {len(ls):3d} demos, length {min(ls, default=0)}–{max(ls, default=0)}{rate}  "
               f"\"{t.instruction}\"")
     if args.ambiguity:
-        from harness.data import ambiguity
-        from harness.pipeline import build_data
+        from harness.stages.data import ambiguity
+        from harness.stages.pipeline import build_data
 
         data = build_data(cfg, _root(args), progress=not args.quiet)
         obs_tol, act_tol = args.obs_tol, args.act_tol
@@ -107,7 +107,7 @@ def cmd_demos(args) -> None:
 
 
 def cmd_ceiling(args) -> None:
-    from harness.ceiling import MODES, ceiling_table, run_ceiling
+    from harness.stages.ceiling import MODES, ceiling_table, run_ceiling
 
     cfg = _cfg(args)
     modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
@@ -119,7 +119,7 @@ def cmd_ceiling(args) -> None:
     t0 = time.perf_counter()
     folder, rows = run_ceiling(cfg, _root(args), args.episodes or cfg.eval.episodes, modes, tasks,
                                workers=args.workers or cfg.eval.workers, progress=not args.quiet)
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
 
     suite = make_suite(cfg.data.suite)
     text = ceiling_table(rows, cfg, tasks or suite.task_ids)
@@ -129,7 +129,7 @@ def cmd_ceiling(args) -> None:
 
 
 def cmd_train(args) -> None:
-    from harness.pipeline import ensure_policy
+    from harness.stages.pipeline import ensure_policy
 
     cfg = _cfg(args)
     t0 = time.perf_counter()
@@ -138,7 +138,7 @@ def cmd_train(args) -> None:
 
 
 def cmd_train_critic(args) -> None:
-    from harness.pipeline import ensure_critic
+    from harness.stages.pipeline import ensure_critic
 
     cfg = _cfg(args)
     t0 = time.perf_counter()
@@ -148,12 +148,11 @@ def cmd_train_critic(args) -> None:
 
 
 def cmd_eval(args) -> None:
+    from harness.analysis.tables import cells_of, markdown, per_task
     from harness.cliargs import parse_seeds
-    from harness.evaluator import evaluate
-    from harness.pipeline import critic_dir, ensure_policy, method_class
-    from harness.registry import make_suite
-    from harness.sweeps import cells_of
-    from harness.tables import markdown, per_task
+    from harness.protocol.registry import make_suite
+    from harness.stages.evaluator import evaluate
+    from harness.stages.pipeline import critic_dir, ensure_policy, method_class
     from methods.base import Guidance
 
     root = _root(args)
@@ -167,12 +166,12 @@ def cmd_eval(args) -> None:
         run = ensure_policy(cfg, root, progress=not args.quiet)
         critic = None
         if cfg.eval.critic_lambda > 0:
-            from harness.pipeline import ensure_critic
+            from harness.stages.pipeline import ensure_critic
 
             critic = ensure_critic(cfg, root, progress=not args.quiet) if args.train_critic else critic_dir(cfg, run)
         outs.append(evaluate(run, cfg, progress=not args.quiet, force=args.force, critic_dir=critic))
         if args.record or args.video:
-            from harness.record import record
+            from harness.stages.record import record
 
             files = record(run, cfg, outs[-1], args.record, args.video, critic, progress=not args.quiet)
             print(f"recordings and videos: {len(files)} files under {outs[-1]}", file=sys.stderr)
@@ -182,12 +181,11 @@ def cmd_eval(args) -> None:
 
 
 def cmd_table(args) -> None:
-    from harness import paper_tables
+    from harness.analysis import paper_tables
 
     if paper_tables.is_table(args.name) and not args.methods:
         return paper_tables.cmd_table(args)
-    from harness.registry import SUITES, UnknownName, make_suite
-    from harness.tables import (
+    from harness.analysis.tables import (
         TableError,
         check_fingerprints,
         collect,
@@ -195,6 +193,7 @@ def cmd_table(args) -> None:
         per_task,
         write,
     )
+    from harness.protocol.registry import SUITES, UnknownName, make_suite
 
     root = _root(args)
     suite_name = args.suite or args.name
@@ -217,16 +216,15 @@ def cmd_table(args) -> None:
 
 
 def cmd_sweep(args) -> None:
+    from harness.analysis.tables import cells_of, markdown, summary_table
     from harness.cliargs import parse_seeds
-    from harness.sweeps import (
-        cells_of,
+    from harness.scale.sweeps import (
         expand,
         load_spec,
         parse_grid,
         parse_values,
         run_sweep,
     )
-    from harness.tables import markdown, summary_table
 
     spec = load_spec(args.spec, is_file=True) if args.spec else load_spec(args.name)
     values = {}
@@ -251,18 +249,18 @@ def cmd_sweep(args) -> None:
                             jobs=args.jobs, progress=not args.quiet, backend=backend)
     finally:
         backend.close()
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
 
     table = summary_table(cells_of(results, root, cfg.data.suite), task_ids=make_suite(cfg.data.suite).task_ids)
     print(markdown(table, f"sweep {spec.get('name', args.name)} on {cfg.data.suite}"))
 
 
 def cmd_bench(args) -> None:
-    from harness.bench import latency
+    from harness.scale.bench import latency
 
     root = _root(args)
     if args.autocast not in ("none", "bf16"):
-        from harness.config import ConfigError
+        from harness.protocol.config import ConfigError
 
         raise ConfigError(f"--autocast {args.autocast!r}: use none or bf16")
     rows = latency(args.preset, args.repeats, args.threads, root, progress=not args.quiet, device=args.device,
@@ -278,16 +276,22 @@ def cmd_bench(args) -> None:
 
 def cmd_reproduce(args) -> None:
     """A reproduction plan end to end: every cell trained then evaluated, tables and figures, cached."""
-    from harness import figures, paper_tables
-    from harness.bench import latency
-    from harness.plans import describe, estimate, fmt_duration, load_plan, plan_cells
-    from harness.registry import make_suite
-    from harness.sweeps import cells_of, run_configs
-    from harness.tables import collect, markdown, per_task
+    from harness.analysis import figures, paper_tables
+    from harness.analysis.tables import cells_of, collect, markdown, per_task
+    from harness.protocol.registry import make_suite
+    from harness.scale.bench import latency
+    from harness.scale.plans import (
+        describe,
+        estimate,
+        fmt_duration,
+        load_plan,
+        plan_cells,
+    )
+    from harness.scale.sweeps import run_configs
 
     plan = load_plan(args.plan or args.preset)
     if args.costs and not args.dry_run:
-        from harness.config import ConfigError
+        from harness.protocol.config import ConfigError
 
         raise ConfigError("--costs is read by --dry-run only (the GPU-hours of a cluster plan): add --dry-run")
     root = _root(args)
@@ -299,7 +303,7 @@ def cmd_reproduce(args) -> None:
     print(describe(plan | {"jobs": jobs}, planned, est, suite), file=sys.stderr, flush=True)
     if args.dry_run:
         if args.backend == "ray" or args.costs:
-            from harness.plans import describe_cluster
+            from harness.scale.plans import describe_cluster
 
             print(describe_cluster(planned, root, args.shard_episodes, args.costs))
         return
@@ -343,10 +347,9 @@ def cmd_quickstart(args) -> None:
     """CPU quick-start: demos → tokenizer → VQActFlow → eval at w = 1 and a larger w → per-task table."""
     import dataclasses
 
-    from harness.evaluator import evaluate
-    from harness.pipeline import build_data, ensure_policy, ensure_tokenizer, log
-    from harness.sweeps import cells_of
-    from harness.tables import markdown, per_task, write
+    from harness.analysis.tables import cells_of, markdown, per_task, write
+    from harness.stages.evaluator import evaluate
+    from harness.stages.pipeline import build_data, ensure_policy, ensure_tokenizer, log
 
     cfg = _cfg(args)
     root = _root(args)
@@ -409,7 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("ceiling", help="what a perfect policy reaches through the chunk executor and the tokenizer",
                        description="The suite's scripted demonstrator on the evaluation starts, closed loop, "
                                    "as chunks of data.horizon actions run n_exec at a time, and as the same chunks "
-                                   "through the tokenizer (harness/ceiling.py, docs/ceilings.md).")
+                                   "through the tokenizer (harness/stages/ceiling.py, docs/ceilings.md).")
     _common(p, method=False)
     p.add_argument("--episodes", type=int, help="evaluation starts per task (default eval.episodes)")
     p.add_argument("--modes", default="demonstrator,chunks,tokens", help="rows to run (default all three)")
@@ -440,7 +443,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", help="latency table: only this preset's benchmark")
     p.add_argument("--results", help="results root")
     p.set_defaults(fn=cmd_table, writes=True)
-    from harness import analysis, claims, figures, report, repro, runs
+    from harness.analysis import claims, figures, report, runs
+    from harness.analysis import compare as analysis
+    from harness.scale import repro
 
     figures.add_parser(sub)
     analysis.add_parsers(sub)
@@ -503,12 +508,12 @@ def main(argv=None) -> int:
         import os
 
         if int(os.environ.get("WORLD_SIZE", "1")) > 1 and args.fn is not cmd_train:
-            from harness.config import ConfigError
+            from harness.protocol.config import ConfigError
 
             raise ConfigError(f"only `harness train` runs under torchrun (WORLD_SIZE={os.environ['WORLD_SIZE']}); "
                               f"run `harness {args.command}` as one process")
         if getattr(args, "writes", False):
-            from harness.store import check_writable
+            from harness.protocol.store import check_writable
 
             check_writable(_root(args))
         args.fn(args)

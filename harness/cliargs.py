@@ -5,7 +5,7 @@ import argparse
 import os
 from pathlib import Path
 
-from harness.config import SEED_KEYS
+from harness.protocol.config import SEED_KEYS
 
 
 def _common(p: argparse.ArgumentParser, suite=True, method=True) -> None:
@@ -38,8 +38,8 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
 
 
 def backend_of(args, root: Path, jobs: int):
-    """The backend the arguments ask for (``harness/backends.py``)."""
-    from harness.backends import make_backend
+    """The backend the arguments ask for (``harness/scale/backends.py``)."""
+    from harness.scale.backends import make_backend
 
     return make_backend(args.backend, jobs, args.ray_address, root, args.shard_episodes)
 
@@ -64,7 +64,7 @@ def _eval_args(p: argparse.ArgumentParser) -> None:
 def _cfg(args, extra=(), **extra_sets):
     """The resolved config of a command: preset ← --config ← --suite/--method ← --set ← ``extra``
     (typed overrides) ← the named flags in ``extra_sets`` (e.g. eval.cfg_weight from --cfg-weight)."""
-    from harness.config import resolve
+    from harness.protocol.config import resolve
 
     overrides = list(args.overrides) + list(extra)
     for key, value in extra_sets.items():
@@ -81,7 +81,7 @@ def _eval_cfg(args, extra=()):
 
 
 def _root(args) -> Path:
-    from harness.store import results_root
+    from harness.protocol.store import results_root
 
     return results_root(args.results)
 
@@ -95,7 +95,7 @@ def seed_overrides(seed: int) -> list[tuple[tuple[str, ...], int]]:
 
 def parse_seeds(text: str | None) -> list[int] | None:
     """``--seeds 0,1,2`` → [0, 1, 2] (a one-line ConfigError otherwise)."""
-    from harness.config import ConfigError
+    from harness.protocol.config import ConfigError
 
     if not text:
         return None

@@ -1,1 +1,1 @@
-"""Policies: one folder per method, each behind the registry in harness/registry.py."""
+"""Policies: one folder per method, each behind the registry in harness/protocol/registry.py."""

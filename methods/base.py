@@ -71,11 +71,11 @@ class Method(nn.Module):
     supports_critic: ClassVar[bool] = False
     uses_tokenizer: ClassVar[bool] = False
     Options: ClassVar[type | None] = None  # dataclass of the method's own [methods.<name>] options
-    # read by the registry for plugin methods (built-ins declare them in harness/registry.py):
+    # read by the registry for plugin methods (built-ins declare them in harness/protocol/registry.py):
     label: ClassVar[str] = ""  # display name in tables and figures
     critic_module: ClassVar[str | None] = None  # module with Critic, ContrastiveData, accuracy, NEGATIVES
     # bump when what a method learns from the same options changes (its training, its stages); in the
-    # training key only when it is not "1", so methods never bumped keep their keys (harness/store.py)
+    # training key only when it is not "1", so methods never bumped keep their keys (harness/protocol/store.py)
     version: ClassVar[str] = "1"
 
     def __init__(self, spec: PolicySpec, cfg, tokenizer=None):

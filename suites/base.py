@@ -61,7 +61,7 @@ class Episode:
     actions: np.ndarray  # (T, action_dim) float32
     success: bool = True
     start: tuple[int, int] | None = None  # (env seed, init index) it started from: replaying renders its frames
-    frame0: int | None = None  # index of its first frame in an image store (harness/data.py), when loaded
+    frame0: int | None = None  # index of its first frame in an image store (harness/stages/data.py), when loaded
     source: str | None = None  # recorded demos: where in the files it came from ("file::demo_3"), for its frames
 
 
@@ -188,7 +188,7 @@ class Suite(ABC):
     extra: str | None = None  # pip extra that provides the simulator, for error messages
     control_dt: float = 0.0125  # seconds per env step (the rate of the jerk metrics)
     # (H, n_exec): the action-chunk length and the actions run open loop before replanning, in env steps,
-    # that data.horizon = 0 and eval.n_exec = 0 resolve to (harness/config.py suite_timing). In seconds of
+    # that data.horizon = 0 and eval.n_exec = 0 resolve to (harness/protocol/config.py suite_timing). In seconds of
     # control they are H * control_dt and n_exec * control_dt; docs/protocol.md gives each suite's choice.
     chunk: tuple[int, int] = (16, 8)
     cameras: tuple[str, ...] = ()  # cameras its envs can render (the first is the default); () = none
@@ -306,7 +306,7 @@ class Suite(ABC):
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:
         """Roll out the scripted experts: ``n_per_task`` successful demos of every task (suites with
         ``demo_noise_dims`` also take ``noise=sigma``: ``dart_action``; suites built on ``scripted_demos``
-        also take ``resume=``, which ``harness.pipeline.ensure_demos`` uses to extend a smaller cache, and
+        also take ``resume=``, which ``harness.stages.pipeline.ensure_demos`` uses to extend a smaller cache, and
         ``tasks=``, which it uses to generate the tasks in parallel worker processes)."""
 
     def demonstrator(self, env, task_id: str, env_seed: int):
@@ -314,7 +314,7 @@ class Suite(ABC):
         reset with ``env_seed``. Returns an object whose ``act()`` gives the next action (suite layout)
         or None once the demonstrator has finished, called once per env step. It holds ``env`` as an
         attribute and no other live reference, so ``copy.deepcopy((env, demonstrator))`` forks the two
-        together (``harness/ceiling.py`` rolls a fork ahead to read the demonstrator's next chunk)."""
+        together (``harness/stages/ceiling.py`` rolls a fork ahead to read the demonstrator's next chunk)."""
         raise NotImplementedError(f"suite {self.name!r} has no scripted demonstrator to measure a ceiling with")
 
     def outcome(self, task_id: str, summary: EpisodeSummary) -> str:

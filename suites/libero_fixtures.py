@@ -230,7 +230,7 @@ def main(argv=None) -> None:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
 
     p = argparse.ArgumentParser(prog="python -m suites.libero_fixtures", description=__doc__.split("\n\n")[0])
     p.add_argument("out", type=Path)

@@ -229,7 +229,7 @@ class MetaworldEnv(gym.Env):
 
     @property
     def _mujoco(self):
-        """The mujoco module (a property, not an attribute: an env must deep-copy, harness/ceiling.py)."""
+        """The mujoco module (a property, not an attribute: an env must deep-copy, harness/stages/ceiling.py)."""
         import mujoco
 
         return mujoco

@@ -43,10 +43,10 @@ def tiny_run(results_root, tmp_path_factory) -> Path:
     Under xdist it is trained once per test run, not once per worker: the first worker to take the lock
     trains it into a root shared by this run's workers (the parent of their temporary folders, new for
     every run), and each worker copies that root into its own, so no test sees another worker's writes."""
-    from harness import store
     from harness.cli import main
-    from harness.config import resolve
-    from harness.pipeline import method_class
+    from harness.protocol import store
+    from harness.protocol.config import resolve
+    from harness.stages.pipeline import method_class
 
     cfg = resolve("cpu", suite="pointmass-goal", overrides=TINY)
     if not os.environ.get("PYTEST_XDIST_WORKER"):  # one process: train into its own root

@@ -4,12 +4,11 @@ import pytest
 import torch
 
 from harness.cli import main
-from harness.config import resolve
-from harness.evaluator import read_rows
-from harness.pipeline import ensure_policy, load_policy, method_class
-from harness.registry import METHODS
-from methods.base import GuidanceError
-from methods.base import Guidance
+from harness.protocol.config import resolve
+from harness.protocol.registry import METHODS
+from harness.stages.evaluator import read_rows
+from harness.stages.pipeline import ensure_policy, load_policy, method_class
+from methods.base import Guidance, GuidanceError
 from tests.conftest import TINY
 
 ALL = METHODS.names()
@@ -50,8 +49,14 @@ def test_predictions_before_saving_equal_predictions_after_loading(name, results
     """Regression: save/load used to be tested as load vs load of one file. Here the in-memory trained
     model, before it is saved, and the model loaded back from ``model.pt`` predict the same chunks from
     the same generators (at w = 1 and, where the method has CFG, at w = 2)."""
-    from harness.pipeline import build_data, build_method, ensure_tokenizer, save_policy, train_stages
-    from harness.trainer import LoopConfig, train
+    from harness.stages.pipeline import (
+        build_data,
+        build_method,
+        ensure_tokenizer,
+        save_policy,
+        train_stages,
+    )
+    from harness.stages.trainer import LoopConfig, train
 
     cfg = resolve("cpu", suite="pointmass-goal", method=name, overrides=TINY + ["train.steps=25", "tokenizer.steps=5"])
     data = build_data(cfg, results_root, progress=False)

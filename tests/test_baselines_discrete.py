@@ -12,11 +12,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from harness.config import ConfigError, resolve
-from harness.pipeline import build_data, ensure_policy, load_policy
-from harness.registry import METHODS
-from methods.base import GuidanceError
-from methods.base import Guidance
+from harness.protocol.config import ConfigError, resolve
+from harness.protocol.registry import METHODS
+from harness.stages.pipeline import build_data, ensure_policy, load_policy
+from methods.base import Guidance, GuidanceError
 
 METHOD_NAMES = ["vqbet", "mtact"]
 TINY = [
@@ -199,13 +198,12 @@ def test_vqbet_gpt_trains_exactly_train_steps_under_the_shared_schedule(data, tm
     first lr, as every method's policy stage (issue 22's matched budget). Before, the RVQ took the first
     vq_steps of the train.steps and the GPT started past the warm-up: the policy optimiser would count 40
     steps with the RVQ's parameters in it, and its first lr would be lr_at(15)."""
-    from harness.pipeline import policy_loop, trainable_parameters
-    from harness.trainer import lr_at
-
-    from harness import pipeline
+    from harness.stages import pipeline
+    from harness.stages.pipeline import policy_loop, trainable_parameters
+    from harness.stages.trainer import lr_at
 
     monkeypatch.setattr(CountingAdamW, "built", [])
-    monkeypatch.setattr("harness.trainer.torch.optim.AdamW", CountingAdamW)
+    monkeypatch.setattr("harness.stages.trainer.torch.optim.AdamW", CountingAdamW)
     seen = {}
     real = pipeline.train_stages
 
@@ -242,8 +240,8 @@ def test_vqbet_gpt_trains_exactly_train_steps_under_the_shared_schedule(data, tm
 def test_vqbet_predictions_before_saving_equal_those_after_loading(data, tmp_path):
     """The in-memory VQ-BeT after both stages (the pipeline's train_stages, then the policy stage) and the
     one loaded back from model.pt predict the same chunks from the same generators."""
-    from harness.pipeline import policy_loop, save_policy, train_stages
-    from harness.trainer import train
+    from harness.stages.pipeline import policy_loop, save_policy, train_stages
+    from harness.stages.trainer import train
 
     cfg = tiny_cfg("vqbet", steps=20, vq_steps=10)
     torch.manual_seed(0)
@@ -293,8 +291,8 @@ def test_only_vqbets_training_key_changed_with_its_stage():
     """The training keys of the other methods are those of every results root before VQ-BeT's RVQ became a
     stage (pinned, cpu and paper presets); VQ-BeT's moved (method_version 2, vq_steps explicit), so no
     run of the old step split is ever reused as one of the new."""
-    from harness import store
-    from harness.pipeline import method_class
+    from harness.protocol import store
+    from harness.stages.pipeline import method_class
 
     before = {("cpu", "vqactflow"): "b8955a14289cf15d", ("cpu", "discrete_policy"): "1d389d1039f1d30a",
               ("cpu", "cfm"): "a9cb9ac396152695", ("cpu", "mtact"): "21c29dc02bf98c0d",
@@ -317,9 +315,9 @@ def test_tables_print_each_cells_parameter_count_and_a_dash_for_older_runs(data,
     """Table I (``harness table libero90``, the table a reproduction prints) and the per-task table show the
     trainable parameters the run's summary.json records beside each row, read without loading a model; a
     cell trained before the count was recorded (no summary.json entry: the row fixture) shows "–"."""
-    from harness import paper_tables
-    from harness.evaluator import evaluate
-    from harness.tables import collect, parameters_text, per_task
+    from harness.analysis import paper_tables
+    from harness.analysis.tables import collect, parameters_text, per_task
+    from harness.stages.evaluator import evaluate
     from tests.fixtures.rows import write_eval
 
     cfg = tiny_cfg("vqbet", "eval.episodes=1", "eval.workers=1", steps=10, vq_steps=5)

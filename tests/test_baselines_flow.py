@@ -14,11 +14,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from harness.config import resolve
-from harness.pipeline import build_data, ensure_policy, ensure_tokenizer, load_policy
-from harness.registry import METHODS
-from methods.base import GuidanceError
-from methods.base import Guidance
+from harness.protocol.config import resolve
+from harness.protocol.registry import METHODS
+from harness.stages.pipeline import (
+    build_data,
+    ensure_policy,
+    ensure_tokenizer,
+    load_policy,
+)
+from methods.base import Guidance, GuidanceError
 from methods.common.flow import euler, randn_rows
 
 METHOD_NAMES = ["discrete_policy", "cfm"]

@@ -1,4 +1,4 @@
-"""Ceilings (harness/ceiling.py): the demonstrator's chunks, read from a fork of (env, demonstrator)
+"""Ceilings (harness/stages/ceiling.py): the demonstrator's chunks, read from a fork of (env, demonstrator)
 rolled ahead, reproduce the closed loop exactly on every scripted suite; the fork never touches the real
 env; the tokenizer row runs the chunks through the tokenizer; the CLI caches and resumes its rows."""
 from __future__ import annotations
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.ceiling import Fork, demonstrator_chunk, run_episode
-from harness.registry import make_suite
+from harness.protocol.registry import make_suite
+from harness.stages.ceiling import Fork, demonstrator_chunk, run_episode
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -80,7 +80,7 @@ def test_an_env_that_cannot_be_copied_is_a_one_line_error():
     import threading
 
     from harness.base_errors import USER_ERRORS
-    from harness.ceiling import ForkError
+    from harness.stages.ceiling import ForkError
 
     suite = make_suite("pointmass-goal")
     env = suite.make_env("top-left")

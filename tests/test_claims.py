@@ -1,4 +1,4 @@
-"""`harness claims` (harness/claims.py): one verdict per paper claim from fixture episode rows, no simulator."""
+"""`harness claims` (harness/analysis/claims.py): one verdict per paper claim from fixture episode rows, no simulator."""
 from __future__ import annotations
 
 import json
@@ -7,10 +7,10 @@ import re
 
 import pytest
 
-from harness.claims import claims, language_tasks, verdict
+from harness.analysis.claims import claims, language_tasks, verdict
 from harness.cli import main
-from harness.config import ConfigError
-from harness.registry import make_suite
+from harness.protocol.config import ConfigError
+from harness.protocol.registry import make_suite
 from tests.fixtures.rows import write_eval
 
 SUITE = "pointmass-goal"

@@ -6,7 +6,7 @@ import re
 import pytest
 
 from harness.cli import main
-from harness.registry import make_suite
+from harness.protocol.registry import make_suite
 from tests.fixtures.rows import write_eval
 
 TASKS = make_suite("pointmass-goal").task_ids
@@ -131,7 +131,7 @@ def test_gpu_costs_writes_what_the_check_measured(tmp_path, capsys):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
     import gpu_costs
 
-    from harness.plans import DEFAULT_COSTS, load_costs
+    from harness.scale.plans import DEFAULT_COSTS, load_costs
 
     bench = tmp_path / "bench"
     bench.mkdir()
@@ -156,9 +156,9 @@ def test_gpu_costs_writes_what_the_check_measured(tmp_path, capsys):
 @pytest.mark.parametrize("plan", ["cpu-libero", "cpu-pick4", "cpu-bimanual"])
 def test_the_robot_suite_plans_print_an_estimate_within_two_and_a_half_hours(plan, tmp_path, capsys):
     """Issue 21's plans fit 2.5 h on the 2-core machine by their printed estimate (from an empty root: the
-    defaults in harness/plans.py). Fails if a plan grows past the budget, or if a robot suite's episodes
+    defaults in harness/scale/plans.py). Fails if a plan grows past the budget, or if a robot suite's episodes
     fall back to the 1.5 s default again (libero-goal's are 12 s: the estimate would be under an hour)."""
-    from harness.plans import DEFAULT_EPISODE_S
+    from harness.scale.plans import DEFAULT_EPISODE_S
 
     assert main(["reproduce", "--plan", plan, "--dry-run", "--results", str(tmp_path), "--quiet"]) == 0
     out = capsys.readouterr()
@@ -185,9 +185,14 @@ def test_a_plan_estimate_counts_the_demos_it_must_generate_and_calibrates_on_cac
     again, or the recorded seconds are not read."""
     import numpy as np
 
-    from harness import store
-    from harness.data import demo_cache_path, demo_timing_path, read_demo_seconds, write_demos
-    from harness.plans import throughput
+    from harness.protocol import store
+    from harness.scale.plans import throughput
+    from harness.stages.data import (
+        demo_cache_path,
+        demo_timing_path,
+        read_demo_seconds,
+        write_demos,
+    )
     from suites.base import Episode
 
     line = _estimate_line(tmp_path, capsys)
@@ -213,9 +218,9 @@ def test_a_plan_estimate_counts_the_demo_frames_it_must_render_and_calibrates_on
     render is left out of the estimate again (it was, until 2026-12-18)."""
     import os
 
-    from harness import store
-    from harness.data import image_cache_path
-    from harness.plans import DEFAULT_RENDER_S, estimate, load_plan, plan_cells
+    from harness.protocol import store
+    from harness.scale.plans import DEFAULT_RENDER_S, estimate, load_plan, plan_cells
+    from harness.stages.data import image_cache_path
 
     line = _estimate_line(tmp_path, capsys, plan="libero-goal-powered-extra")
     assert "500 demo(s) to render for images" in line, line
@@ -242,7 +247,7 @@ def test_the_libero_goal_powered_plan_holds_issue_22s_cells_on_shared_starts():
     plan, at least 20 episodes per task, one recipe for every cell (so every pair of cells shares its
     starts and its demos), the extra plan's cells on the main plan's demos and tokenizer recipe, and the
     codebook flows on unit-rms codes. Fails if a cell is dropped or a cell's protocol drifts from the others'."""
-    from harness.plans import load_plan, plan_cells
+    from harness.scale.plans import load_plan, plan_cells
 
     main_cells = plan_cells(load_plan("libero-goal-powered"), "libero-goal")
     have = {(pc.cfg.method, pc.cfg.eval.cfg_weight, pc.cfg.eval.critic_lambda,
@@ -271,7 +276,7 @@ def test_paired_plan_sizes_episodes_from_the_discordant_share(tmp_path, capsys):
     238 pairs, 24 per libero-goal task); d measured from two cells of one trained policy (CFG weights),
     preferred over pairs of different policies; --discordance without --paired is refused. Fails if the
     formula, the measured share or the pair choice changes."""
-    from harness.analysis import measured_discordance, paired_plan
+    from harness.analysis.compare import measured_discordance, paired_plan
 
     out = paired_plan(tmp_path, "libero-goal", 8, discordance=0.2)
     assert "| 0.200 (given) | 24 | 240 |" in out

@@ -2,7 +2,15 @@ import json
 
 import pytest
 
-from harness.config import ConfigError, RunConfig, from_dict, parse_override, preset_names, resolve, to_dict
+from harness.protocol.config import (
+    ConfigError,
+    RunConfig,
+    from_dict,
+    parse_override,
+    preset_names,
+    resolve,
+    to_dict,
+)
 
 
 def test_presets_resolve():
@@ -53,7 +61,7 @@ def test_method_options_rejected_when_method_has_none():
 
 def test_paper_preset_gives_the_baselines_their_reference_sizes():
     """Regression: at the paper preset VQ-BeT and MT-ACT stayed at CPU sizes beside a 12 x 1024 DiT."""
-    from harness.registry import METHODS
+    from harness.protocol.registry import METHODS
 
     vq = resolve("paper", method="vqbet").method_options(METHODS.options("vqbet"))
     assert (vq.gpt_layers, vq.gpt_heads, vq.gpt_width, vq.latent_dim, vq.head_hidden, vq.vq_steps) == (8, 8, 512, 256, 1024, 20000)
@@ -67,8 +75,8 @@ def test_chunk_timing_comes_from_the_suite_and_is_in_the_keys(monkeypatch):
     """data.horizon / eval.n_exec at 0 (the presets leave them out) resolve to the suite's ``chunk``; the
     resolved numbers are in the training and evaluation keys, so a suite whose timing changes gets new
     keys, and naming the suite's own numbers explicitly gives the same key."""
-    from harness import store
-    from harness.registry import METHODS
+    from harness.protocol import store
+    from harness.protocol.registry import METHODS
     from suites.pointmass import PointmassGoal
 
     cls = METHODS.load("vqactflow")
@@ -97,8 +105,8 @@ def test_a_new_suite_version_gets_new_tokenizer_and_policy_keys(monkeypatch):
     held a policy trained on robosuite-pick4 version 1's demos served it for version 2 (same key
     d144f2bb2afb2a4c for both, 2026-12-17). At the versions protocol 2's keys were made under the keys
     are unchanged; any other version joins them."""
-    from harness import store
-    from harness.registry import METHODS
+    from harness.protocol import store
+    from harness.protocol.registry import METHODS
     from suites.pointmass import PointmassGoal
 
     cls = METHODS.load("vqactflow")

@@ -81,8 +81,8 @@ SETS = TINY + ["critic.layers=2", "critic.d_model=64", "critic.steps=500", "crit
 def trained(tmp_path_factory, tiny_run, results_root):
     import shutil
 
-    from harness.config import resolve
-    from harness.pipeline import ensure_critic, load_critic, load_policy
+    from harness.protocol.config import resolve
+    from harness.stages.pipeline import ensure_critic, load_critic, load_policy
 
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("critic-results") / "root"
@@ -95,8 +95,8 @@ def trained(tmp_path_factory, tiny_run, results_root):
 
 
 def test_critic_stage_outputs_and_cache(trained):
-    from harness.config import resolve
-    from harness.pipeline import critic_dir, ensure_critic
+    from harness.protocol.config import resolve
+    from harness.stages.pipeline import critic_dir, ensure_critic
 
     cfg, root, folder, _, _ = trained
     state = torch.load(folder / "critic.pt", weights_only=True)
@@ -110,7 +110,7 @@ def test_critic_stage_outputs_and_cache(trained):
 
 
 def test_load_critic_without_a_critic_is_a_clear_error(trained, tmp_path):
-    from harness.pipeline import load_critic
+    from harness.stages.pipeline import load_critic
 
     with pytest.raises(FileNotFoundError, match="harness train-critic"):
         load_critic(tmp_path / "critic", trained[3])
@@ -133,7 +133,7 @@ def test_critic_ranks_positives_above_every_negative_kind(trained):
 
 
 def test_negatives_differ_from_their_positives(trained):
-    from harness.pipeline import build_data
+    from harness.stages.pipeline import build_data
     from methods.vqactflow.critic import ContrastiveData, candidates
 
     cfg, root, _, policy, _ = trained
@@ -222,7 +222,7 @@ def test_cfg_weight_and_critic_lambda_reach_the_workers_sampler(trained, capsys)
     asked for, and the actions the workers executed change with each (jerk and return are functions of
     the executed actions), so neither setting is dropped on its way to the sampler in the worker."""
     from harness.cli import main
-    from harness.evaluator import read_rows
+    from harness.stages.evaluator import read_rows
 
     cfg, root, folder, _, _ = trained
     run_dir = folder.parent.parent

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness import store
-from harness.config import ConfigError, resolve
-from harness.data import demo_cache_path
-from harness.pipeline import ensure_demos, method_class
+from harness.protocol import store
+from harness.protocol.config import ConfigError, resolve
+from harness.stages.data import demo_cache_path
+from harness.stages.pipeline import ensure_demos, method_class
 from suites.base import dart_action
 from suites.pointmass import PointmassGoal, expert_action
 

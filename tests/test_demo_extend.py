@@ -1,4 +1,4 @@
-"""A larger demo set goes on from a smaller cached one (``harness.pipeline.smaller_demo_cache``): n = 100
+"""A larger demo set goes on from a smaller cached one (``harness.stages.pipeline.smaller_demo_cache``): n = 100
 after n = 50 generates only the 50 new demos per task, and the file equals a fresh n = 100 run's.
 
 How these fail: a resume that restarts a task's attempts at 0 (or at the number of demos instead of the
@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness import store
-from harness.config import resolve
-from harness.data import demo_cache_path, read_demo_attempts
-from harness.pipeline import ensure_demos
+from harness.protocol import store
+from harness.protocol.config import resolve
+from harness.stages.data import demo_cache_path, read_demo_attempts
+from harness.stages.pipeline import ensure_demos
 from suites.base import Episode, scripted_demos
 
 
@@ -96,7 +96,7 @@ def test_a_cache_of_other_demos_is_never_extended(tmp_path, monkeypatch):
 
 
 def test_the_plan_estimate_counts_only_the_demos_still_to_generate(tmp_path):
-    from harness.plans import PlannedCell, estimate, throughput
+    from harness.scale.plans import PlannedCell, estimate, throughput
 
     ensure_demos(resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=2"]), tmp_path, progress=False)
     planned = [PlannedCell("demos", None, resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=5"]))]
@@ -113,8 +113,8 @@ def test_the_plan_estimate_counts_only_the_demos_still_to_generate(tmp_path):
 
 
 def test_the_plan_estimate_leaves_out_a_stopped_runs_finished_tasks(tmp_path):
-    from harness.data import demo_parts_dir, write_demos
-    from harness.plans import PlannedCell, estimate
+    from harness.scale.plans import PlannedCell, estimate
+    from harness.stages.data import demo_parts_dir, write_demos
     from suites.pointmass import PointmassGoal
 
     cfg = resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=5"])
@@ -125,6 +125,6 @@ def test_the_plan_estimate_leaves_out_a_stopped_runs_finished_tasks(tmp_path):
     parts.mkdir(parents=True)
     write_demos(parts / f"{suite.task_ids[0]}.npz", [Episode(suite.task_ids[0], np.zeros((2, suite.obs_dim), np.float32),
                                                               np.zeros((2, suite.action_dim), np.float32), True)])
-    from harness.data import demo_seconds
+    from harness.stages.data import demo_seconds
 
     assert before - estimate(planned, tmp_path, 1)["seconds"] == pytest.approx(5 * demo_seconds(tmp_path, suite.name)[0])

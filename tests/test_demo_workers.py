@@ -1,4 +1,4 @@
-"""Scripted demos generated in worker processes, one task each (``harness.pipeline.generate_demos``): the
+"""Scripted demos generated in worker processes, one task each (``harness.stages.pipeline.generate_demos``): the
 demos, their order, their attempt counts and the cache file's bytes are those of one process, with DART
 noise and when going on from a smaller cache.
 
@@ -15,11 +15,16 @@ import json
 import numpy as np
 import pytest
 
-from harness import store
-from harness.config import resolve
-from harness.data import demo_cache_path, demo_timing_path, read_demo_attempts, read_demo_seconds
-from harness.pipeline import ensure_demos, generate_demos
-from harness.registry import make_suite
+from harness.protocol import store
+from harness.protocol.config import resolve
+from harness.protocol.registry import make_suite
+from harness.stages.data import (
+    demo_cache_path,
+    demo_timing_path,
+    read_demo_attempts,
+    read_demo_seconds,
+)
+from harness.stages.pipeline import ensure_demos, generate_demos
 
 
 def _same(a, b) -> None:
@@ -58,7 +63,7 @@ def test_a_subset_suite_in_workers():
 
 
 def test_ensure_demos_in_workers_writes_the_bytes_of_one_process(tmp_path, monkeypatch):
-    import harness.pipeline as P
+    import harness.stages.pipeline as P
 
     cfg = resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=3"])
     assert cfg.eval.workers == 2
@@ -76,7 +81,7 @@ def test_ensure_demos_in_workers_writes_the_bytes_of_one_process(tmp_path, monke
 
 
 def test_harness_demos_workers_flag(tmp_path, monkeypatch, capsys):
-    import harness.pipeline as P
+    import harness.stages.pipeline as P
     from harness.cli import main
 
     monkeypatch.setattr(P, "PARALLEL_DEMOS_S", 0.0)
@@ -105,8 +110,8 @@ def test_a_stopped_generation_goes_on_from_its_finished_tasks(tmp_path, monkeypa
     stopped in its third task goes on from the two finished ones, generating only the rest, to the demos of
     one uninterrupted process; ``ensure_demos`` removes the parts once the cache is whole. Fails if parts
     are not written, not read back (every task generated again), read back wrong (the equality), or left."""
-    import harness.pipeline as P
-    from harness.data import demo_parts_dir
+    import harness.stages.pipeline as P
+    from harness.stages.data import demo_parts_dir
 
     fresh, att_fresh, *_ = generate_demos(make_suite("pointmass-goal"), 2, 0, {}, workers=1, progress=False)
     parts, calls, real = tmp_path / "parts", [], P._task_demos
@@ -142,8 +147,8 @@ def test_a_sweep_makes_every_demo_set_once_before_its_parallel_stages(tmp_path, 
     too), one call per (suite, n, seed, noise) with the sweep's processes, before any parallel stage.
     Regression: only the tokenizer cells' demos were made first, keyed without the noise, so two MT-ACT
     jobs generated the same demos side by side and a DART cell's were never made up front."""
-    import harness.pipeline as P
-    from harness.sweeps import prepare
+    import harness.stages.pipeline as P
+    from harness.scale.sweeps import prepare
 
     made = []
     monkeypatch.setattr(P, "ensure_demos", lambda cfg, root, progress=True, workers=None:

@@ -30,7 +30,7 @@ DIST = {
 # modules whose code path an extra enables (glob -> extra); every other module is the base install's
 EXTRA_OF = {
     "suites/metaworld.py": "metaworld", "suites/libero*.py": "libero", "suites/robosuite*.py": "robosuite",
-    "harness/record.py": "record", "harness/backends.py": "ray",
+    "harness/stages/record.py": "record", "harness/scale/backends.py": "ray",
 }
 
 
@@ -114,8 +114,8 @@ def _internal_imports(path: Path, names: set[str]) -> set[str]:
 
 
 def test_no_module_imports_itself_through_another():
-    """No import circles among the project's modules, lazy imports included (a circle held harness/backends.py
-    and harness/sweeps.py, suites/libero.py and suites/libero_demos.py / libero_data.py, and
+    """No import circles among the project's modules, lazy imports included (a circle held harness/scale/backends.py
+    and harness/scale/sweeps.py, suites/libero.py and suites/libero_demos.py / libero_data.py, and
     suites/robosuite_suites.py and its pick4 expert): a piece two modules share lives in the lower one.
     A package's ``__init__`` importing its own modules does not count."""
     paths = {_module_name(p): p for p in _modules()}
@@ -143,8 +143,30 @@ def test_no_module_imports_itself_through_another():
     assert not circles, "import circles: " + "; ".join(circles)
 
 
+# harness/ is grouped by the data flow; each layer imports only the layers before it (lazy imports too).
+# methods/ and suites/ sit on protocol and stages: a method or suite never reaches into sweeps or tables.
+# Their interfaces (methods.base, suites.base), which the registry checks plugins against, and the TOML
+# data packages (specs, presets) belong to the protocol.
+LAYERS = {"harness.protocol": 0, "methods.base": 0, "suites.base": 0, "harness.specs": 0, "harness.presets": 0,
+          "harness.stages": 1, "methods": 1, "suites": 1, "harness.scale": 2, "harness.analysis": 3, "harness": 4}
+
+
+def _layer(module: str) -> int:
+    return next(v for k, v in sorted(LAYERS.items(), key=lambda kv: -len(kv[0]))
+                if module == k or module.startswith(k + "."))
+
+
+def test_each_layer_of_the_harness_imports_only_the_layers_before_it():
+    """protocol -> stages (and methods, suites) -> scale -> analysis -> the CLI: a module that imports a
+    later layer fails here with the import named (``tables.cells_of`` moved out of sweeps for this)."""
+    paths = {_module_name(p): p for p in _modules()}
+    wrong = sorted(f"{m} imports {d}" for m, p in paths.items() for d in _internal_imports(p, set(paths))
+                   if _layer(d) > _layer(m))
+    assert not wrong, "a lower layer imports a higher one: " + "; ".join(wrong)
+
+
 def test_image_mode_and_the_recorded_demo_readers_are_declared():
-    """The regression: image mode (harness/data.py) needs h5py, which README's install did not bring."""
+    """The regression: image mode (harness/stages/data.py) needs h5py, which README's install did not bring."""
     project = _project()
     assert "h5py" in _names(project["dependencies"])
     assert "pyarrow" in _names(project["optional-dependencies"]["libero"])  # LeRobot folders

@@ -8,9 +8,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from harness.config import resolve
-from harness.registry import METHODS
-from harness.tokenizer import VQVAE
+from harness.protocol.config import resolve
+from harness.protocol.registry import METHODS
+from harness.stages.tokenizer import VQVAE
 from methods.base import Guidance, PolicySpec
 
 SMALL = ["model.d_model=64", "model.layers=1", "model.heads=2", "tokenizer.codebook_size=32", "tokenizer.channels=32",

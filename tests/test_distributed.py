@@ -45,8 +45,8 @@ def _losses(run: Path) -> list[float]:
 def tokenized(tmp_path_factory):
     """A results root with the demos and the tokenizer made by one process, so the comparisons isolate
     the policy's distributed training."""
-    from harness.config import resolve
-    from harness.pipeline import ensure_tokenizer
+    from harness.protocol.config import resolve
+    from harness.stages.pipeline import ensure_tokenizer
 
     root = tmp_path_factory.mktemp("ddp") / "base"
     ensure_tokenizer(resolve("cpu", suite="pointmass-goal", overrides=SETS), root, progress=False)
@@ -60,7 +60,7 @@ def _copy(src: Path, dst: Path) -> Path:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="gloo on Linux")
 def test_two_processes_match_one_and_resume_exactly(tokenized, tmp_path):
-    from harness.pipeline import load_policy
+    from harness.stages.pipeline import load_policy
 
     one, two = _copy(tokenized, tmp_path / "one"), _copy(tokenized, tmp_path / "two")
     r1, r2 = _run(one, 1), _run(two, 2)

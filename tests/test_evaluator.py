@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from harness.cli import main
-from harness.config import resolve
-from harness.evaluator import TIMING_COLUMNS, ChunkExecutor, evaluate, read_rows
+from harness.protocol.config import resolve
+from harness.stages.evaluator import TIMING_COLUMNS, ChunkExecutor, evaluate, read_rows
 from tests.conftest import TINY, tiny_args
 
 
@@ -163,7 +163,7 @@ def test_simulator_errors_are_outcomes_but_policy_errors_raise(tiny_run, monkeyp
     rows = read_rows(out / "episodes.csv")
     assert len(rows) == 4 and {r["outcome"] for r in rows} == {"sim_error"}
     monkeypatch.undo()
-    import harness.pipeline as pipeline
+    import harness.stages.pipeline as pipeline
 
     def broken_act(self, *a, **k):
         raise ValueError("policy bug")
@@ -176,8 +176,8 @@ def test_simulator_errors_are_outcomes_but_policy_errors_raise(tiny_run, monkeyp
 def test_non_finite_actions_stop_the_run_and_name_the_method(tiny_run, monkeypatch, capsys):
     """Regression: a NaN action used to become a `sim_error` row. It is a policy failure: the evaluation
     stops with one line naming the method, and the episodes finished before it are kept."""
-    import harness.pipeline as pipeline
-    from harness.evaluator import PolicyError
+    import harness.stages.pipeline as pipeline
+    from harness.stages.evaluator import PolicyError
 
     real = pipeline.LoadedPolicy.act
     calls = {"n": 0}
@@ -221,8 +221,8 @@ def test_sequential_evaluation_stops_by_its_anytime_valid_rule_and_resumes_ident
     """--until-ci W adds rounds of one episode per task (fixed init-state order) until the anytime-valid
     interval is within W points or the cap; the stop is a function of the rows, so an interrupted run
     resumes to the same rows and stopping round."""
-    from harness.stats import anytime_interval
-    from harness.tables import collect, per_task
+    from harness.analysis.tables import collect, per_task
+    from harness.protocol.stats import anytime_interval
 
     cfg = _cfg(workers=1, episodes=12, until_ci=45.0, cfg_weight=2.5)
     out = evaluate(tiny_run, cfg, progress=False)
@@ -253,7 +253,7 @@ def test_sequential_evaluation_stops_by_its_anytime_valid_rule_and_resumes_ident
 
 def test_a_finished_evaluation_is_found_without_loading_the_model(tiny_run, monkeypatch):
     """A cache hit reads small JSON files only: no model load, no worker, no simulator."""
-    import harness.pipeline as pipeline
+    import harness.stages.pipeline as pipeline
 
     cfg = _cfg(workers=1, episodes=1, cfg_weight=1.5)
     out = evaluate(tiny_run, cfg, progress=False)
@@ -269,8 +269,9 @@ def test_batched_envs_keep_each_episodes_init_state_and_noise(tiny_run, monkeypa
     """eval.batch_envs = B steps B envs in lockstep with one forward per plan; which initial state and
     which noise generator an episode gets never depends on B, and B is part of the evaluation key
     (a batched forward's float sums can differ in the last bits)."""
-    from harness import evaluator, store
-    from harness.pipeline import LoadedPolicy
+    from harness.protocol import store
+    from harness.stages import evaluator
+    from harness.stages.pipeline import LoadedPolicy
 
     seen: dict[int, dict] = {}
     act = LoadedPolicy.act
@@ -353,8 +354,8 @@ def test_the_training_start_check_runs_from_the_training_demos_starts_and_is_a_r
     """eval.starts=train: episode e of a task starts where that task's e-th training demo started (the
     validation demos left out); it is its own evaluation (another key), never mixed into the ordinary
     cells, and `harness table` shows it as a row of the cell whose policy it checks."""
-    from harness.data import split_episodes
-    from harness.pipeline import ensure_demos
+    from harness.stages.data import split_episodes
+    from harness.stages.pipeline import ensure_demos
 
     root = tiny_run.parents[3]
     cfg = resolve("cpu", suite="pointmass-goal", overrides=TINY)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from harness import figures
-from harness.registry import make_suite
+from harness.analysis import figures
+from harness.protocol.registry import make_suite
 from tests.fixtures.rows import write_eval, write_paper_grid
 
 SUITE = "metaworld-goal"

@@ -267,9 +267,8 @@ def test_settle_and_protocol(libero):
 
 # ---- scripted demonstrators ----------------------------------------------------------------------------
 def test_uncovered_tasks_are_a_clear_error():
-    from suites.libero_demos import NoDemonstrator
-
     from suites.libero import Libero10
+    from suites.libero_demos import NoDemonstrator
 
     with pytest.raises(NoDemonstrator, match="no scripted demonstrator") as exc:
         Libero10().generate_demos(1, seed=0, progress=False)  # no LIBERO-10 scripts; raised before any sim
@@ -337,11 +336,11 @@ def test_dart_demos_record_the_scripts_action_at_the_states_the_noise_reached(li
 
 
 def test_demos_in_two_worker_processes_equal_one_process(libero):
-    """``harness demos --workers 2`` on LIBERO (``harness.pipeline.generate_demos``): a demo made in a
+    """``harness demos --workers 2`` on LIBERO (``harness.stages.pipeline.generate_demos``): a demo made in a
     worker process that built another task's env before is the demo of one process, bit for bit (fails
     if a LIBERO demo depended on what the process built before it, or if the workers' order leaked)."""
-    from harness.pipeline import generate_demos
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
+    from harness.stages.pipeline import generate_demos
 
     name = f"libero-goal@{BOWL_STOVE}+turn_on_the_stove+put_the_bowl_on_the_plate"
     one, att_one, _, _ = generate_demos(make_suite(name), 1, 0, {"noise": 0.05}, workers=1, progress=False)

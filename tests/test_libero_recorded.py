@@ -24,7 +24,7 @@ pytest.importorskip("robosuite")
 pytest.importorskip("imageio")
 
 from harness.cli import main  # noqa: E402
-from harness.config import resolve  # noqa: E402
+from harness.protocol.config import resolve  # noqa: E402
 from suites.base import DemoFileError, Episode  # noqa: E402
 from suites.libero import LiberoGoal, LiberoSuite  # noqa: E402
 from suites.libero_data import Reconstructor, RecordedFrames, load_demos  # noqa: E402
@@ -244,8 +244,14 @@ def test_training_arrays_equal_those_of_the_live_episodes(harness_envs, tmp_path
     arrays built from the same episodes as the live env observed them (its proprio vectors, its frames)."""
     import torch
 
-    from harness.data import ChunkDataset, ImageStore, Normalizer, split_episodes, write_images
-    from harness.pipeline import build_data
+    from harness.stages.data import (
+        ChunkDataset,
+        ImageStore,
+        Normalizer,
+        split_episodes,
+        write_images,
+    )
+    from harness.stages.pipeline import build_data
 
     demos = harness_envs["demos"]
     live_eps = [Episode(d.task_id, d.proprio, d.actions.astype(np.float32)) for d in demos]

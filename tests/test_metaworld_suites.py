@@ -323,8 +323,8 @@ def test_harness_demos_prints_the_demonstrator_success_rate(tmp_path, capsys):
     """The attempts each task's expert needed are stored with the demo cache and printed by `harness
     demos`, on generation and again from the cache."""
     from harness.cli import main
-    from harness.data import demo_cache_path, read_demo_attempts, read_demos
-    from harness.store import cache_dir
+    from harness.protocol.store import cache_dir
+    from harness.stages.data import demo_cache_path, read_demo_attempts, read_demos
 
     args = ["demos", "--suite", "metaworld-goal", "--n", "1", "--results", str(tmp_path), "--quiet"]
     assert main(args) == 0

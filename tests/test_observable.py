@@ -1,7 +1,7 @@
 """On every scripted suite the demonstrator's action is a function of what the policy observes: no two
 training samples of a task whose normalised observations are within OBS_TOL rms of each other have next
 actions more than ACT_TOL rms apart, the steps just before and after a sample in its own demo aside
-(a switch on an observed threshold: ``harness.data.ambiguity``, ``skip_adjacent``; docs/ceilings.md).
+(a switch on an observed threshold: ``harness.stages.data.ambiguity``, ``skip_adjacent``; docs/ceilings.md).
 A demonstrator that acts on a hidden counter (a grasp held for a fixed number of steps) labels one
 resting observation "hold" several times and "move on" once, and fails here: robosuite-pick4's
 version 1 demonstrator did, on its 25 milk demos (0.23 % of samples; version 2's, which version 3 keeps: 0 on every task;
@@ -18,9 +18,9 @@ until the phase's step budget ran out. Version 3 ends that phase on the bottle's
 passes; checked at 10 demos per task (100 demos, a slow test)."""
 import pytest
 
-from harness.config import resolve
-from harness.data import ambiguity
-from harness.pipeline import build_data
+from harness.protocol.config import resolve
+from harness.stages.data import ambiguity
+from harness.stages.pipeline import build_data
 
 OBS_TOL, ACT_TOL = 0.005, 0.5  # rms, in the normaliser's units (observations: z-scores; actions: [-1, 1])
 
@@ -51,8 +51,8 @@ def test_a_hidden_counter_is_caught():
     are not."""
     import numpy as np
 
-    from harness.data import ChunkDataset, Normalizer
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
+    from harness.stages.data import ChunkDataset, Normalizer
     from suites.base import Episode
 
     suite = make_suite("pointmass-goal")

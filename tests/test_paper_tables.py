@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from harness import paper_tables as pt
-from harness.registry import make_suite
-from harness.tables import TableError
+from harness.analysis import paper_tables as pt
+from harness.analysis.tables import TableError
+from harness.protocol.registry import make_suite
 from tests.fixtures.rows import write_eval, write_paper_grid
 
 SUITE = "metaworld-goal"
@@ -51,7 +51,7 @@ def test_every_table_renders_complete_from_the_grid(grid, name):
 
 
 def test_success_numbers_are_mean_over_tasks_with_std_iqm_and_bootstrap(tmp_path):
-    from harness.stats import stratified_bootstrap
+    from harness.protocol.stats import stratified_bootstrap
 
     tasks = make_suite("pointmass-goal").task_ids
     rates = dict(zip(tasks, (1.0, 0.5, 0.5, 0.0)))

@@ -15,7 +15,7 @@ def test_pool_workers_exit_when_the_parent_is_killed(tmp_path):
         import os, time
         from concurrent.futures import ProcessPoolExecutor
         from multiprocessing import get_context
-        from harness.procs import init_worker
+        from harness.stages.procs import init_worker
         if __name__ == "__main__":
             pool = ProcessPoolExecutor(1, mp_context=get_context("spawn"), initializer=init_worker)
             pid = pool.submit(os.getpid).result()

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from harness import store
-from harness.config import resolve
-from harness.evaluator import init_states_digest
-from harness.pipeline import build_data, data_digests, method_class
-from harness.registry import make_suite
-from harness.tables import TableError, check_fingerprints, collect
+from harness.analysis.tables import TableError, check_fingerprints, collect
+from harness.protocol import store
+from harness.protocol.config import resolve
+from harness.protocol.registry import make_suite
+from harness.stages.evaluator import init_states_digest
+from harness.stages.pipeline import build_data, data_digests, method_class
 from tests.conftest import TINY
 from tests.fixtures.rows import default_fields, write_eval
 
@@ -75,8 +75,8 @@ def test_temporal_ensembling_text_encoder_and_init_states_are_fingerprinted(resu
     # the text field hashes the embeddings actually used, not only the encoder's name
     cfg = _cfg()
     data = build_data(cfg, results_root, progress=False)
-    from harness.data import split_episodes
-    from harness.pipeline import ensure_demos
+    from harness.stages.data import split_episodes
+    from harness.stages.pipeline import ensure_demos
 
     _, episodes, _ = ensure_demos(cfg, results_root, progress=False)
     train_eps, _ = split_episodes(episodes, cfg.data.val_every)
@@ -124,8 +124,8 @@ def test_seeds_of_a_cell_pool_into_one_score_matrix(tmp_path):
 def test_the_seeds_of_a_critic_cell_share_its_cell_key(tmp_path):
     """Regression: the cell key kept the evaluation's per-seed critic key, so a critic cell evaluated at
     seeds 0, 1, 2 showed as three cells of one seed each. Its critic settings still count."""
-    from harness import store
-    from harness.tables import _cell_key
+    from harness.analysis.tables import _cell_key
+    from harness.protocol import store
 
     def keys(seed, critic_steps=1500):
         train = {"method": "vqactflow", "train": {"seed": seed, "steps": 3000}, "tokenizer": {"seed": seed}}
@@ -164,7 +164,7 @@ def test_thread_counts_are_in_the_keys():
 def test_parallel_sweeps_keep_the_configured_thread_count(tmp_path):
     """Regression: sweeps with --jobs > 1 trained with 1 thread into a directory keyed by another count.
     Also: --jobs 2 gives the weights of a serial run."""
-    from harness.sweeps import prepare
+    from harness.scale.sweeps import prepare
 
     cfgs = [_cfg("train.steps=12", "tokenizer.steps=4", "train.threads=2", f"train.seed={s}") for s in (0, 1)]
     runs = prepare(cfgs, tmp_path / "parallel", jobs=2, progress=False)
@@ -184,7 +184,7 @@ def test_parallel_sweeps_keep_the_configured_thread_count(tmp_path):
 
 def test_training_is_bit_reproducible_at_a_fixed_thread_count(tmp_path):
     """The same config trained twice from scratch (1 thread) gives the same bytes of weights."""
-    from harness.pipeline import ensure_policy
+    from harness.stages.pipeline import ensure_policy
 
     cfg = _cfg("train.steps=30", "tokenizer.steps=20")
     a = torch.load(ensure_policy(cfg, tmp_path / "a", progress=False) / "model.pt", weights_only=True)["model"]
@@ -195,7 +195,7 @@ def test_training_is_bit_reproducible_at_a_fixed_thread_count(tmp_path):
 def test_fused_adamw_is_a_named_option_in_every_training_key_only_when_on(tmp_path):
     """Performance goal 5: fused AdamW changes the weights' last bits, so it is off by default and keys
     the tokenizer, the policy and the critic when on (the default keys are those of earlier results)."""
-    from harness.pipeline import critic_preimage, ensure_policy
+    from harness.stages.pipeline import critic_preimage, ensure_policy
 
     off, on = _cfg("train.steps=6", "tokenizer.steps=4"), _cfg("train.steps=6", "tokenizer.steps=4", "train.fused_adamw=true")
     cls = method_class(off)
@@ -215,7 +215,7 @@ def test_cfg_changes_the_code_probabilities_of_a_trained_model(tiny_run):
     instruction) differs from the conditional one, and w != 1 must move the trained model's per-step
     code probabilities at evaluation starts (docs/results.md, "CFG on metaworld-mt10 is not a no-op":
     there too w = 2 changes the chosen codes of about 18 % of the chunks)."""
-    from harness.pipeline import load_policy
+    from harness.stages.pipeline import load_policy
     from methods.base import Guidance
 
     policy = load_policy(tiny_run)
@@ -246,10 +246,10 @@ def test_simulator_versions_are_in_every_suites_fingerprint_and_a_mixed_table_sa
     refused side by side, and tabulated with --allow-mismatch only under a footnote naming both."""
     from importlib import metadata
 
+    from harness.analysis.tables import TableError, check_fingerprints, collect
     from harness.cli import main
-    from harness.evaluator import protocol_fields
-    from harness.registry import SUITES
-    from harness.tables import TableError, check_fingerprints, collect
+    from harness.protocol.registry import SUITES
+    from harness.stages.evaluator import protocol_fields
 
     for name in SUITES.names():
         suite = make_suite(name)
@@ -292,7 +292,7 @@ class _NoisyRegressor(torch.nn.Module):
 def test_validation_rows_do_not_change_the_trained_bits(tmp_path):
     """Regression guard for the validation loss in train.csv (trainer.validation): the same weights with
     and without it, val_loss in every row, and the same val_loss for the same weights (fixed noise)."""
-    from harness.trainer import LoopConfig, train, validation
+    from harness.stages.trainer import LoopConfig, train, validation
 
     g = torch.Generator().manual_seed(0)
     X, Y = torch.randn(200, 4, generator=g), torch.randn(200, 2, generator=g)

@@ -11,7 +11,7 @@ import time
 import pytest
 
 from harness.cli import main
-from harness.evaluator import TIMING_COLUMNS, read_rows
+from harness.stages.evaluator import TIMING_COLUMNS, read_rows
 from tests.conftest import tiny_args
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
@@ -19,7 +19,7 @@ ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip ins
 
 @pytest.fixture(scope="module")
 def local_ray():
-    from harness.backends import RayBackend
+    from harness.scale.backends import RayBackend
 
     backend = RayBackend(None, None)  # a local Ray with this machine's cores (2 on CI)
     yield backend
@@ -56,9 +56,9 @@ def test_a_sweep_on_ray_gives_the_local_backends_rows_and_table(tiny_run, result
 
 
 def test_a_killed_ray_worker_loses_and_duplicates_no_row(tiny_run, tmp_path, local_ray):
-    from harness.backends import ATTEMPTS, RayBackend
-    from harness.evaluator import evaluate
-    from harness.sweeps import Cell
+    from harness.scale.backends import ATTEMPTS, RayBackend
+    from harness.scale.sweeps import Cell
+    from harness.stages.evaluator import evaluate
     from tests.test_evaluator import _cfg
 
     cfg = _cfg(episodes=10, workers=1)
@@ -90,7 +90,7 @@ def test_a_killed_ray_worker_loses_and_duplicates_no_row(tiny_run, tmp_path, loc
 
 
 def test_the_results_root_must_be_shared_with_every_node(tmp_path, local_ray, monkeypatch):
-    from harness import backends
+    from harness.scale import backends
 
     assert backends._probe(str(tmp_path / "absent"), "x") == os.uname().nodename
     monkeypatch.setattr(backends, "_probe", _blind_probe)

@@ -1,4 +1,4 @@
-"""Recordings and videos (harness/record.py): a recording opens with rerun's own reader and holds the
+"""Recordings and videos (harness/stages/record.py): a recording opens with rerun's own reader and holds the
 expected entities, with one row per Euler step of every plan; recording changes no episode row; a
 video has the episode's frames and its name carries the outcome."""
 from __future__ import annotations
@@ -9,14 +9,14 @@ pytest.importorskip("rerun")
 pytest.importorskip("imageio_ffmpeg")
 
 from harness.cli import main  # noqa: E402
-from harness.evaluator import read_rows  # noqa: E402
+from harness.stages.evaluator import read_rows  # noqa: E402
 from tests.conftest import tiny_args  # noqa: E402
 
 
 def test_recordings_and_videos_through_the_cli(tiny_run, results_root):
     import imageio.v3 as iio
 
-    from harness.record import read_rrd
+    from harness.stages.record import read_rrd
 
     args = ["eval", "--results", str(results_root), *tiny_args("eval.workers=1", "eval.episodes=3"), "--cfg-weight", "2.5"]
     assert main(args) == 0

@@ -3,11 +3,11 @@ import sys
 
 import pytest
 
-from harness.registry import METHODS, SUITES, UnknownName
+from harness.protocol.registry import METHODS, SUITES, UnknownName
 
 
 def test_listing_imports_nothing():
-    code = ("import sys; from harness.registry import METHODS, SUITES; METHODS.names(); SUITES.entries();"
+    code = ("import sys; from harness.protocol.registry import METHODS, SUITES; METHODS.names(); SUITES.entries();"
             "print(any(m.startswith(('methods.vqactflow', 'suites.metaworld', 'torch')) for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from harness import store
 from harness.cli import main
-from harness.config import resolve
-from harness.evaluator import read_rows
-from harness.pipeline import method_class
+from harness.protocol import store
+from harness.protocol.config import resolve
+from harness.stages.evaluator import read_rows
+from harness.stages.pipeline import method_class
 from tests.conftest import TINY
 
 FAST = TINY + ["train.steps=60", "tokenizer.steps=30", "train.ckpt_every=20", "eval.episodes=2", "eval.workers=1"]

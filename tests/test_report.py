@@ -9,7 +9,7 @@ import subprocess
 import pytest
 
 from harness.cli import main
-from harness.registry import make_suite
+from harness.protocol.registry import make_suite
 from tests.fixtures.rows import write_paper_grid
 
 # Debian's chromium (this project's machines), or the Google Chrome that GitHub's Ubuntu runners ship

@@ -1,10 +1,10 @@
-"""The reproducibility check's comparison (harness/repro.py): equal rows pass, a changed value, a
+"""The reproducibility check's comparison (harness/scale/repro.py): equal rows pass, a changed value, a
 missing or extra row and a different software stack are each named in the diff."""
 from __future__ import annotations
 
 import pytest
 
-from harness.repro import ROW_COLUMNS, diff, write_reference
+from harness.scale.repro import ROW_COLUMNS, diff, write_reference
 
 
 def _rows():
@@ -44,7 +44,13 @@ def test_each_cpu_family_has_its_own_reference_and_a_missing_one_is_a_one_line_e
     So the references are kept per CPU family, and the committed ones cover the families CI runs on."""
     from pathlib import Path
 
-    from harness.repro import cpu_family, cpu_vendor, missing_reference, reference_folder, success_summary
+    from harness.scale.repro import (
+        cpu_family,
+        cpu_vendor,
+        missing_reference,
+        reference_folder,
+        success_summary,
+    )
 
     assert cpu_family("GenuineIntel") == "intel" and cpu_family("AuthenticAMD") == "amd"
     assert cpu_family("HygonGenuine") == "hygongenuine" and cpu_family("") == "unknown"
@@ -98,7 +104,7 @@ def test_the_cli_fails_on_a_changed_row_and_update_round_trips(tiny_run, results
     import shutil
 
     from harness.cli import main
-    from harness.repro import cpu_family, cpu_vendor
+    from harness.scale.repro import cpu_family, cpu_vendor
     from tests.conftest import TINY
 
     plan = tmp_path / "tiny.toml"
@@ -150,8 +156,8 @@ def test_the_committed_references_hold_the_keys_the_code_computes_now():
     import csv
     from pathlib import Path
 
-    from harness.plans import eval_dir_of, load_plan, plan_cells
-    from harness.repro import PLAN, read_pending
+    from harness.scale.plans import eval_dir_of, load_plan, plan_cells
+    from harness.scale.repro import PLAN, read_pending
 
     plan = load_plan(PLAN)
     computed = set()

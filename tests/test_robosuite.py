@@ -17,7 +17,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from harness.registry import make_suite
+from harness.protocol.registry import make_suite
 from suites.base import EpisodeSummary
 from suites.robosuite_suites import (
     PICK4_OBJECTS,
@@ -38,7 +38,7 @@ def _h(a) -> str:
 
 # ---- no simulator needed -------------------------------------------------------------------------------
 def test_construction_imports_nothing_heavy():
-    code = ("import sys; from harness.registry import make_suite; s = [make_suite(n) for n in "
+    code = ("import sys; from harness.protocol.registry import make_suite; s = [make_suite(n) for n in "
             "('robosuite-pick4', 'robosuite-bimanual')]; [x.task_ids for x in s]; [x.describe() for x in s]; "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('robosuite', 'mujoco', 'torch')]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
@@ -246,7 +246,7 @@ def test_pick4_demonstrator_succeeds_on_two_fixed_starts(envs, task_id):
 _CHILD = """
 import json, os, sys, hashlib, numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
-from harness.registry import make_suite
+from harness.protocol.registry import make_suite
 h = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]
 s = make_suite(sys.argv[1]); t = sys.argv[2]; env = s.make_env(t)
 seed, k = s.eval_init(t, 2)
@@ -372,8 +372,8 @@ def test_a_state_policy_is_recorded_with_frames_and_the_same_row():
     import copy
     from types import SimpleNamespace
 
-    from harness import evaluator
-    from harness.record import Recorder
+    from harness.stages import evaluator
+    from harness.stages.record import Recorder
 
     pytest.importorskip("robosuite")
 

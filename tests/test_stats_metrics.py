@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from harness.metrics import jerk
-from harness.stats import bootstrap_mean, mean_std, paired_difference, wilson
-from harness.trainer import LoopConfig, lr_at, train
+from harness.protocol.stats import bootstrap_mean, mean_std, paired_difference, wilson
+from harness.stages.metrics import jerk
+from harness.stages.trainer import LoopConfig, lr_at, train
 
 
 def test_wilson_hand_computed():
@@ -103,7 +103,7 @@ def test_trainer_resume_is_exact(tmp_path):
 
 
 # ---- IQM, stratified bootstrap, probability of improvement, paired differences, power ---------------
-from harness import stats  # noqa: E402
+from harness.protocol import stats  # noqa: E402
 
 
 def test_iqm_hand_computed_and_like_scipy_trim_mean():
@@ -189,7 +189,7 @@ def test_detectable_difference_and_plan_power():
     (0, 8, 2, 0.0, 0.585269),             # a = 1/120: ln 240 = 5.480639, / 16 -> 0.342540, sqrt 0.585269
 ])
 def test_the_anytime_interval_against_a_hand_computation(s, n, look, lo, hi):
-    from harness.stats import anytime_interval
+    from harness.protocol.stats import anytime_interval
 
     m, got_lo, got_hi = anytime_interval(s, n, look)
     assert m == s / n and got_lo == pytest.approx(lo, abs=2e-6) and got_hi == pytest.approx(hi, abs=2e-6)
@@ -200,7 +200,7 @@ def test_the_anytime_interval_covers_the_truth_at_every_look_and_at_the_stop():
     a check after every round, stop once the half-width is <= W): over 2000 simulated sequences per
     true rate, the chance that the interval misses the true rate at ANY of 40 looks is at most alpha
     (5 %); so is the miss rate at the stopping look. And it is not vacuous: it narrows as n grows."""
-    from harness.stats import anytime_interval
+    from harness.protocol.stats import anytime_interval
 
     rng = np.random.default_rng(0)
     tasks, looks, sims = 4, 40, 2000

@@ -6,8 +6,8 @@ import csv
 
 import pytest
 
-from harness.config import ConfigError, resolve
-from harness.registry import make_suite
+from harness.protocol.config import ConfigError, resolve
+from harness.protocol.registry import make_suite
 
 FULL = make_suite("pointmass-goal")
 
@@ -47,7 +47,7 @@ def test_a_bad_subset_is_a_one_line_config_error(name):
 
 
 def test_train_and_evaluate_a_subset_through_the_cli(tmp_path):
-    from harness import paper_tables as pt
+    from harness.analysis import paper_tables as pt
     from harness.cli import main
 
     name = "pointmass-goal@top-left+bottom-right"

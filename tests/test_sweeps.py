@@ -1,9 +1,9 @@
 """Sweep expansion, cache hits on re-run, and resume after an interrupted sweep."""
 import pytest
 
-from harness.config import ConfigError
-from harness.evaluator import TIMING_COLUMNS, read_rows
-from harness.sweeps import expand, load_spec, parse_grid, run_sweep, spec_names
+from harness.protocol.config import ConfigError
+from harness.scale.sweeps import expand, load_spec, parse_grid, run_sweep, spec_names
+from harness.stages.evaluator import TIMING_COLUMNS, read_rows
 from tests.conftest import TINY
 
 
@@ -47,7 +47,7 @@ def _rows(out):
 def test_guidance_sweep_trains_nothing_hits_cache_and_resumes(tiny_run, results_root, monkeypatch):
     cells = expand({"methods": ["vqactflow"], "grid": {"eval.cfg_weight": [1.0, 2.0]}})
     base = TINY + ["eval.episodes=2", "eval.workers=1"]
-    import harness.pipeline as pipeline
+    import harness.stages.pipeline as pipeline
 
     monkeypatch.setattr(pipeline, "train", lambda *a, **k: pytest.fail("a guidance sweep must not train"))
     first = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
@@ -55,7 +55,7 @@ def test_guidance_sweep_trains_nothing_hits_cache_and_resumes(tiny_run, results_
     done = {out: (out / "DONE").stat().st_mtime_ns for _, out in first}
     rows = {out: _rows(out) for _, out in first}
     # re-run: every cell is a cache hit (no evaluation happens)
-    import harness.evaluator as evaluator
+    import harness.stages.evaluator as evaluator
 
     monkeypatch.setattr(evaluator, "run_episode", lambda *a, **k: pytest.fail("cached cell re-evaluated"))
     run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
@@ -77,7 +77,7 @@ def test_a_cached_parallel_sweep_starts_no_worker_and_loads_no_model(tiny_run, r
     first = run_sweep(cells, "cpu", None, base, "pointmass-goal", results_root, progress=False)
     import concurrent.futures
 
-    import harness.pipeline as pipeline
+    import harness.stages.pipeline as pipeline
 
     monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor",
                         lambda *a, **k: pytest.fail("a cached sweep started worker processes"))
@@ -119,8 +119,8 @@ def test_reproduce_runs_a_plan_end_to_end_and_its_cached_rerun_starts_nothing(ti
     worker, no model, no figure redrawn), the same table (performance goal 3)."""
     import concurrent.futures
 
-    import harness.figures as figures
-    import harness.pipeline as pipeline
+    import harness.analysis.figures as figures
+    import harness.stages.pipeline as pipeline
     from harness.cli import main
 
     overrides = ", ".join(f'"{o}"' for o in TINY + ["eval.episodes=2", "eval.workers=1"])
@@ -162,7 +162,7 @@ def test_a_codebook_sweeps_summary_names_each_cells_K():
     """Regression: `harness sweep codebook` printed four rows all labelled "vqactflow w=1"."""
     from pathlib import Path
 
-    from harness.tables import Cell, Evaluation, summary_table
+    from harness.analysis.tables import Cell, Evaluation, summary_table
 
     def cell(K):
         rows = [{"task": t, "episode": str(e), "success": str(int(e < 2)), "outcome": "success" if e < 2 else "timeout"}

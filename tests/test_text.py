@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from harness.text import TextEncoderError, embed
+from harness.stages.text import TextEncoderError, embed
 
 
 def test_minilm_offline_normalised_and_cached(tmp_path, monkeypatch):
@@ -11,7 +11,7 @@ def test_minilm_offline_normalised_and_cached(tmp_path, monkeypatch):
     assert np.allclose(np.linalg.norm(v, axis=1), 1, atol=1e-5)
     assert np.array_equal(v[0], v[2]) and not np.allclose(v[0], v[1])
     # second call comes from the cache: the encoder is never loaded
-    import harness.text as text
+    import harness.stages.text as text
 
     monkeypatch.setattr(text, "_encode_minilm", lambda _: (_ for _ in ()).throw(AssertionError("loaded")))
     assert np.array_equal(embed(texts, "minilm", cache_dir=tmp_path), v)

@@ -1,8 +1,8 @@
 """VQ-VAE tokenizer (paper Sec. IV-A): shapes, frozen behaviour, reconstruction on pointmass."""
 import torch
 
-from harness.config import resolve
-from harness.pipeline import build_data, ensure_tokenizer
+from harness.protocol.config import resolve
+from harness.stages.pipeline import build_data, ensure_tokenizer
 
 
 def test_reconstruction_on_pointmass_below_threshold(results_root):
@@ -34,9 +34,9 @@ def test_the_loss_scale_weights_each_dimension_by_its_spread_and_joins_the_key_o
     arms' mean motion, docs/results.md). The weights are not saved; at none the keys are as before."""
     import torch
 
-    from harness import store
-    from harness.config import resolve
-    from harness.tokenizer import VQVAE
+    from harness.protocol import store
+    from harness.protocol.config import resolve
+    from harness.stages.tokenizer import VQVAE
 
     torch.manual_seed(0)
     cfg = resolve("cpu", suite="pointmass-goal")

@@ -13,11 +13,11 @@ import shutil
 import numpy as np
 import pytest
 
-from harness import store
 from harness.cli import main
-from harness.config import PROTOCOL_VERSION, resolve, to_dict
-from harness.data import demo_cache_path
-from harness.pipeline import ensure_demos, method_class, recorded_demo_cache_path
+from harness.protocol import store
+from harness.protocol.config import PROTOCOL_VERSION, resolve, to_dict
+from harness.stages.data import demo_cache_path
+from harness.stages.pipeline import ensure_demos, method_class, recorded_demo_cache_path
 from tests.conftest import TINY
 from tests.test_libero import (
     BOWL_STOVE,
@@ -51,14 +51,14 @@ def test_default_keys_are_unchanged():
     cfg = resolve(None, suite="libero-goal")  # the defaults, no preset
     assert to_dict(cfg)["data"]["demos"] == ""
     # libero-goal's version 3 (its scripted demonstrators, docs/suites-libero.md) is in the key as every
-    # bumped suite version is (harness/store.py ``_data``); data.demos adds nothing when unset
+    # bumped suite version is (harness/protocol/store.py ``_data``); data.demos adds nothing when unset
     before = {"suite": "libero-goal", "n_demos": 25, "demo_seed": 0, "horizon": 16, "val_every": 10,
               "suite_version": "3"}
     tok = store.tokenizer_preimage(cfg)
     d = to_dict(cfg)
     old_tokenizer = {k: v for k, v in d["tokenizer"].items() if k != "loss_scale"}  # a later field, out at its default
     assert tok == {"protocol": PROTOCOL_VERSION, "stage": "tokenizer", "data": before, "tokenizer": old_tokenizer,
-                   "threads": 1}  # the preimage as harness/store.py computed it before data.demos
+                   "threads": 1}  # the preimage as harness/protocol/store.py computed it before data.demos
     for method in ("vqactflow", "cfm", "mtact"):
         c = resolve("cpu", method=method, suite="metaworld-goal")
         pre = store.train_preimage(c, method_class(c))

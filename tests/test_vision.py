@@ -1,4 +1,4 @@
-"""Image observations (methods/common/vision.py, harness/data.py): the encoder, the image cache, the
+"""Image observations (methods/common/vision.py, harness/stages/data.py): the encoder, the image cache, the
 augmentation, rendering, every method on images, and a tiny image policy that learns."""
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from harness import store
 from harness.cli import main
-from harness.config import resolve
-from harness.evaluator import read_rows
-from harness.registry import METHODS, make_suite
+from harness.protocol import store
+from harness.protocol.config import resolve
+from harness.protocol.registry import METHODS, make_suite
+from harness.stages.evaluator import read_rows
 from methods.base import Guidance
 from methods.common.vision import ObsEncoder, ResNet18
 
@@ -60,7 +60,7 @@ def img_root(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def data(img_root):
-    from harness.pipeline import build_data
+    from harness.stages.pipeline import build_data
 
     return build_data(_cfg(), img_root, progress=False)
 
@@ -99,7 +99,7 @@ def test_a_truncated_image_cache_is_named_moved_aside_and_rebuilt(data, img_root
 
 
 def test_augmentation_is_the_same_for_every_method_of_a_seed_and_off_at_evaluation(img_root, data):
-    from harness.pipeline import build_data
+    from harness.stages.pipeline import build_data
 
     other = build_data(_cfg(method="discrete_policy"), img_root, progress=False)
     idx = torch.arange(8)
@@ -125,7 +125,7 @@ def test_rendering_is_real_fresh_after_reset_and_the_same_across_processes():
     obs, _ = env.reset(seed=1, options={"init_index": 0})
     assert np.array_equal(obs["top"], first)  # not stale after reset
     pytest.importorskip("metaworld")
-    code = ("import numpy as np, hashlib; from harness.registry import make_suite; s = make_suite('metaworld-goal');"
+    code = ("import numpy as np, hashlib; from harness.protocol.registry import make_suite; s = make_suite('metaworld-goal');"
             "e = s.make_camera_env('faucet-open', ('corner2',), 48); o, _ = e.reset(seed=3, options={'init_index': 1});"
             "print(hashlib.sha256(o['corner2'].tobytes()).hexdigest(), float(o['corner2'].std()))")
     outs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
@@ -135,7 +135,7 @@ def test_rendering_is_real_fresh_after_reset_and_the_same_across_processes():
 
 @pytest.mark.parametrize("name", METHODS.names())
 def test_every_method_trains_and_predicts_on_images(name, img_root):
-    from harness.pipeline import ensure_policy, load_policy
+    from harness.stages.pipeline import ensure_policy, load_policy
 
     cfg = _cfg("obs.mode=image+state", method=name)
     policy = load_policy(ensure_policy(cfg, img_root, progress=False))
@@ -150,7 +150,7 @@ def test_every_method_trains_and_predicts_on_images(name, img_root):
 def test_bf16_autocast_trains_and_acts_on_images_and_is_in_the_keys(img_root):
     """The GPU path's mixed precision, exercised on the CPU (torch.autocast bf16 runs there too): training
     and acting under bf16 give finite results, the weights stay fp32, and bf16 is in the training key."""
-    from harness.pipeline import ensure_policy, load_policy, method_class
+    from harness.stages.pipeline import ensure_policy, load_policy, method_class
 
     cfg = _cfg("obs.mode=image+state", "train.autocast=\"bf16\"")
     policy = load_policy(ensure_policy(cfg, img_root, progress=False)).to("cpu", "bf16")
@@ -166,7 +166,7 @@ def test_bf16_autocast_trains_and_acts_on_images_and_is_in_the_keys(img_root):
 
 
 def test_the_image_protocol_is_in_the_keys_and_the_fingerprint_only_when_used():
-    from harness.pipeline import method_class
+    from harness.stages.pipeline import method_class
 
     state, image = resolve("cpu", suite="pointmass-goal"), _cfg()
     cls = method_class(state)
@@ -206,7 +206,7 @@ def test_demo_frames_replay_the_demonstrators_own_actions_not_their_float32_reco
     rounding directly (x += 1e6 (a - float32(a))): replaying the recorded actions diverges, re-running
     the demonstrator reproduces every state bit for bit. A demonstrator that no longer gives the
     recorded actions is a one-line error, not frames of another trajectory."""
-    from harness.pipeline import ensure_images
+    from harness.stages.pipeline import ensure_images
     from suites.base import Episode
     from suites.pointmass import PointmassEnv, PointmassGoal
 
@@ -271,7 +271,7 @@ def test_a_stopped_demo_render_resumes_where_it_stopped_and_gives_the_same_frame
     the parts are removed once the cache is whole."""
     import h5py
 
-    from harness.pipeline import ensure_demos, ensure_images
+    from harness.stages.pipeline import ensure_demos, ensure_images
     from suites.pointmass import PointmassGoal
 
     resets = []

@@ -1,10 +1,9 @@
 """Unit tests of the flow math and VQActFlow's sampling (Eqs. 3, 6-10)."""
 import torch
 
-from harness.config import resolve
-from harness.tokenizer import VQVAE
-from methods.base import PolicySpec
-from methods.base import Guidance
+from harness.protocol.config import resolve
+from harness.stages.tokenizer import VQVAE
+from methods.base import Guidance, PolicySpec
 from methods.common.flow import cfg_combine, euler, guided_forward, ot_path, time_grid
 from methods.vqactflow.policy import VQActFlow
 
@@ -202,11 +201,9 @@ def test_latent_scale_round_trip_returns_the_exact_codes():
 def test_latent_scale_is_in_the_training_key_and_an_untrained_codebook_is_a_clear_error():
     import pytest
 
-    from harness.store import train_preimage
+    from harness.protocol.registry import METHODS
+    from harness.protocol.store import key_of, train_preimage
     from methods.common.latent import CodeLatent
-
-    from harness.registry import METHODS
-    from harness.store import key_of
 
     for name in ("vqactflow", "discrete_policy"):
         pre = {m: train_preimage(resolve("cpu", overrides=[f"method={name}", f'methods.{name}.latent_scale="{m}"']),
@@ -253,9 +250,9 @@ def test_temperature_divides_the_guided_logits_and_one_is_the_papers_sampler():
 def test_temperature_is_in_the_evaluation_key_only_when_not_one_and_only_for_logit_methods():
     import pytest
 
-    from harness.evaluator import guidance_arguments
-    from harness.registry import METHODS
-    from harness.store import eval_preimage, key_of
+    from harness.protocol.registry import METHODS
+    from harness.protocol.store import eval_preimage, key_of
+    from harness.stages.evaluator import guidance_arguments
     from methods.base import GuidanceError
 
     pre = {tau: eval_preimage(resolve("cpu", overrides=[f"eval.temperature={tau}"]), "k", "v", 1) for tau in (1.0, 0.25)}
@@ -268,6 +265,6 @@ def test_temperature_is_in_the_evaluation_key_only_when_not_one_and_only_for_log
     for name in ("cfm", "mtact", "discrete_policy", "vqbet"):
         with pytest.raises(GuidanceError, match="eval.temperature does not apply"):
             METHODS.load(name).check_guidance(g)
-    from harness.config import ConfigError
+    from harness.protocol.config import ConfigError
     with pytest.raises(ConfigError, match="temperature"):
         resolve("cpu", overrides=["eval.temperature=0"])

@@ -16,7 +16,7 @@ def read(group: str, name_or_path: str, what: str, flag: str, is_file: bool = Fa
     """The parsed spec ``name_or_path`` of ``group``: a shipped name, or a ``.toml`` file (``is_file``:
     always a file, e.g. from ``--spec``). A missing file, an unknown name (listing the shipped ones) and
     invalid TOML are one-line ``ConfigError``s naming ``flag``."""
-    from harness.config import ConfigError
+    from harness.protocol.config import ConfigError
 
     path = Path(name_or_path)
     if is_file or path.suffix == ".toml":

@@ -12,7 +12,7 @@ import math
 import torch
 import torch.nn as nn
 
-from harness.config import ModelConfig
+from harness.protocol.config import ModelConfig
 
 
 def timestep_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -> torch.Tensor:

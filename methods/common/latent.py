@@ -39,7 +39,7 @@ class CodeLatent:
         s = E.pow(2).mean().sqrt()
         if not s > 0:
             raise ValueError("latent_scale=codebook_rms: the tokenizer's codebook is all zeros (an untrained "
-                             "VQ-VAE: train it first, harness/pipeline.py ensure_tokenizer)")
+                             "VQ-VAE: train it first, harness/stages/pipeline.py ensure_tokenizer)")
         return s
 
     def codebook(self) -> torch.Tensor:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from harness.config import setting as _o
+from harness.protocol.config import setting as _o
 from methods.common.latent_options import LATENT_SCALE_HELP, LATENT_SCALES
 
 

@@ -19,7 +19,7 @@ Guidance (Eqs. 11-12), in ``Critic.guide``:
   p~ = Proj_simplex[p + lambda (g - mean_k g) / ||g - mean_k g||]   (step "unit", a scale-free variant)
 
 This file holds the model and its maths only; the stage that trains and stores a critic is
-``harness.pipeline.ensure_critic``.
+``harness.stages.pipeline.ensure_critic``.
 """
 from __future__ import annotations
 
@@ -29,10 +29,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from harness.config import CriticConfig
+from harness.protocol.config import CriticConfig
 from methods.common.dit import TimestepEmbedder
-from methods.common.vision import ObsEncoder, obs_map
 from methods.common.simplex import entropy_weight, project_simplex, tangent
+from methods.common.vision import ObsEncoder, obs_map
 
 NEGATIVES = ("temporal_shuffle", "code_replacement", "wrong_observation", "cross_demo_swap",
              "temporal_shift", "wrong_language", "wrong_vision")

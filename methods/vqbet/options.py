@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from harness.config import ConfigError, setting as _o
+from harness.protocol.config import ConfigError
+from harness.protocol.config import setting as _o
 
 
 @dataclass(frozen=True)

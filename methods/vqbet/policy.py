@@ -8,7 +8,7 @@ is: the GPT then trains for exactly train.steps steps under the shared warm-up a
 other method's policy stage (a matched budget), and the total compute is vq_steps + train.steps.
 
 Stage 1, ``vq_steps`` optimiser steps of ``ResidualVQVAE.loss`` (default 1000; official
-``VqVae.vqvae_update``), its own warm-up and cosine schedule (harness/pipeline.py ``train_stages``):
+``VqVae.vqvae_update``), its own warm-up and cosine schedule (harness/stages/pipeline.py ``train_stages``):
     e = Enc(a)  (B, d),  a = the chunk a_{t:t+H} flattened to (B, H*A)
     residual VQ with G = 2 layers of C codes: r_1 = e, k_g = argmin_k ||r_g - E_g[k]||, r_{g+1} = r_g - E_g[k_g],
     z_q = sum_g E_g[k_g];  codebooks E_g updated by EMA (vector_quantize_pytorch.ResidualVQ)
@@ -182,7 +182,7 @@ class VQBeT(Method):
     def loss(self, batch):
         """The policy stage's loss; the residual VQ must be trained and frozen first (``stages()``)."""
         if not self.vq.frozen:
-            raise RuntimeError("VQ-BeT's residual VQ is not trained: run its stage first (harness/pipeline.py "
+            raise RuntimeError("VQ-BeT's residual VQ is not trained: run its stage first (harness/stages/pipeline.py "
                                "train_stages), then the policy stage")
         a = batch["actions"]  # (B, H, A)
         o = self.opts

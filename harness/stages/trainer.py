@@ -32,7 +32,7 @@ from typing import Callable
 import torch
 from tqdm import tqdm
 
-from harness import store
+from harness.protocol import store
 
 
 @dataclass(frozen=True)

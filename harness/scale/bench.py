@@ -28,9 +28,9 @@ CONFIGS = {  # name → (cfg_weight, critic_lambda)
 
 def build(preset: str, obs_dim: int = 39, action_dim: int = 4, text_dim: int = 384, method: str = "vqactflow"):
     """The preset's ``method`` (from the registry; it must have a codebook critic) and its critic, fresh weights."""
-    from harness.config import resolve
-    from harness.registry import METHODS
-    from harness.tokenizer import VQVAE
+    from harness.protocol.config import resolve
+    from harness.protocol.registry import METHODS
+    from harness.stages.tokenizer import VQVAE
     from methods.base import PolicySpec
 
     cfg = resolve(preset, method=method)

@@ -83,7 +83,7 @@ def read_demo_attempts(path: Path) -> dict[str, int] | None:
 
 def demo_parts_dir(cache: Path) -> Path:
     """Where a long scripted-demo generation keeps each finished task's demos (``<task>.npz``, removed once
-    the cache file ``cache`` is whole): a stopped run goes on from them (``harness.pipeline.generate_demos``)."""
+    the cache file ``cache`` is whole): a stopped run goes on from them (``harness.stages.pipeline.generate_demos``)."""
     cache = Path(cache)
     return cache.parent / f"{cache.name}.parts"
 
@@ -119,7 +119,7 @@ DEFAULT_DEMO_S_OTHER = 1.0
 def demo_seconds(root: Path, suite: str) -> tuple[float, str | None]:
     """(process-seconds per scripted demo of ``suite``, where the figure comes from): the median over the
     demo caches under ``root`` with a timing sidecar, else ``DEFAULT_DEMO_S`` (source None). What
-    ``harness.plans.throughput`` estimates with and ``harness.pipeline.ensure_demos`` sizes its pool by."""
+    ``harness.scale.plans.throughput`` estimates with and ``harness.stages.pipeline.ensure_demos`` sizes its pool by."""
     import statistics
 
     measured = [sec for cache in (root / "cache" / "demos").glob(f"{suite}-v*.npz")

@@ -22,7 +22,7 @@ match, the suite's main K, the one most evaluations used, is taken). ``kind = "o
 
 Per cell (its training seeds pooled): success % = mean over tasks of the per-task success rate, ± std
 across tasks, the interquartile mean (IQM) of the (seed, task) scores, and 95 % stratified-bootstrap
-intervals of both (seeds resampled within each task, then their episodes; ``harness.stats``), and, as
+intervals of both (seeds resampled within each task, then their episodes; ``harness.protocol.stats``), and, as
 the last column, the trainable parameters of the cell's policy stage (``trainable_parameters`` of its
 run's summary.json; "–" for runs trained before it was recorded). Every
 table ends with the detectable-difference (power) footnote. A selector with no evaluation shows ``missing`` (with the command
@@ -59,8 +59,16 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from harness.tables import (Cell, Summary, TableError, check_fingerprints, collect, parameters_text, power_note,
-                            summarise)
+from harness.analysis.tables import (
+    Cell,
+    Summary,
+    TableError,
+    check_fingerprints,
+    collect,
+    parameters_text,
+    power_note,
+    summarise,
+)
 
 KINDS = ("success", "outcomes", "per_task", "latency")
 LATENCY_CONFIGS = ("unguided", "cfg", "critic", "cfg+critic")
@@ -230,7 +238,7 @@ def _params_num(cell: Cell | None) -> str:
 
 # ---- rendering -------------------------------------------------------------------------------------
 def suite_task_ids(suite: str, cells: list[Cell]) -> tuple[str, ...]:
-    from harness.registry import UnknownName, make_suite
+    from harness.protocol.registry import UnknownName, make_suite
 
     try:
         return make_suite(suite).task_ids
@@ -239,7 +247,7 @@ def suite_task_ids(suite: str, cells: list[Cell]) -> tuple[str, ...]:
 
 
 def _suite_version(suite: str) -> str:
-    from harness.registry import UnknownName, make_suite
+    from harness.protocol.registry import UnknownName, make_suite
 
     try:
         return f" v{make_suite(suite).version}"
@@ -249,7 +257,7 @@ def _suite_version(suite: str) -> str:
 
 def _suite_coverage(suite: str) -> str | None:
     """"n of N tasks of <suite>" when ``suite`` names a task subset (``libero-90@covered``)."""
-    from harness.registry import UnknownName, make_suite
+    from harness.protocol.registry import UnknownName, make_suite
 
     try:
         return make_suite(suite).coverage()
@@ -502,7 +510,7 @@ def _render_latency(spec, root: Path, preset: str | None):
 def _write(root: Path, stem: str, md: str, csv_header: list, csv_rows: list) -> tuple[Path, Path]:
     import io
 
-    from harness import store
+    from harness.protocol import store
 
     out = root / "tables"
     md_path, csv_path = out / f"{stem}.md", out / f"{stem}.csv"
@@ -518,7 +526,7 @@ def _write(root: Path, stem: str, md: str, csv_header: list, csv_rows: list) -> 
 # ---- CLI -------------------------------------------------------------------------------------------------
 def cmd_table(args) -> None:
     """``harness table NAME`` for a paper table (args: name, suite, allow_mismatch, results)."""
-    from harness.store import results_root
+    from harness.protocol.store import results_root
 
     md, md_path, csv_path = render(args.name, results_root(getattr(args, "results", None)),
                                    getattr(args, "suite", None), getattr(args, "allow_mismatch", False),

@@ -78,9 +78,10 @@ def _commands(cells) -> list[str]:
 
 def build(root: Path) -> Path:
     """Write ``<root>/report/index.html`` (and the tables and figures it shows); returns its path."""
-    from harness import figures, paper_tables, store
-    from harness.paper_tables import suite_task_ids
-    from harness.tables import TableError, collect, markdown, per_task
+    from harness.analysis import figures, paper_tables
+    from harness.analysis.paper_tables import suite_task_ids
+    from harness.analysis.tables import TableError, collect, markdown, per_task
+    from harness.protocol import store
 
     root = Path(root)
     out = root / "report"
@@ -152,7 +153,7 @@ def build(root: Path) -> Path:
 
 
 def cmd_report(args) -> None:
-    from harness.store import results_root
+    from harness.protocol.store import results_root
 
     print(f"written: {build(results_root(args.results))}")
 

@@ -19,7 +19,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from harness.config import SEED_KEYS, ConfigError, RunConfig, parse_override, resolve
+from harness.protocol.config import (
+    SEED_KEYS,
+    ConfigError,
+    RunConfig,
+    parse_override,
+    resolve,
+)
 
 NEUTRAL = {"eval.cfg_weight": 1.0, "eval.critic_lambda": 0.0, "eval.critic_step": "eq11"}
 
@@ -56,7 +62,7 @@ def load_spec(name_or_path: str, is_file: bool = False) -> dict:
 
 
 def _method_caps(method: str) -> tuple[bool, bool]:
-    from harness.registry import METHODS
+    from harness.protocol.registry import METHODS
 
     entry = METHODS.entry(method)  # unknown names fail here, with the closest names
     return entry.guidance is not None, entry.critic is not None
@@ -140,9 +146,15 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
     """Stages 1-3 of every cell, each distinct artefact once (cache hits when done): the demos, then the
     shared tokenizers, the policies and the critics, each stage on ``backend`` (default: ``jobs`` local
     processes). Returns (run dir, critic dir or None) per config."""
-    from harness import store
-    from harness.backends import LocalBackend, critic_task, resources, tokenize_task, train_task
-    from harness.pipeline import critic_dir, method_class, policy_done
+    from harness.protocol import store
+    from harness.scale.backends import (
+        LocalBackend,
+        critic_task,
+        resources,
+        tokenize_task,
+        train_task,
+    )
+    from harness.stages.pipeline import critic_dir, method_class, policy_done
 
     backend = backend or LocalBackend(jobs)
     quiet = backend.name != "local" or backend.jobs > 1  # parallel items: one bar for the stage, none per item
@@ -161,7 +173,7 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
     to_train = [cfg for run, cfg in runs.items() if not policy_done(run)]
     # the scripted demos once, in this process (eval.workers processes where that pays), before any parallel
     # stage reads them: two jobs generating the same demos would each pay for them
-    from harness.pipeline import ensure_demos
+    from harness.stages.pipeline import ensure_demos
 
     for cfg in {(c.data.suite, c.data.n_demos, c.data.demo_seed, c.data.demo_noise): c
                 for c in todo + to_train if not c.data.demos}.values():
@@ -193,9 +205,9 @@ def run_sweep(cells: list[Cell], preset, config_file, base_overrides, suite, roo
 def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=False, jobs: int = 1,
                 progress: bool = True, backend=None) -> list[tuple[Cell, Path]]:
     """``run_sweep`` on resolved configs (one per cell), e.g. a whole reproduction plan at once."""
-    from harness.backends import LocalBackend
-    from harness.evaluator import finished_eval
-    from harness.pipeline import log
+    from harness.scale.backends import LocalBackend
+    from harness.stages.evaluator import finished_eval
+    from harness.stages.pipeline import log
 
     backend = backend or LocalBackend(jobs)
     prepared = prepare(configs, root, jobs, progress, backend)
@@ -222,21 +234,6 @@ def run_configs(cells: list[Cell], configs: list[RunConfig], root: Path, force=F
     results = [(a[0], done[i] if i in done else hits[i]) for i, a in enumerate(args) if i in done or i in hits]
     log(f"[sweep] {len(results)} evaluations done")
     return results
-
-
-def cells_of(results: list[tuple[Cell, Path]], root: Path, suite: str):
-    """The table cells (``tables.Cell``, seeds pooled) of the evaluations in ``results``, in sweep order;
-    a cell holds only these evaluations (not other seeds the results root may have of it)."""
-    from harness.tables import Cell as TableCell
-    from harness.tables import evaluations
-
-    pos = {out: i for i, (_, out) in enumerate(results)}
-    groups: dict[str, list] = {}
-    for e in evaluations(root, suite):
-        if e.eval_dir in pos:
-            groups.setdefault(e.cell_key, []).append(e)
-    cells = [TableCell(evs) for evs in groups.values()]
-    return sorted(cells, key=lambda c: min(pos[e.eval_dir] for e in c.evals))
 
 
 def parse_values(text: str | None, cast=float) -> list | None:

@@ -62,7 +62,7 @@ def _reachable(root, limit: int = 2_000_000) -> tuple[list, list, list]:
             mj.append(obj)  # lazy loaders); robosuite's two-arm envs hold one
             continue
         if len(seen) > limit:
-            raise RuntimeError(f"harness.ceiling: more than {limit} objects reachable from the env; cannot fork it")
+            raise RuntimeError(f"harness.stages.ceiling: more than {limit} objects reachable from the env; cannot fork it")
         if type(obj).__module__.split(".")[0] in SHARED_PACKAGES:
             mj.append(obj)
             continue
@@ -186,7 +186,7 @@ class TokenCodec:
 def run_episode(suite, env, task: str, episode: int, mode: str, horizon: int, n_exec: int,
                 codec: TokenCodec | None = None) -> dict:
     """One ceiling episode of ``mode`` from evaluation start ``episode`` of ``task``: its row."""
-    from harness.evaluator import ChunkExecutor
+    from harness.stages.evaluator import ChunkExecutor
     from suites.base import EpisodeSummary
 
     if mode not in MODES:
@@ -230,13 +230,13 @@ _W: dict = {}
 def _init(suite_name: str, horizon: int, n_exec: int, codec_state) -> None:
     import torch
 
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
 
     torch.set_num_threads(1)
     codec = None
     if codec_state is not None:
-        from harness.data import Normalizer
-        from harness.tokenizer import VQVAE
+        from harness.stages.data import Normalizer
+        from harness.stages.tokenizer import VQVAE
 
         tok_cfg, sd, norm_sd, A = codec_state
         tok = VQVAE(A, horizon, tok_cfg)
@@ -273,7 +273,7 @@ def _append(path: Path, row: dict) -> None:
 def ceiling_key(cfg, suite, modes: tuple[str, ...], tokenizer_key: str | None) -> dict:
     """What the rows depend on: suite (and version, simulators), H, n_exec, and for ``tokens`` the
     tokenizer (its key) and the normaliser (in the tokenizer's data key)."""
-    from harness.config import PROTOCOL_VERSION
+    from harness.protocol.config import PROTOCOL_VERSION
 
     return {"protocol": PROTOCOL_VERSION, "stage": "ceiling", "suite": suite.name, "suite_version": suite.version,
             "simulators": suite.simulator_versions(), "horizon": cfg.data.horizon, "n_exec": cfg.eval.n_exec,
@@ -286,8 +286,8 @@ def run_ceiling(cfg, root: Path, episodes: int, modes: tuple[str, ...] = MODES, 
     the tokenizer first when ``tokens`` is asked for and none is stored). Returns (folder, rows)."""
     from tqdm import tqdm
 
-    from harness import store
-    from harness.registry import make_suite
+    from harness.protocol import store
+    from harness.protocol.registry import make_suite
 
     suite = make_suite(cfg.data.suite)
     bad = [m for m in modes if m not in MODES]
@@ -296,7 +296,7 @@ def run_ceiling(cfg, root: Path, episodes: int, modes: tuple[str, ...] = MODES, 
     tasks = tuple(tasks or suite.task_ids)
     codec_state, tok_key = None, None
     if "tokens" in modes:
-        from harness.pipeline import build_data, ensure_tokenizer
+        from harness.stages.pipeline import build_data, ensure_tokenizer
 
         data = build_data(cfg, root, progress)
         tok, _ = ensure_tokenizer(cfg, root, data, progress)
@@ -338,7 +338,7 @@ LABELS = {"demonstrator": "demonstrator, closed loop",
 def ceiling_table(rows: list[dict], cfg, tasks: tuple[str, ...]) -> str:
     """Markdown: one row per mode, success % (mean over tasks, 95 % stratified bootstrap over the
     task x episode matrix), the outcome counts, and the per-task successes."""
-    from harness.stats import stratified_bootstrap
+    from harness.protocol.stats import stratified_bootstrap
 
     out = io.StringIO()
     out.write("| row | success % | 95 % CI | outcomes | per task (successes / episodes) |\n|---|---|---|---|---|\n")

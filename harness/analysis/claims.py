@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.config import ConfigError
-from harness.tables import TableError
+from harness.analysis.tables import TableError
+from harness.protocol.config import ConfigError
 
 # what each outcome column of the mechanism counts (the g1 table's convention: ``failed``, the right
 # target engaged but not achieved, is a missed grasp)
@@ -60,7 +60,7 @@ def verdict(res: dict, claimed: int = 1) -> str:
 
 def resolvable(res: dict) -> tuple[float, float]:
     """(half-width of the paired interval, difference detected with 80 % power at its bootstrap se)."""
-    from harness.stats import detectable_difference
+    from harness.protocol.stats import detectable_difference
 
     half = (res["hi"] - res["lo"]) / 2
     se = res.get("se", float("nan"))
@@ -88,7 +88,7 @@ class Comparison:
 def language_tasks(suite: str, tasks: tuple[str, ...], override: str | None = None) -> tuple[str, ...]:
     """The language-needed tasks of ``suite`` among ``tasks``: ``override`` (comma-separated ids), else the
     suite's ``language_tasks``, where None means every task."""
-    from harness.registry import UnknownName, make_suite
+    from harness.protocol.registry import UnknownName, make_suite
 
     if override:
         names = [n.strip() for n in override.split(",") if n.strip()]
@@ -112,8 +112,8 @@ class _Claims:
     """The cells of one suite and the lines and verdicts written so far."""
 
     def __init__(self, root: Path, suite: str, override: str | None):
-        from harness.paper_tables import main_K, suite_task_ids
-        from harness.tables import collect
+        from harness.analysis.paper_tables import main_K, suite_task_ids
+        from harness.analysis.tables import collect
 
         self.root, self.suite = Path(root), suite
         self.cells = collect(self.root, suite)
@@ -128,7 +128,7 @@ class _Claims:
         self.lang = self.lang or self.tasks
         self.lines: list[str] = []
         self.records: list[Comparison] = []
-        from harness.paper_tables import Selector, select
+        from harness.analysis.paper_tables import Selector, select
 
         ref = select(self.cells, Selector(OURS), self.K)[0] or max(self.cells, key=lambda c: (c.complete, len(c.rows)))
         self.ref = ref
@@ -138,8 +138,8 @@ class _Claims:
     # ---- cells ---------------------------------------------------------------------------------
     def find(self, method: str, w: float = 1.0, lam: float = 0.0, step: str = "eq11", k: int | None = None):
         """(cell, None) for a complete cell, else (None or the partial cell, what is wrong and the command)."""
-        from harness.paper_tables import Selector, select
-        from harness.tables import summarise
+        from harness.analysis.paper_tables import Selector, select
+        from harness.analysis.tables import summarise
 
         sel = Selector(method, w, lam, k, step)
         cell, _ = select(self.cells, sel, self.K)
@@ -165,8 +165,8 @@ class _Claims:
     # ---- comparisons ---------------------------------------------------------------------------
     def paired(self, a, b, on: tuple[str, ...], hit=None):
         """stats.paired of B - A on tasks ``on`` (hit(row) -> 0/1, default success), or why they cannot be paired."""
-        from harness.stats import paired
-        from harness.tables import check_fingerprints
+        from harness.analysis.tables import check_fingerprints
+        from harness.protocol.stats import paired
 
         try:
             check_fingerprints([a, b], allow_mismatch=False)
@@ -201,7 +201,7 @@ class _Claims:
         if half > 0:
             return (f"resolvable here: {100 * half:.1f} points, the interval's half-width; {100 * mde:.1f} points "
                     f"with 80 % power")
-        from harness.stats import cell_variance, detectable_difference
+        from harness.protocol.stats import cell_variance, detectable_difference
 
         se = math.sqrt(cell_variance(len(self.tasks), len(self.seeds), self.episodes, p=0.5))
         return (f"no episode pair differs, so the interval is a point; this design resolves "
@@ -218,7 +218,7 @@ def share(cell, outcomes: tuple[str, ...], on: tuple[str, ...]) -> float:
 
 
 def _claim_a(c: _Claims) -> None:
-    from harness.tables import pct, summarise
+    from harness.analysis.tables import pct, summarise
 
     c.lines.append("(a) CFG lifts VQActFlow and cuts wrong-task outcomes (B = VQActFlow at w, A = VQActFlow at w = 1)")
     base, why = c.find(OURS)
@@ -332,7 +332,7 @@ def _claim_d(c: _Claims) -> None:
 
 
 def _claim_e(c: _Claims) -> None:
-    from harness.tables import pct, summarise
+    from harness.analysis.tables import pct, summarise
 
     c.lines.append("(e) the codebook size has an interior optimum, K = 512 in the paper (VQActFlow, w = 1)")
     ks = sorted({int(x.K) for x in c.cells if x.method == OURS and x.K and x.cfg_weight == 1 and x.critic_lambda == 0})
@@ -392,7 +392,7 @@ CLAIMS = {"a": _claim_a, "b": _claim_b, "c": _claim_c, "d": _claim_d, "e": _clai
 def claims(root: Path, suite: str, language: str | None = None) -> tuple[str, list[Comparison]]:
     """The claims report of ``suite`` under results root ``root`` (markdown-ish text) and its verdicts."""
     # the command lines recorded in the evaluations' manifests
-    from harness.report import _commands
+    from harness.analysis.report import _commands
 
     c = _Claims(root, suite, language)
     lang = f"all {len(c.tasks)}" if c.lang == c.tasks else ", ".join(c.lang)
@@ -414,7 +414,7 @@ def claims(root: Path, suite: str, language: str | None = None) -> tuple[str, li
 
 
 def cmd_claims(args) -> None:
-    from harness.store import results_root
+    from harness.protocol.store import results_root
 
     text, records = claims(results_root(args.results), args.suite, args.language_tasks)
     print(text, end="")

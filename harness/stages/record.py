@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.evaluator import COLUMNS, TIMING_COLUMNS
+from harness.stages.evaluator import COLUMNS, TIMING_COLUMNS
 
 EPISODE_COLUMNS = [c for c in COLUMNS if c not in TIMING_COLUMNS]
 EXTRA = "record"
@@ -162,7 +162,7 @@ def _contact_sheet(path: Path, items: list[tuple[str, np.ndarray, np.ndarray, bo
     """First / last frames of every recorded episode in a grid, framed green (success) or red."""
     from matplotlib.figure import Figure
 
-    from harness import store
+    from harness.protocol import store
 
     n = len(items)
     cols = min(4, n)
@@ -185,8 +185,8 @@ def record(run_dir: Path, cfg, eval_dir: Path, n_record: int, n_video: int, crit
     of the finished evaluation in ``eval_dir``; returns the files written (existing ones are kept)."""
     from tqdm import tqdm
 
-    from harness import evaluator
-    from harness.evaluator import _init_worker, guidance_arguments, read_rows
+    from harness.stages import evaluator
+    from harness.stages.evaluator import _init_worker, guidance_arguments, read_rows
 
     rows = {(r["task"], int(r["episode"])): r for r in read_rows(eval_dir / "episodes.csv")}
     if not rows:

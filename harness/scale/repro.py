@@ -23,7 +23,7 @@ import io
 import os
 from pathlib import Path
 
-from harness.evaluator import COLUMNS, TIMING_COLUMNS, read_rows
+from harness.stages.evaluator import COLUMNS, TIMING_COLUMNS, read_rows
 
 VERSION_COLUMNS = ("torch", "numpy", "mujoco", "metaworld", "cpu_kernels")
 ROW_COLUMNS = [c for c in COLUMNS if c not in TIMING_COLUMNS and c != "instruction"] + list(VERSION_COLUMNS)
@@ -39,7 +39,7 @@ def stack() -> dict:
     """The versions and kernel path that bit-identity depends on."""
     import torch
 
-    from harness.store import _version
+    from harness.protocol.store import _version
 
     kernels = torch.backends.cpu.get_cpu_capability()
     pins = ",".join(f"{k}={os.environ[k]}" for k in ("MKL_CBWR", "ONEDNN_MAX_CPU_ISA") if os.environ.get(k))
@@ -104,8 +104,8 @@ def success_summary(rows: dict[str, list[dict]], root: Path, family: str) -> lis
 def run(root: Path, jobs: int | None = None, progress: bool = False, plan_name: str = PLAN) -> dict[str, list[dict]]:
     """Run the repro plan (``plan_name``: a shipped plan or a TOML file) under ``root``; returns {suite: rows}
     (reference columns, sorted)."""
-    from harness.plans import load_plan, plan_cells
-    from harness.sweeps import run_configs
+    from harness.scale.plans import load_plan, plan_cells
+    from harness.scale.sweeps import run_configs
 
     plan = load_plan(plan_name)
     planned = plan_cells(plan, plan["suite"])
@@ -130,7 +130,7 @@ def _text(rows: list[dict]) -> str:
 
 
 def write_reference(rows: dict[str, list[dict]], folder: Path) -> list[Path]:
-    from harness import store
+    from harness.protocol import store
 
     folder = Path(folder)
     paths = []
@@ -213,7 +213,7 @@ def diff(rows: dict[str, list[dict]], folder: Path, limit: int = 40,
 def cmd_repro(args) -> None:
     import tempfile
 
-    from harness.pipeline import log
+    from harness.stages.pipeline import log
 
     refs = Path(args.reference)
     family = cpu_family(cpu_vendor())

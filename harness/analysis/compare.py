@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.config import ConfigError
-from harness.tables import TableError, pct
+from harness.analysis.tables import TableError, pct
+from harness.protocol.config import ConfigError
 
 _KEYS = {"w": "cfg_weight", "lambda": "critic_lambda", "λ": "critic_lambda", "step": "critic_step", "K": "K",
          "tau": "temperature", "τ": "temperature"}
@@ -21,8 +21,8 @@ _KEYS = {"w": "cfg_weight", "lambda": "critic_lambda", "λ": "critic_lambda", "s
 
 def parse_cell(text: str):
     """``METHOD[:k=v,...]`` → paper_tables.Selector (a one-line ConfigError naming the bad part)."""
-    from harness.paper_tables import Selector
-    from harness.registry import METHODS
+    from harness.analysis.paper_tables import Selector
+    from harness.protocol.registry import METHODS
 
     method, _, rest = text.partition(":")
     METHODS.entry(method)  # an unknown method fails with the closest names
@@ -42,9 +42,9 @@ def parse_cell(text: str):
 
 def compare(root: Path, suite: str, a_text: str, b_text: str, allow_mismatch: bool = False) -> str:
     """The paired comparison B - A of two cells of ``suite`` under ``root``, as markdown."""
-    from harness.paper_tables import main_K, select, suite_task_ids
-    from harness.stats import paired
-    from harness.tables import check_fingerprints, collect, summarise
+    from harness.analysis.paper_tables import main_K, select, suite_task_ids
+    from harness.analysis.tables import check_fingerprints, collect, summarise
+    from harness.protocol.stats import paired
 
     cells = collect(root, suite)
     if not cells:
@@ -92,7 +92,7 @@ def compare(root: Path, suite: str, a_text: str, b_text: str, allow_mismatch: bo
 
 
 def cmd_compare(args) -> None:
-    from harness.store import results_root
+    from harness.protocol.store import results_root
 
     if not args.suite:
         raise ConfigError("harness compare needs --suite (the suite both cells were evaluated on)")
@@ -102,8 +102,8 @@ def cmd_compare(args) -> None:
 def measured_seed_sd(root: Path, suite: str) -> tuple[float | None, int]:
     """The median across cells with >= 2 seeds of the between-seed std of per-task success (pooled over
     tasks), and how many cells it came from."""
-    from harness.paper_tables import suite_task_ids
-    from harness.tables import collect
+    from harness.analysis.paper_tables import suite_task_ids
+    from harness.analysis.tables import collect
 
     cells = [c for c in collect(root, suite) if len(c.evals) >= 2 and c.complete]
     if not cells:
@@ -122,10 +122,10 @@ def plan(root: Path, suite: str, detect: float, p: float = 0.5, seed_sd: float |
          max_seeds: int = 6) -> str:
     """The (seeds, episodes per task) designs that detect ``detect`` points between two cells of
     ``suite``, with their cost on this machine."""
-    from harness.config import resolve
-    from harness.plans import fmt_duration, throughput
-    from harness.registry import make_suite
-    from harness.stats import plan_power
+    from harness.protocol.config import resolve
+    from harness.protocol.registry import make_suite
+    from harness.protocol.stats import plan_power
+    from harness.scale.plans import fmt_duration, throughput
 
     if not 0 < detect < 100:
         raise ConfigError(f"--detect {detect}: give the difference to detect in points, between 0 and 100 (e.g. 10)")
@@ -157,7 +157,7 @@ def plan(root: Path, suite: str, detect: float, p: float = 0.5, seed_sd: float |
         lines.append(f"| – | – | not reachable with {max_seeds} seeds: the between-seed spread alone is too large | – | – |")
     lines += ["", f"Time: {methods} x seeds trainings of {fmt_duration(train_s)} each and the episodes at "
                   f"{tp['episode']:.2f} s each, 2 processes at a time (throughput: "
-                  f"{', '.join(sorted(set(tp['source'].values()))) or 'the defaults in harness/plans.py'})."]
+                  f"{', '.join(sorted(set(tp['source'].values()))) or 'the defaults in harness/scale/plans.py'})."]
     return "\n".join(lines) + "\n"
 
 
@@ -166,8 +166,8 @@ def measured_discordance(root: Path, suite: str) -> tuple[float | None, int, str
     seed, task and initial state) over pairs of complete cells of ``suite`` under ``root``: pairs that
     share a trained policy (e.g. two CFG weights: what a CFG comparison pairs) where there are any, else
     every pair of equal shape. Returns (share or None, pairs measured, which pairs)."""
-    from harness.paper_tables import suite_task_ids
-    from harness.tables import collect
+    from harness.analysis.paper_tables import suite_task_ids
+    from harness.analysis.tables import collect
 
     cells = [c for c in collect(root, suite) if c.complete]
     if len(cells) < 2:
@@ -195,9 +195,9 @@ def paired_plan(root: Path, suite: str, detect: float, discordance: float | None
     (e.g. two CFG weights): the paired difference of n episode pairs has variance (d - delta^2) / n for
     a discordant share d, so n = (z_0.975 + z_0.8)^2 (d - delta^2) / delta^2. No seed term: both cells
     share the policy. ``discordance``: d (default: measured under ``root``, else 0.25)."""
-    from harness.plans import fmt_duration, throughput
-    from harness.registry import make_suite
-    from harness.stats import z
+    from harness.protocol.registry import make_suite
+    from harness.protocol.stats import z
+    from harness.scale.plans import fmt_duration, throughput
 
     delta = detect / 100
     if not 0 < delta < 1:
@@ -231,7 +231,7 @@ def paired_plan(root: Path, suite: str, detect: float, discordance: float | None
         lines.append(f"| {d:.3f}{mark} | {E} | {E * T} | {100 * mde20:.1f} points | "
                      f"{fmt_duration(cells * E * T * tp['episode'] / 2)} |")
     lines += ["", f"Time: the episodes at {tp['episode']:.2f} s each, 2 processes at a time (throughput: "
-                  f"{', '.join(sorted(set(tp['source'].values()))) or 'the defaults in harness/plans.py'}); the "
+                  f"{', '.join(sorted(set(tp['source'].values()))) or 'the defaults in harness/scale/plans.py'}); the "
                   f"policy's training is shared and not counted."]
     return "\n".join(lines) + "\n"
 
@@ -243,7 +243,7 @@ def _paired_mde(d: float, n: int, k: float) -> float:
 
 
 def cmd_plan(args) -> None:
-    from harness.store import results_root
+    from harness.protocol.store import results_root
 
     suite = args.suite or "metaworld-goal"
     if args.paired:

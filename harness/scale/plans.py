@@ -33,7 +33,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.config import ConfigError
+from harness.protocol.config import ConfigError
 
 _PLAN_KEYS = {"name", "description", "suite", "preset", "overrides", "seeds", "jobs", "cuts", "headline", "tables",
               "figures", "latency_repeats", "sweeps", "estimate"}
@@ -67,7 +67,7 @@ DEFAULT_RENDER_S_OTHER = 1.0
 def render_progress(cache: Path) -> tuple[int, float | None]:
     """(demos already rendered, seconds per demo measured from their write times, None below 3 parts)
     of a stopped build of the image cache ``cache``."""
-    from harness.data import image_parts_dir
+    from harness.stages.data import image_parts_dir
 
     times = sorted(f.stat().st_mtime for f in image_parts_dir(cache).glob("*.npz"))
     return len(times), ((times[-1] - times[0]) / (len(times) - 1) if len(times) >= 3 else None)
@@ -102,7 +102,7 @@ class PlannedCell:
 
 def plan_cells(plan: dict, suite: str, extra_overrides=(), config_file=None) -> list[PlannedCell]:
     """Every (sweep, cell, resolved config) of ``plan`` on ``suite`` (validated before any work)."""
-    from harness.sweeps import cell_config, expand, load_spec
+    from harness.scale.sweeps import cell_config, expand, load_spec
 
     out, seen = [], set()
     for sw in plan.get("sweeps", []):
@@ -162,7 +162,7 @@ def throughput(root: Path, suite: str) -> dict:
                 ep += [float(r["wall_s"]) for r in csv.DictReader(f) if r.get("wall_s")]
         except (OSError, ValueError, KeyError):
             continue
-    from harness.data import demo_seconds
+    from harness.stages.data import demo_seconds
 
     demo, demo_source = demo_seconds(root, suite)
     med = statistics.median
@@ -187,9 +187,9 @@ def eval_dir_of(cfg, root: Path) -> Path:
     """Where ``evaluator.evaluate`` puts the evaluation of ``cfg`` (its policy trained for train.steps)."""
     import dataclasses
 
-    from harness import store
-    from harness.pipeline import critic_preimage, method_class
-    from harness.registry import make_suite
+    from harness.protocol import store
+    from harness.protocol.registry import make_suite
+    from harness.stages.pipeline import critic_preimage, method_class
 
     if cfg.eval.critic_lambda == 0 and cfg.eval.critic_step != "eq11":
         cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, critic_step="eq11"))
@@ -205,10 +205,16 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     scripted demos (``jobs`` or ``eval.workers`` processes, a task each: ``demo_processes``), tokenizers
     (one at a time), then policies and critics (``jobs`` at a time), then episodes (``jobs`` processes). A
     partly finished evaluation is counted whole (an upper bound)."""
-    from harness import store
-    from harness.data import demo_cache_path, demo_parts_dir, image_cache_path
-    from harness.pipeline import critic_dir, demo_processes, method_class, policy_done, smaller_demo_cache
-    from harness.registry import make_suite
+    from harness.protocol import store
+    from harness.protocol.registry import make_suite
+    from harness.stages.data import demo_cache_path, demo_parts_dir, image_cache_path
+    from harness.stages.pipeline import (
+        critic_dir,
+        demo_processes,
+        method_class,
+        policy_done,
+        smaller_demo_cache,
+    )
 
     if not planned:
         return {"trainings": 0, "critics": 0, "tokenizers": 0, "episodes": 0, "demo_sets": 0, "seconds": 0.0,
@@ -285,7 +291,7 @@ def describe(plan: dict, planned: list[PlannedCell], est: dict, suite: str) -> s
              + f"{est['tokenizers']} tokenizer(s), "
              f"{est['trainings']} policy training(s), "
              f"{est['critics']} critic(s), {est['episodes']} episode(s); estimated {fmt_duration(est['seconds'])} "
-             f"with {plan.get('jobs', 1)} job(s) (throughput: {', '.join(sorted(est.get('throughput', {}).get('source', {}).values())) or 'the defaults in harness/plans.py'})"]
+             f"with {plan.get('jobs', 1)} job(s) (throughput: {', '.join(sorted(est.get('throughput', {}).get('source', {}).values())) or 'the defaults in harness/scale/plans.py'})"]
     for cut in plan.get("cuts", []):
         lines.append(f"  cut: {cut}")
     return "\n".join(lines)
@@ -296,7 +302,7 @@ def log(msg: str) -> None:
 
 
 # ---- a cluster plan: every cell's resources and GPU-hours ----------------------------------------------
-DEFAULT_COSTS = Path(__file__).resolve().parent / "specs" / "costs" / "gpu-default.json"
+DEFAULT_COSTS = Path(__file__).resolve().parents[1] / "specs" / "costs" / "gpu-default.json"
 _COST_KEYS = {"train_s_per_step", "tokenizer_s_per_step", "critic_s_per_step", "chunk_ms"}
 
 
@@ -335,10 +341,10 @@ def describe_cluster(planned: list[PlannedCell], root: Path, shard_episodes: int
     (``load_costs``). Training GPU-hours = steps x s/step; evaluation GPU-hours = the policy's forward
     time, episodes x (max_steps / n_exec) chunks x the guidance setting's chunk latency (batch_envs = 1,
     an upper bound: a batched forward serves B episodes). Artefacts already under ``root`` cost 0."""
-    from harness import store
-    from harness.backends import resources
-    from harness.pipeline import critic_dir, method_class, policy_done
-    from harness.registry import make_suite
+    from harness.protocol import store
+    from harness.protocol.registry import make_suite
+    from harness.scale.backends import resources
+    from harness.stages.pipeline import critic_dir, method_class, policy_done
 
     costs = load_costs(costs_path)
     tr, tok_s, crit_s, chunk_ms = (costs["train_s_per_step"], costs["tokenizer_s_per_step"],

@@ -32,10 +32,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from harness import store
-from harness.metrics import jerk
+from harness.protocol import store
+from harness.stages.metrics import jerk
 from methods.base import Guidance
-from suites.base import CoveredTasks, EpisodeSummary, SelfCheckError, TrainingStarts, stable_seed
+from suites.base import (
+    CoveredTasks,
+    EpisodeSummary,
+    SelfCheckError,
+    TrainingStarts,
+    stable_seed,
+)
 
 COLUMNS = [
     "suite", "suite_version", "task", "instruction", "episode", "init_index", "env_seed", "method",
@@ -93,8 +99,8 @@ _W: dict = {}
 def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: str | None, device: str = "cpu",
                  autocast: str = "none", starts: dict | None = None) -> None:
     """``starts``: the training demos' starts per task (``eval.starts = "train"``), else None."""
-    from harness.pipeline import load_critic, load_policy
-    from harness.registry import make_suite
+    from harness.protocol.registry import make_suite
+    from harness.stages.pipeline import load_critic, load_policy
 
     torch.set_num_threads(max(1, threads))
     policy = load_policy(Path(run_dir)).to(device, autocast)
@@ -218,7 +224,7 @@ def run_group(jobs: list[tuple[str, int]], n_exec: int, ensemble_k: float, eval_
               observers: list | None = None, timing: dict | None = None) -> list[dict]:
     """The episodes ``jobs`` stepped in lockstep, one batched policy forward per plan (``eval.batch_envs``);
     one row per job, in order. Each episode has its own env, initial state and generator, exactly as when
-    it runs alone; only the batch the policy sees differs. ``observers`` (recordings, ``harness/record.py``)
+    it runs alone; only the batch the policy sees differs. ``observers`` (recordings, ``harness/stages/record.py``)
     are told what happens to their episode (reset, every plan with the method's trace, every step) and
     change nothing of it. ``timing`` (a dict) receives the group's seconds, ``policy`` (batched forwards)
     and ``sim`` (env construction, reset and step), and its ``episodes``."""
@@ -397,7 +403,7 @@ def _eval_key(run_dir: Path, cfg, critic_dir: Path | None):
     """What keys an evaluation of the policy in ``run_dir`` with ``cfg``'s eval settings, read from small
     JSON files only: (eval dir, preimage, critic preimage, cfg with the moot critic step normalised,
     suite, Guidance arguments). The guidance is checked against the method (a one-line error)."""
-    from harness.registry import METHODS, make_suite
+    from harness.protocol.registry import METHODS, make_suite
 
     run_dir = Path(run_dir)
     trained = store.read_json(run_dir / "config.json")["resolved"]
@@ -436,7 +442,7 @@ def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None =
     """Check and key an evaluation, write its ``eval.json``; the eval dir when it is already finished
     (a cache hit, found reading small JSON files only: no model, no workers, no simulator), otherwise
     the ``EvalJob`` of what is left (rows already in ``episodes.csv`` are kept)."""
-    from harness.pipeline import load_policy, log
+    from harness.stages.pipeline import load_policy, log
 
     run_dir = Path(run_dir)
     out, pre, critic_pre, cfg, suite, guidance_args = _eval_key(run_dir, cfg, critic_dir)
@@ -451,7 +457,7 @@ def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None =
     policy = load_policy(run_dir)
     starts = None
     if ev.starts == "train":  # the training-start check: the policy's own demos' starts
-        from harness.pipeline import training_starts
+        from harness.stages.pipeline import training_starts
 
         starts = training_starts(policy.cfg, run_dir.parents[3])
         suite = TrainingStarts(suite, starts)
@@ -545,7 +551,7 @@ def run_rows(job: EvalJob, path: Path, groups: list, workers: int = 1, progress:
                     if pool is None:
                         from concurrent.futures import ProcessPoolExecutor
 
-                        from harness.procs import init_worker
+                        from harness.stages.procs import init_worker
 
                         n_groups = sum(map(len, todo))
                         pool = ProcessPoolExecutor(min(workers, n_groups), mp.get_context("spawn"), init_worker,
@@ -628,7 +634,7 @@ def finish_eval(job: EvalJob, rows: list[dict], timing: dict | None = None) -> P
     _write_rows(job.out / "episodes.csv", rows)
     marker = {"episodes": len(rows), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}
     if timing and timing.get("episodes"):
-        from harness.pipeline import log
+        from harness.stages.pipeline import log
 
         marker["timing"] = timing
         log(f"[eval] {job.label.removeprefix('eval ')} done: {timing_line(timing)}")
@@ -667,7 +673,7 @@ def _sequential_check(rows: list[dict], task_ids, k: int, half_width_pts: float)
     the anytime-valid interval (``stats.anytime_interval``, look k) is at most ``half_width_pts`` points
     either side of the pooled success rate. Deterministic in the rows, so a resumed evaluation stops
     where an uninterrupted one would."""
-    from harness.stats import anytime_interval
+    from harness.protocol.stats import anytime_interval
 
     if k == 0:
         return {"stopped": None, "episodes_per_task": 0}

@@ -15,7 +15,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from harness.config import TokenizerConfig
+from harness.protocol.config import TokenizerConfig
 
 
 def _block(c: int) -> nn.Sequential:

@@ -7,7 +7,7 @@
 
 Each figure's spec is ``harness/specs/figures/<name>.toml`` (title, the paper's suite and its label,
 the default stand-in suite, methods, and the command that produces the data). Cells are chosen as
-in ``harness.paper_tables`` (w = 1 and lambda = 0 unless the figure varies them; the suite's main K),
+in ``harness.analysis.paper_tables`` (w = 1 and lambda = 0 unless the figure varies them; the suite's main K),
 and must share one protocol fingerprint unless ``allow_mismatch``, which prints the footnote on the
 figure. An evaluation that is unfinished is drawn but marked (hollow markers, hatched bars,
 "(partial n/N)" labels). Every figure is titled with the suite it shows and, on a stand-in suite,
@@ -19,10 +19,11 @@ import math
 from importlib import resources
 from pathlib import Path
 
-# harness.paper_tables / harness.tables are imported inside the functions: they pull in the evaluator
+# harness.analysis.paper_tables / harness.analysis.tables are imported inside the functions: they pull in the evaluator
 # (torch), and `add_parser` runs at every CLI start.
-
-from harness.registry import METHODS  # light: listing the registry imports no method
+from harness.protocol.registry import (
+    METHODS,  # light: listing the registry imports no method
+)
 
 _TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#8c564b", "#9467bd", "#d62728", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 def label(method: str) -> str:
@@ -48,7 +49,7 @@ def figure_names() -> list[str]:
 
 def list_figures() -> list[tuple[str, str]]:
     """(name, title) of every paper figure spec."""
-    from harness.paper_tables import load_spec
+    from harness.analysis.paper_tables import load_spec
 
     return [(n, f"{s['paper_ref']}: {s['title']}") for n in figure_names() for s in [load_spec("figures", n)]]
 
@@ -59,8 +60,8 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
 
     An unknown name is a one-line ``TableError`` (a ValueError) listing the figures; missing data is a
     one-line ``FileNotFoundError`` naming the command that produces it."""
-    from harness.paper_tables import load_spec, main_K, suite_task_ids
-    from harness.tables import collect
+    from harness.analysis.paper_tables import load_spec, main_K, suite_task_ids
+    from harness.analysis.tables import collect
 
     spec = load_spec("figures", name)
     suite = suite or spec["default_suite"]
@@ -76,7 +77,7 @@ def render(name: str, root: Path, suite: str | None = None, allow_mismatch: bool
     ctx = _Context(spec, suite, root, cells, suite_task_ids(suite, cells), main_K(cells), allow_mismatch)
     fig = _DRAW[name](ctx)
     paths = ctx.save(fig, name)
-    from harness import store
+    from harness.protocol import store
 
     store.write_text(_key_path(root, name, suite), key + "\n")  # written last: the figure files are complete
     return paths
@@ -91,7 +92,7 @@ def _inputs_key(name: str, spec: dict, suite: str, cells, allow_mismatch: bool) 
     size and modification time of its ``episodes.csv``). The same key means the same picture."""
     import hashlib
 
-    from harness import store
+    from harness.protocol import store
 
     evals = []
     for c in cells:
@@ -134,7 +135,7 @@ class _Context:
         return [m for m in (self.spec.get("methods") or present) if m in present]
 
     def pick(self, method: str, w: float = 1.0, lam: float = 0.0):
-        from harness.paper_tables import Selector, select
+        from harness.analysis.paper_tables import Selector, select
 
         cell, note = select(self.cells, Selector(method, w, lam), self.suite_K)
         if note:
@@ -145,7 +146,7 @@ class _Context:
         return sorted({c.cfg_weight for c in self.cells if c.method == method and math.isclose(c.critic_lambda, lam)})
 
     def check(self, cells: list) -> None:
-        from harness.tables import check_fingerprints
+        from harness.analysis.tables import check_fingerprints
 
         note = check_fingerprints(cells, self.allow_mismatch)
         if note:
@@ -165,7 +166,7 @@ class _Context:
             strip = min(0.4, (len(lines) * 6 * 1.35 / 72 + 0.05) / h_in)
             fig.get_layout_engine().set(rect=(0, strip, 1, 1 - strip))
             fig.text(0.01, 0.005, "\n".join(lines), fontsize=6, va="bottom", ha="left")
-        from harness import store
+        from harness.protocol import store
 
         out = self.root / "figures"
         out.mkdir(parents=True, exist_ok=True)
@@ -178,7 +179,9 @@ class _Context:
 
 
 def _figure(w: float, h: float, polar: bool = False):
-    from matplotlib.figure import Figure  # Agg through Figure.savefig; no pyplot global state
+    from matplotlib.figure import (
+        Figure,  # Agg through Figure.savefig; no pyplot global state
+    )
 
     fig = Figure(figsize=(w, h), layout="constrained")
     return fig, fig.add_subplot(projection="polar" if polar else None)
@@ -186,7 +189,7 @@ def _figure(w: float, h: float, polar: bool = False):
 
 def _rates(cell, task_ids, outcomes=("success",)) -> tuple[dict, bool, str]:
     """Per-task rates of ``outcomes`` over the episodes present, whether complete, and a partial tag."""
-    from harness.tables import summarise
+    from harness.analysis.tables import summarise
 
     s = summarise(cell, task_ids, tuple(outcomes))
     if s.ok:
@@ -379,7 +382,7 @@ def add_parser(subparsers):
 
 
 def cmd_figure(args) -> None:
-    from harness.store import results_root
+    from harness.protocol.store import results_root
 
     if not args.name:
         for n, t in list_figures():

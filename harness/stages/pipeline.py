@@ -21,15 +21,32 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from harness import store
-from harness.config import CriticConfig, RunConfig, from_dict, to_dict
-from harness.data import (ChunkDataset, ImageStore, Normalizer, demo_cache_path, demo_parts_dir, demo_timing_path,
-                          image_cache_path, image_parts_dir, obs_vector, random_shift, read_demo_attempts, read_demos,
-                          recorded_image_cache_path, spec_mode, split_episodes, uses_images, write_demos, write_images)
-from harness.registry import METHODS, make_suite
-from harness.text import DIMS, embed
-from harness.tokenizer import VQVAE
-from harness.trainer import LoopConfig, train
+from harness.protocol import store
+from harness.protocol.config import CriticConfig, RunConfig, from_dict, to_dict
+from harness.protocol.registry import METHODS, make_suite
+from harness.stages.data import (
+    ChunkDataset,
+    ImageStore,
+    Normalizer,
+    demo_cache_path,
+    demo_parts_dir,
+    demo_timing_path,
+    image_cache_path,
+    image_parts_dir,
+    obs_vector,
+    random_shift,
+    read_demo_attempts,
+    read_demos,
+    recorded_image_cache_path,
+    spec_mode,
+    split_episodes,
+    uses_images,
+    write_demos,
+    write_images,
+)
+from harness.stages.text import DIMS, embed
+from harness.stages.tokenizer import VQVAE
+from harness.stages.trainer import LoopConfig, train
 from methods.base import PolicySpec
 from suites.base import Episode, stable_seed
 
@@ -42,13 +59,13 @@ def log(msg: str) -> None:
 
 # ---- demos ---------------------------------------------------------------------------------------
 # scripted demos are generated a task per call, in eval.workers processes, each finished task kept, when one
-# process would take at least this long (harness.data.demo_seconds): below it, a pool costs more than it saves
+# process would take at least this long (harness.stages.data.demo_seconds): below it, a pool costs more than it saves
 PARALLEL_DEMOS_S = 60.0
 
 
 def demo_processes(serial_s: float, workers: int, n_tasks: int) -> int:
     """The processes a scripted-demo generation of ``serial_s`` seconds in one process runs in (the one rule
-    ``ensure_demos`` follows and ``harness.plans.estimate`` counts with)."""
+    ``ensure_demos`` follows and ``harness.scale.plans.estimate`` counts with)."""
     return min(max(1, workers), n_tasks) if serial_s >= PARALLEL_DEMOS_S else 1
 
 
@@ -62,7 +79,7 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
     suite = make_suite(cfg.data.suite)
     vector = obs_vector(cfg)
     if vector != "state":
-        from harness.config import ConfigError
+        from harness.protocol.config import ConfigError
 
         try:
             suite.check_vector(vector)
@@ -74,7 +91,7 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
     t0 = time.perf_counter()
     n, seed, noise = cfg.data.n_demos, cfg.data.demo_seed, cfg.data.demo_noise
     if noise and suite.demo_noise_dims is None:
-        from harness.config import ConfigError
+        from harness.protocol.config import ConfigError
 
         raise ConfigError(f"data.demo_noise={noise:g}: {suite.name}'s demonstrator cannot recover from perturbed "
                           f"actions (no Suite.demo_noise_dims); set data.demo_noise=0")
@@ -87,7 +104,7 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
             kw["resume"], reused = resume[1], sum(len(d) for d, _ in resume[1].values())
             if progress:
                 log(f"[demos] {suite.name}: going on from the {resume[0]} demos per task of {resume[2].name}")
-        from harness.data import demo_seconds
+        from harness.stages.data import demo_seconds
 
         serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * demo_seconds(root, suite.name)[0]
         long = serial_s >= PARALLEL_DEMOS_S  # a pool pays only then (spawning a process costs seconds)
@@ -147,7 +164,7 @@ def generate_demos(suite, n: int, seed: int, kw: dict, workers: int = 1, progres
         else:  # leaving the pool terminates it: a task that fails (or ^C) stops the others at once
             import multiprocessing as mp
 
-            from harness.procs import init_worker
+            from harness.stages.procs import init_worker
 
             with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=init_worker) as pool:
                 for result in pool.imap_unordered(_task_demos, jobs):
@@ -257,7 +274,7 @@ def ensure_recorded_demos(cfg: RunConfig, root: Path, progress: bool = True):
     (``Suite.load_recorded_demos``, at most ``data.n_demos`` per task) with the observation vector of
     obs.mode (``data.obs_vector``) and cached under the files' content digest. The suite's state is
     rebuilt from the recorded MuJoCo states in the simulator on a cache miss; proprioception is read."""
-    from harness.config import ConfigError
+    from harness.protocol.config import ConfigError
     from suites.base import DemoFileError
 
     layout, files, digest = store.recorded_demos(cfg)  # checks the suite and the path, one line each
@@ -359,7 +376,7 @@ def ensure_images(cfg: RunConfig, root: Path, suite, episodes, progress: bool = 
     """The demos' camera frames (obs.cameras at obs.image_size), rendered once by replaying each demo's
     actions from its recorded start and cached in one HDF5 file; (store, its file record). A replay
     that does not reproduce a demo's states is an error (the simulator is not deterministic)."""
-    from harness.config import ConfigError
+    from harness.protocol.config import ConfigError
 
     try:
         cameras = suite.camera_names(cfg.obs.cameras)
@@ -901,7 +918,7 @@ def ensure_critic(cfg: RunConfig, root: Path, progress: bool = True, force: bool
 
 def load_critic(folder: Path, policy: LoadedPolicy):
     """The trained critic of ``policy``, frozen and in eval mode, for ``Guidance.critic``."""
-    from harness.config import ConfigError
+    from harness.protocol.config import ConfigError
 
     path = Path(folder) / "critic.pt"
     state = store.load_artefact(path, _load_critic_state, "critic")

@@ -377,7 +377,7 @@ def suite_timing(cfg: RunConfig) -> RunConfig:
     the numbers, so they are in every key, and a run that names them explicitly gets the same key."""
     if cfg.data.horizon and cfg.eval.n_exec:
         return cfg
-    from harness.registry import SUITES, UnknownName
+    from harness.protocol.registry import SUITES, UnknownName
 
     name = cfg.data.suite.partition("@")[0]
     try:
@@ -422,12 +422,12 @@ def check(cfg: RunConfig) -> None:
         raise ConfigError(f"obs.tokens={cfg.obs.tokens} must be a square number (the pooled grid is sqrt x sqrt)")
     if cfg.critic.t_min > cfg.critic.t_max:
         raise ConfigError(f"critic.t_min={cfg.critic.t_min} is above critic.t_max={cfg.critic.t_max}")
-    from harness.registry import METHODS, SUITES
+    from harness.protocol.registry import METHODS, SUITES
 
     METHODS.entry(cfg.method)  # an unknown name fails here, with the closest names
     SUITES.entry(cfg.data.suite.partition("@")[0])
     if "@" in cfg.data.suite:  # a task subset: its selector names real tasks
-        from harness.registry import make_suite
+        from harness.protocol.registry import make_suite
 
         try:
             make_suite(cfg.data.suite)
@@ -439,7 +439,7 @@ def check(cfg: RunConfig) -> None:
 def check_method_tables(cfg: RunConfig) -> None:
     """Every ``[methods.<name>]`` table names a registered method and only its options, in range; the
     selected method's options (defaults included) pass their own cross-field ``check(cfg)``."""
-    from harness.registry import METHODS, UnknownName
+    from harness.protocol.registry import METHODS, UnknownName
 
     for name in dict.fromkeys([*cfg.methods, cfg.method]):
         table = cfg.methods.get(name, {})

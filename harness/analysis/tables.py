@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness import store
-from harness.stats import (
+from harness.protocol import store
+from harness.protocol.stats import (
     bootstrap_se,
     cell_variance,
     detectable_difference,
@@ -101,7 +101,7 @@ class Cell:
 
     @property
     def label(self) -> str:
-        from harness.registry import METHODS
+        from harness.protocol.registry import METHODS
 
         parts = [self.method]
         if self.method in METHODS and METHODS.entry(self.method).guidance:
@@ -169,7 +169,7 @@ def _evaluation(meta_path: Path) -> Evaluation:
 def _read_evaluation(meta_path: Path) -> Evaluation:
     folder = meta_path.parent
     meta = store.read_json(meta_path)
-    from harness.evaluator import read_rows
+    from harness.stages.evaluator import read_rows
 
     rows = read_rows(folder / "episodes.csv")
     e = meta["eval"]
@@ -458,3 +458,15 @@ def summary_table(cells: list[Cell], labels: list[str] | None = None, task_ids: 
                      str(len(c.evals)), str(len(c.rows)), "done" if c.complete else "partial",
                      parameters_text(c.parameters)])
     return {"header": header, "rows": rows, "notes": []}
+
+
+def cells_of(results: list[tuple], root: Path, suite: str) -> list[Cell]:
+    """The table cells of a sweep's ``(cell, eval_dir)`` results (``Cell``, seeds pooled), in sweep order;
+    a cell holds only these evaluations (not other seeds the results root may have of it)."""
+    pos = {out: i for i, (_, out) in enumerate(results)}
+    groups: dict[str, list] = {}
+    for e in evaluations(root, suite):
+        if e.eval_dir in pos:
+            groups.setdefault(e.cell_key, []).append(e)
+    cells = [Cell(evs) for evs in groups.values()]
+    return sorted(cells, key=lambda c: min(pos[e.eval_dir] for e in c.evals))

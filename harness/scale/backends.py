@@ -43,22 +43,22 @@ def resources(cfg, stage: str) -> dict:
 def eval_task(args) -> tuple:
     """(cell, eval dir) of one cell: ``(cell, cfg, run dir, critic dir, force, progress)``."""
     cell, cfg, run, critic, force, progress = args
-    from harness.evaluator import evaluate
+    from harness.stages.evaluator import evaluate
 
     return cell, str(evaluate(run, cfg, progress=progress, force=force, critic_dir=critic))
 
 
 def train_task(args) -> str:
     cfg, root, progress = args
-    from harness.pipeline import ensure_policy
+    from harness.stages.pipeline import ensure_policy
 
     return str(ensure_policy(cfg, root, progress=progress))
 
 
 def tokenize_task(args) -> str:
     cfg, root, progress = args
-    from harness import store
-    from harness.pipeline import ensure_tokenizer
+    from harness.protocol import store
+    from harness.stages.pipeline import ensure_tokenizer
 
     ensure_tokenizer(cfg, root, progress=progress)
     return str(store.tokenizer_dir(root, cfg))
@@ -66,7 +66,7 @@ def tokenize_task(args) -> str:
 
 def critic_task(args) -> str:
     cfg, root, progress = args
-    from harness.pipeline import ensure_critic
+    from harness.stages.pipeline import ensure_critic
 
     return str(ensure_critic(cfg, root, progress=progress))
 
@@ -87,7 +87,7 @@ class LocalBackend:
         from concurrent.futures import ProcessPoolExecutor, as_completed
         from multiprocessing import get_context
 
-        from harness.procs import init_worker
+        from harness.stages.procs import init_worker
 
         out = [None] * len(items)
         n = min(self.jobs, len(items))
@@ -107,7 +107,7 @@ class LocalBackend:
         from concurrent.futures import ProcessPoolExecutor
         from multiprocessing import get_context
 
-        from harness.procs import init_worker
+        from harness.stages.procs import init_worker
 
         pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=get_context("spawn"), initializer=init_worker)
         try:
@@ -145,7 +145,7 @@ def _ray_call(fn, item):
 def _ray_shard(job, groups: list, path: str) -> int:
     """Run one shard of an evaluation: its groups' missing rows are appended to ``path`` (resuming from
     the rows present when Ray retries a shard whose worker died). Returns the shard's row count."""
-    from harness.evaluator import run_rows
+    from harness.stages.evaluator import run_rows
 
     p = Path(path)
     with (p.parents[1] / ATTEMPTS).open("a") as f:  # one line per attempt: which worker ran which shard
@@ -157,7 +157,7 @@ def _ray_shard(job, groups: list, path: str) -> int:
 
 def _ray_whole(job) -> int:
     """A sequential (``until_ci``) evaluation as one task, appending to its ``episodes.csv``."""
-    from harness.evaluator import run_rows
+    from harness.stages.evaluator import run_rows
 
     return len(run_rows(job, job.out / "episodes.csv", job.groups, workers=1))
 
@@ -183,7 +183,7 @@ class RayBackend:
             raise BackendError(f"--shard-episodes {shard_episodes}: must be at least 1")
         self.ray, self.shard_episodes, self.owned = ray, shard_episodes, False
         if not ray.is_initialized():
-            repo = str(Path(__file__).resolve().parents[1])
+            repo = str(Path(__file__).resolve().parents[2])
             env = {"PYTHONPATH": os.pathsep.join(p for p in (repo, os.environ.get("PYTHONPATH", "")) if p),
                    "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
             kwargs = {"include_dashboard": False, "log_to_driver": True, "runtime_env": {"env_vars": env}}
@@ -204,7 +204,7 @@ class RayBackend:
     def check_shared(self, root: Path) -> None:
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-        from harness import store
+        from harness.protocol import store
 
         root = Path(root).resolve()
         token = uuid.uuid4().hex
@@ -260,7 +260,13 @@ class RayBackend:
     def evaluate(self, args: list[tuple], progress: bool = True):
         """Open every cell here (cache hits need no task), shard the unfinished ones across the cluster,
         merge each cell's shards when they are all done; yield (cell, eval dir) in order."""
-        from harness.evaluator import SHARDS, EvalJob, eval_rounds, open_eval, read_rows
+        from harness.stages.evaluator import (
+            SHARDS,
+            EvalJob,
+            eval_rounds,
+            open_eval,
+            read_rows,
+        )
 
         ray = self.ray
         shard_fn, whole_fn = ray.remote(_ray_shard), ray.remote(_ray_whole)
@@ -335,7 +341,7 @@ def _count_rows(path: Path) -> int:
 
 def _merge(job, read_rows) -> Path:
     """The rows of ``episodes.csv`` and every shard, each episode exactly once, finished."""
-    from harness.evaluator import SHARDS, eval_rounds, finish_eval
+    from harness.stages.evaluator import SHARDS, eval_rounds, finish_eval
 
     rows = read_rows(job.out / "episodes.csv", strict=True)
     shards = sorted((job.out / SHARDS).glob("*.csv")) if (job.out / SHARDS).exists() else []

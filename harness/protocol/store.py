@@ -21,7 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from harness.config import PROTOCOL_VERSION, RunConfig, to_dict
+from harness.protocol.config import PROTOCOL_VERSION, RunConfig, to_dict
 
 
 def results_root(override: str | Path | None = None) -> Path:
@@ -246,8 +246,8 @@ def recorded_demos(cfg: RunConfig) -> tuple[str, list[Path], str] | None:
         return None
     import glob as _glob
 
-    from harness.config import ConfigError
-    from harness.registry import make_suite
+    from harness.protocol.config import ConfigError
+    from harness.protocol.registry import make_suite
 
     suite = make_suite(cfg.data.suite)
     if not suite.recorded_layouts:  # the suite interface: suites that read recorded demos say which layouts
@@ -277,7 +277,7 @@ def _data(cfg: RunConfig, d: dict) -> dict:
     """The preimages' "data" entry: the [data] fields (``data.demos`` only when set), the suite's version
     unless it is the one of ``UNKEYED_SUITE_VERSIONS``, and, with recorded demos, ``demos_digest``, the
     hash of their files' content."""
-    from harness.registry import SUITES
+    from harness.protocol.registry import SUITES
 
     data = _section(d["data"], "data")
     base = cfg.data.suite.partition("@")[0]

@@ -14,7 +14,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.config import PROTOCOL_VERSION
+from harness.protocol.config import PROTOCOL_VERSION
 
 
 @dataclass
@@ -40,7 +40,7 @@ def _json(path: Path) -> dict:
 
 
 def _suite_version(suite: str) -> str | None:
-    from harness.registry import SUITES
+    from harness.protocol.registry import SUITES
 
     try:
         base = suite.partition("@")[0]  # a task subset has its suite's version
@@ -102,7 +102,7 @@ def human(n: int) -> str:
 
 
 def cmd_runs(args) -> None:
-    from harness.store import results_root
+    from harness.protocol.store import results_root
 
     root = results_root(args.results)
     items = scan(root, args.suite)

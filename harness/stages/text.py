@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness import store
+from harness.protocol import store
 
 DIMS = {"minilm": 384, "clip-b32": 512}
 
