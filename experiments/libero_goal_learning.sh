@@ -99,3 +99,8 @@ TOK="--set data.n_demos=50 --set tokenizer.steps=6000 --set tokenizer.codebook_s
 $h ceiling --suite libero-goal --episodes 10 --modes tokens $TOK --set tokenizer.stages=1 --set data.demo_noise=0.05 \
     --workers 2 --results "$root"
 $h ceiling --suite libero-goal --episodes 10 --modes tokens $TOK --results "$root"
+# (2026-12-23, AMD EPYC, a new results root) MT-ACT on 200 demos per task x 20 000 steps with two torch threads
+# (30 000 steps at 0.15 s per step did not fit the session); against 200 x 10 000 (51.0 %, Intel)
+$h demos --suite libero-goal --n 200 --workers 2 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+    --set eval.episodes=10 --workers 2 --results "$root"
