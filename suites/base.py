@@ -199,6 +199,10 @@ class Suite(ABC):
     vectors: tuple[str, ...] = ("state",)
     # the layouts of recorded demonstrations ``data.demos`` may name ("hdf5", "lerobot"); () = none
     recorded_layouts: tuple[str, ...] = ()
+    # where 3-d positions sit in the "state" vector, for ``obs.features = "relative"`` (harness/stages/data.py
+    # ObsFeatures: each point's position minus the hand's joins the observation): (the hand's offset, the
+    # offsets of the objects', fixtures' or goals' positions); None = not declared (the feature is refused)
+    positions: tuple[int, tuple[int, ...]] | None = None
     # the tasks where only the instruction decides success (a policy that does a sibling task fails):
     # claims about language (``harness claims``: CFG cuts wrong-task outcomes) are about these; None =
     # every task (libero-goal: ten tasks in one scene). Not part of the episodes, so no version bump.

@@ -406,6 +406,7 @@ class MetaworldEnv(gym.Env):
 class _MetaworldSuite(Suite):
     obs_dim = 39
     action_dim = 4
+    positions = (0, (4, 11, 36))  # hand; the first and second object's positions and the goal (this frame's)
     extra = "metaworld"
     cameras = ("corner2", "corner", "topview", "behindGripper")
     version = "1"

@@ -108,6 +108,10 @@ class ObsConfig:
                             "proprio and image+proprio: the suite's standard proprioception instead of its state "
                             "(LIBERO's 8-d eef position, axis-angle, gripper joints, as its recorded demos hold it)",
                    ("state", "image", "image+state", "proprio", "image+proprio"))
+    features: str = _f("none", "features appended to the observation vector before normalisation: none, or "
+                               "relative (each object's, fixture's or goal's position minus the hand's, on suites "
+                               "that declare their positions: LIBERO, Metaworld; docs/protocol.md)",
+                       ("none", "relative"))
     cameras: str = _f("", "comma-separated camera names (\"\": the suite's default cameras)")
     image_size: int = _f(64, "square image side in pixels (rendered once per demo step, cached in HDF5)", ge=16)
     encoder: str = _f("conv", "image trunk: conv (small CNN, the cpu preset) or resnet18 (the paper's)",
@@ -390,6 +394,17 @@ def suite_timing(cfg: RunConfig) -> RunConfig:
                                eval=dataclasses.replace(cfg.eval, n_exec=n_exec))
 
 
+def check_obs_features(cfg: RunConfig, suite) -> None:
+    """``obs.features`` other than none: the suite declares where its positions sit in its state vector
+    (``Suite.positions``) and the policy observes that vector (one-line ``ConfigError``s otherwise)."""
+    if cfg.obs.mode not in ("state", "image+state"):
+        raise ConfigError(f"obs.features={cfg.obs.features} adds to the state vector, which obs.mode={cfg.obs.mode} "
+                          f"does not give the policy: use obs.mode=state or image+state, or obs.features=none")
+    if suite.positions is None:
+        raise ConfigError(f"obs.features={cfg.obs.features}: {suite.name} declares no positions in its state vector "
+                          f"(Suite.positions); use obs.features=none")
+
+
 def check(cfg: RunConfig) -> None:
     """Cross-field checks, each a one-line error naming the fix (per-field ranges are checked in from_dict)."""
     if cfg.data.demo_noise and cfg.data.demos:
@@ -426,6 +441,8 @@ def check(cfg: RunConfig) -> None:
 
     METHODS.entry(cfg.method)  # an unknown name fails here, with the closest names
     SUITES.entry(cfg.data.suite.partition("@")[0])
+    if cfg.obs.features != "none":
+        check_obs_features(cfg, SUITES.load(cfg.data.suite.partition("@")[0]))
     if "@" in cfg.data.suite:  # a task subset: its selector names real tasks
         from harness.protocol.registry import make_suite
 

@@ -254,25 +254,78 @@ def random_shift(images: "torch.Tensor", pad: int, gen: "torch.Generator") -> "t
     return out.view(B, C, 3, H, W).permute(0, 1, 3, 4, 2).round().to(torch.uint8)
 
 
+# ---- observation features (obs.features) -----------------------------------------------------------------
+@dataclass(frozen=True)
+class ObsFeatures:
+    """``obs.features = "relative"``: each declared point's position minus the hand's, appended to the
+    observation vector (robomimic's object-to-eef convention), where a network would otherwise have to
+    learn the difference of two absolute positions from their normalised coordinates. ``hand`` and
+    ``points`` are offsets of 3-d positions in the vector (``Suite.positions``). A point whose three
+    values are all zero is a padded slot (a scene without that object): its relative position is zero.
+    A pure function of the one vector, applied by ``Normalizer.obs`` in training and evaluation alike."""
+
+    hand: int
+    points: tuple[int, ...]
+
+    def dim(self, d: int) -> int:
+        return d + 3 * len(self.points)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x)
+        hand = x[..., self.hand:self.hand + 3]
+        rel = []
+        for p in self.points:
+            pos = x[..., p:p + 3]
+            rel.append(np.where(np.any(pos != 0, axis=-1, keepdims=True), pos - hand, 0).astype(x.dtype))
+        return np.concatenate([x, *rel], axis=-1)
+
+    def state_dict(self) -> dict:
+        return {"hand": self.hand, "points": list(self.points)}
+
+    @classmethod
+    def from_state_dict(cls, d: dict) -> "ObsFeatures":
+        return cls(int(d["hand"]), tuple(int(p) for p in d["points"]))
+
+
+def obs_features(cfg, suite) -> ObsFeatures | None:
+    """The feature map of ``cfg.obs.features`` on ``suite``'s state vector (None for "none"); the config's
+    ``check`` made sure the suite declares its positions (``harness.protocol.config.check_obs_features``)."""
+    if cfg.obs.features == "none":
+        return None
+    from harness.protocol.config import check_obs_features
+
+    check_obs_features(cfg, suite)
+    hand, points = suite.positions
+    return ObsFeatures(hand, tuple(points))
+
+
 @dataclass
 class Normalizer:
-    obs_mean: np.ndarray  # (D,)
+    """Per-dimension standardisation of observations (after ``features``, when set) and [-1, 1] scaling of
+    actions, fitted on the training demos; the one path every observation takes into a policy."""
+
+    obs_mean: np.ndarray  # (D,) of the featured vector
     obs_std: np.ndarray  # (D,)
     act_min: np.ndarray  # (A,)
     act_max: np.ndarray  # (A,)
+    features: ObsFeatures | None = None
 
     @classmethod
-    def fit(cls, episodes: list[Episode]) -> "Normalizer":
+    def fit(cls, episodes: list[Episode], features: ObsFeatures | None = None) -> "Normalizer":
         obs = np.concatenate([e.obs for e in episodes]).astype(np.float64)
+        if features is not None:
+            obs = features(obs)
         act = np.concatenate([e.actions for e in episodes]).astype(np.float64)
         std = obs.std(0)
         lo, hi = act.min(0), act.max(0)
         same = (hi - lo) < 1e-6
         lo, hi = np.where(same, lo - 1, lo), np.where(same, hi + 1, hi)
         return cls(obs.mean(0).astype(np.float32), np.maximum(std, 1e-3).astype(np.float32),
-                   lo.astype(np.float32), hi.astype(np.float32))
+                   lo.astype(np.float32), hi.astype(np.float32), features)
 
     def obs(self, x):
+        if self.features is not None:
+            x = self.features(x)
         return (x - self.obs_mean) / self.obs_std
 
     def act(self, a):
@@ -282,11 +335,13 @@ class Normalizer:
         return (a + 1) / 2 * (self.act_max - self.act_min) + self.act_min
 
     def state_dict(self) -> dict:
-        return {k: torch.as_tensor(v) for k, v in vars(self).items()}
+        out = {k: torch.as_tensor(v) for k, v in vars(self).items() if k != "features"}
+        return out | ({"features": self.features.state_dict()} if self.features is not None else {})
 
     @classmethod
     def from_state_dict(cls, d: dict) -> "Normalizer":
-        return cls(**{k: np.asarray(v, dtype=np.float32) for k, v in d.items()})
+        feats = ObsFeatures.from_state_dict(d["features"]) if d.get("features") else None
+        return cls(**{k: np.asarray(v, dtype=np.float32) for k, v in d.items() if k != "features"}, features=feats)
 
 
 def split_episodes(episodes: list[Episode], val_every: int) -> tuple[list[Episode], list[Episode]]:

@@ -33,6 +33,7 @@ from harness.stages.data import (
     demo_timing_path,
     image_cache_path,
     image_parts_dir,
+    obs_features,
     obs_vector,
     random_shift,
     read_demo_attempts,
@@ -538,12 +539,15 @@ def build_data(cfg: RunConfig, root: Path, progress: bool = True) -> Data:
     if uses_images(cfg):
         images, record = ensure_images(cfg, root, suite, episodes, progress)
     train_eps, val_eps = split_episodes(episodes, cfg.data.val_every)
-    norm = Normalizer.fit(train_eps)
+    vector = obs_vector(cfg)
+    features = obs_features(cfg, suite)
+    norm = Normalizer.fit(train_eps, features)
     H = cfg.data.horizon
     train_ds = ChunkDataset(train_eps, suite.task_ids, H, norm, images)
     val_ds = ChunkDataset(val_eps, suite.task_ids, H, norm, images) if val_eps else None
     text = text_table(cfg, suite, root)
-    dim = suite.vector_dim(obs_vector(cfg))
+    dim = suite.vector_dim(vector)
+    dim = features.dim(dim) if features is not None else dim
     spec = PolicySpec(dim, suite.action_dim, H, DIMS[cfg.text.encoder], suite.task_ids)
     digests = data_digests(episodes, train_eps, norm, text)
     if images is not None:
