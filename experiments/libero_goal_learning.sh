@@ -104,3 +104,8 @@ $h ceiling --suite libero-goal --episodes 10 --modes tokens $TOK --results "$roo
 $h demos --suite libero-goal --n 200 --workers 2 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
     --set eval.episodes=10 --workers 2 --results "$root"
+# (2026-12-24, AMD EPYC, the same root) the same cell with relative positions (obs.features=relative: each object's
+# and fixture's position minus the hand's joins the state), paired on the same starts with the line above:
+#   python experiments/paired_episodes.py <the 64.0 % cell>/episodes.csv <this cell>/episodes.csv
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+    --set obs.features=relative --set eval.episodes=10 --workers 2 --results "$root"
