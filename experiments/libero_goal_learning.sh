@@ -109,3 +109,6 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.st
 #   python experiments/paired_episodes.py <the 64.0 % cell>/episodes.csv <this cell>/episodes.csv
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
     --set obs.features=relative --set eval.episodes=10 --workers 2 --results "$root"
+# (2026-12-24) the 30 000-step point at two threads (66.0 %), paired with the 20 000-step cell above
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=30000 --set train.threads=2 \
+    --set eval.episodes=10 --workers 2 --results "$root"
