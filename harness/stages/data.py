@@ -292,9 +292,6 @@ def obs_features(cfg, suite) -> ObsFeatures | None:
     ``check`` made sure the suite declares its positions (``harness.protocol.config.check_obs_features``)."""
     if cfg.obs.features == "none":
         return None
-    from harness.protocol.config import check_obs_features
-
-    check_obs_features(cfg, suite)
     hand, points = suite.positions
     return ObsFeatures(hand, tuple(points))
 
