@@ -207,8 +207,9 @@ def cmd_table(args) -> None:
                          f"run `harness eval --suite {suite_name}` first")
     cells.sort(key=lambda c: (c.method, c.cfg_weight, c.critic_lambda))
     note = check_fingerprints(cells, args.allow_mismatch)
-    table = per_task(cells, suite.task_ids, note, collect(root, suite_name, args.methods.split(",") if args.methods else None,
-                                                          starts="train"))
+    methods = args.methods.split(",") if args.methods else None
+    table = per_task(cells, suite.task_ids, note, collect(root, suite_name, methods, starts="train"),
+                     collect(root, suite_name, methods, starts="val"))
     title = f"{suite.name} v{suite.version}: success % per task"
     print(markdown(table, title))
     md, cs = write(table, f"{suite_name}-per-task", root, title)

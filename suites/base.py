@@ -410,11 +410,13 @@ class Suite(ABC):
 
 class TrainingStarts:
     """``suite`` with its evaluation starts replaced by its training demos' own starts (``eval.starts =
-    "train"``): episode e of a task starts where the task's e-th training demo started. Everything else
+    "train"``): episode e of a task starts where the task's e-th training demo started; with ``which =
+    "val"``, where its e-th held-out validation demo started (``eval.starts = "val"``). Everything else
     is the suite's."""
 
-    def __init__(self, suite: Suite, starts: dict[str, list[tuple[int, int]]]):
+    def __init__(self, suite: Suite, starts: dict[str, list[tuple[int, int]]], which: str = "train"):
         self.suite, self.starts = suite, {t: [tuple(s) for s in v] for t, v in starts.items()}
+        self.which = which
 
     def __getattr__(self, name):
         return getattr(self.suite, name)
@@ -422,7 +424,8 @@ class TrainingStarts:
     def eval_init(self, task_id: str, episode_index: int) -> tuple[int, int]:
         have = self.starts.get(task_id, [])
         if episode_index >= len(have):
-            raise ValueError(f"eval.starts=train: task {task_id!r} has {len(have)} training demos, fewer than the "
+            kind = "validation demos (every data.val_every-th demo)" if self.which == "val" else "training demos"
+            raise ValueError(f"eval.starts={self.which}: task {task_id!r} has {len(have)} {kind}, fewer than the "
                              f"{episode_index + 1} episodes asked for; lower eval.episodes")
         return have[episode_index]
 

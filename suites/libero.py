@@ -274,6 +274,12 @@ HARD_RESET = False
 MOVED = 0.02  # m: an object moved this far from its settled start is engaged
 NEAR_GOAL = 0.10  # m (xy): a target shared with a sibling task is engaged once this close to the instructed goal
 JOINT_FRACTION = 0.10  # an articulated target is engaged once its joint moved this fraction of its range
+# rad: the std of the Gaussian noise on each of the arm's seven joints at a sampled (demo) start. LIBERO's
+# 50 fixed initial states hold the arm off its reset pose (Gaussian, std 0.012-0.017 rad per joint over the
+# 500 states of libero-goal: `python experiments/start_shift.py RUN_DIR`), where LIBERO's sampler (rpent's
+# robosuite initialization noise is 0) starts every demo from the same pose: a policy never shown another
+# start of its hand met one 1-2 cm off in every evaluation episode (issue 21). 0 restores the fixed pose.
+ARM_START_NOISE = 0.015
 PROPRIO_DIM = 18  # eef pos 3, eef rotation 6 (first two columns of R), gripper qpos 2, arm joint pos 7
 POSE_DIM = 9  # per object / fixture: position 3, rotation 6
 # LIBERO's standard proprioception, what its HDF5 files (obs/ee_pos, obs/ee_ori, obs/gripper_states) and
@@ -589,6 +595,8 @@ class LiberoEnv(gym.Env):
             self.libero.set_init_state(self.init_states[self.init_index])
         else:
             self.init_index = -1
+            if self.suite.arm_start_noise > 0:
+                self._perturb_arm(seed)
         for _ in range(SETTLE_STEPS):
             self.libero.step(np.asarray(NOOP_ACTION))
         self._steps = 0
@@ -612,6 +620,17 @@ class LiberoEnv(gym.Env):
         info = self._info()
         truncated = self._steps >= self.suite.max_steps
         return self._obs(), float(info["success"]), bool(info["success"]), bool(truncated), info
+
+    def _perturb_arm(self, seed: int) -> None:
+        """Move the arm's joints off the reset pose by N(0, ``suite.arm_start_noise``²) each, drawn from
+        ``seed`` (its own generator: the global RNG LIBERO's samplers read is left as it was), and load the
+        state through LIBERO's ``set_init_state``, the path a fixed initial state takes."""
+        rng = np.random.default_rng(stable_seed("arm start", seed))
+        arm, d = self._arm, self.raw.sim.data
+        idx = np.asarray(arm._ref_joint_pos_indexes)
+        d.qpos[idx] = np.asarray(arm.init_qpos, dtype=np.float64) + rng.normal(0.0, self.suite.arm_start_noise, len(idx))
+        d.qvel[arm._ref_joint_vel_indexes] = 0.0
+        self.libero.set_init_state(self.libero.get_sim_state())
 
     def sim_state(self) -> np.ndarray:
         """The flattened MuJoCo state (time, qpos, qvel) plus the fixtures' body poses (which LIBERO's
@@ -653,6 +672,7 @@ class LiberoSuite(Suite):
     starts_version = "1"
     control_dt = 1.0 / CONTROL_FREQ
     action_dim = ACTION_DIM
+    arm_start_noise = 0.0  # ARM_START_NOISE on the suites whose version says so (their demo starts)
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
@@ -758,7 +778,7 @@ class LiberoSuite(Suite):
             "settle_steps": SETTLE_STEPS, "init_states": f"episode mod {N_INIT_STATES}", "hard_reset": HARD_RESET,
             "cameras": dict(CAMERAS), "image_size": IMAGE_SIZE, "image_convention": IMAGE_CONVENTION,
             "render_flags_off": list(RENDER_FLAGS_OFF), "control_freq": CONTROL_FREQ, "obs_dim": self.obs_dim,
-            "floor_robot_base": FLOOR_ROBOT_BASE,
+            "floor_robot_base": FLOOR_ROBOT_BASE, "arm_start_noise": self.arm_start_noise,
         }
 
     def sim_fingerprint(self, env: LiberoEnv | None = None) -> dict:
@@ -804,7 +824,10 @@ class LiberoGoal(LiberoSuite):
     #    their next action is a function of the observation (tests/test_observable.py); same starts
     # 3: the wine bottle is released on its observed height over the cabinet, not after the hand hung
     #    short of its lowering target until the phase's step budget ran out
-    version = "3"
+    # 4: the demos start with the arm's joints off the reset pose (ARM_START_NOISE), as LIBERO's initial
+    #    states hold it; the same seeds, so the evaluation starts are version 3's
+    version = "4"
+    arm_start_noise = ARM_START_NOISE
     benchmark = "libero_goal"
     max_steps = 300
     layout = (4, 3, 4)
@@ -814,7 +837,10 @@ class Libero90(LiberoSuite):
     """LIBERO-90: ninety tasks in twenty scenes (kitchen, living room, study); wrong_task within a scene."""
 
     name = "libero-90"
-    version = "2"  # 2: as libero-goal's (the scripts' minimum approach speed); same starts
+    # 2: as libero-goal's (the scripts' minimum approach speed); same starts. 3: as libero-goal's 4 (the
+    # arm's pose at the demo starts)
+    version = "3"
+    arm_start_noise = ARM_START_NOISE
     benchmark = "libero_90"
     max_steps = 400
     layout = (8, 2, 3)

@@ -383,3 +383,37 @@ def test_the_training_start_check_runs_from_the_training_demos_starts_and_is_a_r
     # more episodes than training demos: a one-line error before any episode runs
     with pytest.raises(ValueError, match="has 18 training demos, fewer than the 19 episodes asked for"):
         evaluate(tiny_run, _cfg(starts="train", episodes=19), progress=False)
+
+
+def test_the_held_out_start_check_runs_from_the_validation_demos_starts_and_is_a_row_of_its_cell(tiny_run, capsys):
+    """eval.starts=val: episode e of a task starts where that task's e-th held-out validation demo started
+    (new starts drawn as the demos' were: "does not generalise" against "the evaluation starts differ");
+    its own evaluation key, disjoint from the training-start check's, and its own row of `harness table`;
+    a recording of it replays the same rows (it would raise on another start)."""
+    from harness.stages.data import split_episodes
+    from harness.stages.pipeline import ensure_demos
+    from harness.stages.record import record
+
+    root = tiny_run.parents[3]
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=TINY)
+    _, episodes, _ = ensure_demos(cfg, root, progress=False)
+    _, val = split_episodes(episodes, cfg.data.val_every)
+    want = {}
+    for e in val:
+        want.setdefault(e.task_id, []).append(e.start)
+    assert min(len(v) for v in want.values()) == 2
+    held = evaluate(tiny_run, _cfg(starts="val", episodes=2), progress=False)
+    train = evaluate(tiny_run, _cfg(starts="train", episodes=2), progress=False)
+    assert len({held, train, evaluate(tiny_run, _cfg(episodes=2), progress=False)}) == 3  # three keys
+    rows = read_rows(held / "episodes.csv")
+    assert len(rows) == 4 * 2
+    for r in rows:
+        assert (int(r["env_seed"]), int(r["init_index"])) == tuple(want[r["task"]][int(r["episode"])])
+    assert record(tiny_run, _cfg(starts="val", episodes=2), held, 1, 0, progress=False)
+    capsys.readouterr()
+    assert main(["table", "pointmass-goal", "--results", str(root), "--methods", "vqactflow", "--allow-mismatch"]) == 0
+    out = capsys.readouterr().out
+    rate = 100 * sum(int(r["success"]) for r in rows) / len(rows)
+    assert f"| from its held-out demos' starts % | {rate:.1f} (8 ep) |" in out.replace(" | –", "")
+    with pytest.raises(ValueError, match=r"eval.starts=val: .* has 2 validation demos .*, fewer than the 3 episodes"):
+        evaluate(tiny_run, _cfg(starts="val", episodes=3), progress=False)

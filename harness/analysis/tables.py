@@ -50,7 +50,7 @@ class Evaluation:
     eval_dir: Path
     cell_key: str
     sequential: dict | None = None  # eval.until_ci > 0: the stopping record of the DONE marker
-    starts: str = "eval"  # eval.starts: "train" = the training-start check (kept out of the ordinary cells)
+    starts: str = "eval"  # eval.starts: "train" / "val" = the start checks (kept out of the ordinary cells)
     parameters: int | None = None  # the policy's trainable parameters (its summary.json); None before they were recorded
     temperature: float = 1.0  # eval.temperature tau of the code logits (1 = the paper's sampler)
 
@@ -356,12 +356,17 @@ def _same_policies(a: Cell, b: Cell) -> bool:
     return runs(a) == runs(b) and (a.cfg_weight, a.critic_lambda, a.critic_step) == (b.cfg_weight, b.critic_lambda, b.critic_step)
 
 
+START_CHECK_ROWS = {"train": "from its training demos' starts %", "val": "from its held-out demos' starts %"}
+
+
 def per_task(cells: list[Cell], task_ids: tuple[str, ...], footnote: str | None = None,
-             training: list[Cell] | None = None) -> dict:
+             training: list[Cell] | None = None, held_out: list[Cell] | None = None) -> dict:
     """Rows = tasks + summary rows, columns = cells. Returns {"header", "rows", "notes"}. ``training``:
     training-start checks (``collect(..., starts="train")``); a cell with one gets the row "from its
     training demos' starts", the success of the same policies from the starts of their own training
-    demos ("cannot reproduce what it was shown" against "does not generalise")."""
+    demos ("cannot reproduce what it was shown" against "does not generalise"). ``held_out``: the same
+    from the held-out validation demos' starts (``starts="val"``: new starts drawn as the demos' were,
+    against the suite's evaluation starts: "does not generalise" against "the evaluation starts differ")."""
     header = ["task"] + [c.label + ("" if c.complete else " (partial)") for c in cells]
     rows = []
     for task in task_ids:
@@ -379,16 +384,17 @@ def per_task(cells: list[Cell], task_ids: tuple[str, ...], footnote: str | None 
     rows.append(["IQM [95% CI]"] + [f"{pct(s.iqm)} [{pct(s.iqm_lo)}, {pct(s.iqm_hi)}]" if s.ok else "–" for s in sums])
     rows.append(["seeds × episodes/task"] + [f"{len(c.evals)} × {c.evals[0].expected}" for c in cells])
     rows.append(["trainable parameters"] + [parameters_text(c.parameters) for c in cells])
-    checks = [next((t for t in training or [] if _same_policies(c, t)), None) for c in cells]
-    if any(checks):
-        line = ["from its training demos' starts %"]
-        for t in checks:
-            if t is None:
-                line.append("–")
-                continue
-            s = summarise(t, task_ids)
-            line.append(f"{pct(s.mean)} ({len(t.rows)} ep)" if s.ok else s.status)
-        rows.append(line)
+    for which, found in (("train", training), ("val", held_out)):
+        checks = [next((t for t in found or [] if _same_policies(c, t)), None) for c in cells]
+        if any(checks):
+            line = [START_CHECK_ROWS[which]]
+            for t in checks:
+                if t is None:
+                    line.append("–")
+                    continue
+                s = summarise(t, task_ids)
+                line.append(f"{pct(s.mean)} ({len(t.rows)} ep)" if s.ok else s.status)
+            rows.append(line)
     for outcome in OUTCOMES:
         counts = [sum(r["outcome"] == outcome for r in c.rows) for c in cells]
         if any(counts):

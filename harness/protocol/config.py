@@ -206,8 +206,10 @@ class EvalConfig:
     seed: int = _f(0, "seed of the policy's sampling noise", ge=0)
     starts: str = _f("eval", "where episode e of a task starts: eval = the suite's evaluation starts; train = the "
                              "start of the task's e-th training demo (the training-start check: can the policy "
-                             "reproduce what it was shown?); part of the evaluation key unless eval",
-                     ("eval", "train"))
+                             "reproduce what it was shown?); val = the start of its e-th held-out validation demo "
+                             "(new starts from the demos' own distribution: does it generalise to them?); part of "
+                             "the evaluation key unless eval",
+                     ("eval", "train", "val"))
     device: str = _f("cpu", "torch device for the policy at evaluation; part of the evaluation key unless cpu "
                             "(the sampling noise is drawn on the CPU either way)")
     autocast: str = _f("none", "mixed precision at evaluation: none or bf16; part of the key unless none",

@@ -97,8 +97,9 @@ _W: dict = {}
 
 
 def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: str | None, device: str = "cpu",
-                 autocast: str = "none", starts: dict | None = None) -> None:
-    """``starts``: the training demos' starts per task (``eval.starts = "train"``), else None."""
+                 autocast: str = "none", starts: dict | None = None, which: str = "train") -> None:
+    """``starts``: the training (or validation) demos' starts per task (``eval.starts = "train"`` or
+    ``"val"``: ``which``), else None."""
     from harness.protocol.registry import make_suite
     from harness.stages.pipeline import load_critic, load_policy
 
@@ -106,7 +107,7 @@ def _init_worker(run_dir: str, guidance_args: dict, threads: int, critic_dir: st
     policy = load_policy(Path(run_dir)).to(device, autocast)
     critic = load_critic(Path(critic_dir), policy) if critic_dir else None
     suite = make_suite(policy.cfg.data.suite)
-    _W.update(policy=policy, suite=TrainingStarts(suite, starts) if starts else suite, envs={},
+    _W.update(policy=policy, suite=TrainingStarts(suite, starts, which) if starts else suite, envs={},
               guidance=Guidance(critic=critic, **guidance_args))
 
 
@@ -456,11 +457,11 @@ def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None =
         return out
     policy = load_policy(run_dir)
     starts = None
-    if ev.starts == "train":  # the training-start check: the policy's own demos' starts
+    if ev.starts in ("train", "val"):  # the training-start check: the policy's own (or held-out) demos' starts
         from harness.stages.pipeline import training_starts
 
-        starts = training_starts(policy.cfg, run_dir.parents[3])
-        suite = TrainingStarts(suite, starts)
+        starts = training_starts(policy.cfg, run_dir.parents[3], ev.starts)
+        suite = TrainingStarts(suite, starts, ev.starts)
         for t in suite.task_ids:
             suite.eval_init(t, ev.episodes - 1)  # enough training demos for every episode: else one line
     if policy.step != step:
@@ -491,7 +492,7 @@ def open_eval(run_dir: Path, cfg, force: bool = False, critic_dir: Path | None =
             f"({len(have)} already done), w={ev.cfg_weight}, lambda={ev.critic_lambda}, {ev.workers} workers"
             + (f", {ev.batch_envs} envs per batch" if ev.batch_envs > 1 else ""))
     init = (str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None,
-            ev.device, ev.autocast, starts)
+            ev.device, ev.autocast, starts, ev.starts)
     return EvalJob(out, ev, list(suite.task_ids), groups, base, init, f"eval {policy.cfg.method} w={ev.cfg_weight}",
                    n_todo, frozenset(have))
 

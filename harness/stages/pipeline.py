@@ -306,17 +306,19 @@ def ensure_recorded_demos(cfg: RunConfig, root: Path, progress: bool = True):
     return suite, episodes, time.perf_counter() - t0
 
 
-def training_starts(cfg: RunConfig, root: Path) -> dict[str, list[tuple[int, int]]]:
+def training_starts(cfg: RunConfig, root: Path, which: str = "train") -> dict[str, list[tuple[int, int]]]:
     """{task: [(env seed, init index) of each training demo, in order]} of the demos ``cfg`` trains on
-    (the validation demos left out): the starts of ``eval.starts = "train"``. Demos without recorded
-    starts (recorded files) are a one-line error."""
+    (the validation demos left out): the starts of ``eval.starts = "train"``; ``which = "val"``: those of
+    the held-out validation demos instead (``eval.starts = "val"``). Demos without recorded starts
+    (recorded files) are a one-line error."""
     suite, episodes, _ = ensure_demos(cfg, root, progress=False)
-    train, _ = split_episodes(episodes, cfg.data.val_every)
-    if any(e.start is None for e in train):
-        raise ValueError(f"eval.starts=train: the demos of {suite.name} do not record where they started "
+    train, val = split_episodes(episodes, cfg.data.val_every)
+    picked = val if which == "val" else train
+    if any(e.start is None for e in picked):
+        raise ValueError(f"eval.starts={which}: the demos of {suite.name} do not record where they started "
                          f"(recorded demo files carry no env seed); use eval.starts=eval")
     out: dict[str, list[tuple[int, int]]] = {}
-    for e in train:
+    for e in picked:
         out.setdefault(e.task_id, []).append(tuple(int(x) for x in e.start))
     return out
 

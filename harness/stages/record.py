@@ -193,8 +193,13 @@ def record(run_dir: Path, cfg, eval_dir: Path, n_record: int, n_video: int, crit
         raise FileNotFoundError(f"no episodes in {eval_dir / 'episodes.csv'}: evaluate first")
     ev = cfg.eval
     guidance_args = guidance_arguments(ev)
+    starts = None
+    if ev.starts in ("train", "val"):  # replayed from the starts it ran from (else its rows would differ)
+        from harness.stages.pipeline import load_policy, training_starts
+
+        starts = training_starts(load_policy(Path(run_dir)).cfg, Path(run_dir).parents[3], ev.starts)
     _init_worker(str(run_dir), guidance_args, ev.threads, str(critic_dir) if critic_dir and ev.critic_lambda > 0 else None,
-                 ev.device, ev.autocast)
+                 ev.device, ev.autocast, starts, ev.starts)
     suite, method = evaluator._W["suite"], evaluator._W["policy"].cfg.method
     n = max(n_record, n_video)
     wanted = {(t, e) for t in suite.task_ids for e in range(n) if (t, e) in rows}
