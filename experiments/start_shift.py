@@ -6,7 +6,8 @@ block, for the held-out (validation) starts and for the evaluation starts, and t
 each set. A block where the evaluation starts sit farther from the training starts than the held-out
 ones do is where the two distributions differ.
 
-Usage: experiments/start_shift.py RUN_DIR [EPISODES_PER_TASK]   (RUN_DIR: a finished training)
+Usage: experiments/start_shift.py RUN_DIR [EPISODES_PER_TASK]   (RUN_DIR: a finished training; ends with the std of
+the arm's joints over every held-out and every evaluation start)
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ def main(run_dir: str, per_task: int = 10) -> None:
     cfg = load_policy(run).cfg
     suite, episodes, _ = ensure_demos(cfg, run.parents[3], progress=False)
     train, val = split_episodes(episodes, cfg.data.val_every)
+    joints = {"held-out": [], "evaluation": []}
     for task in suite.task_ids:
         env = suite.make_env(task)
         tr = np.stack([np.asarray(e.obs[0]) for e in train if e.task_id == task])
@@ -48,6 +50,8 @@ def main(run_dir: str, per_task: int = 10) -> None:
             seed, init = suite.eval_init(task, e)
             evs.append(np.asarray(env.reset(seed=seed, options={"init_index": init})[0], dtype=np.float64))
         evs = np.stack(evs)
+        joints["held-out"].append(va[:, 11:18])
+        joints["evaluation"].append(evs[:, 11:18])
         print(f"{task}: {len(tr)} training, {len(va)} held-out, {len(evs)} evaluation starts")
         print(f"  {'block':<28} {'nn dist held-out':>16} {'nn dist eval':>12}   mean held-out -> mean eval (cm)")
         for name, sl in blocks(suite, env):
@@ -57,6 +61,9 @@ def main(run_dir: str, per_task: int = 10) -> None:
             unit = "rad" if name == "joints" else "cm"
             print(f"  {name:<28} {scale * d(va):13.2f} {unit:<3}{scale * d(evs):9.2f} {unit:<3}  "
                   f"{np.array2string(scale * mv, precision=1)} -> {np.array2string(scale * me, precision=1)}")
+    for name, js in joints.items():
+        print(f"the arm's joints over every {name} start, std per joint (rad): "
+              f"{np.array2string(np.concatenate(js).std(0), precision=4)}")
 
 
 if __name__ == "__main__":

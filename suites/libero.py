@@ -363,7 +363,8 @@ class LiberoEnv(gym.Env):
     LIBERO's reset (LIBERO's samplers draw fixture poses from it; rpent-libero's ``env.seed`` does not
     seed it), loads LIBERO's fixed initial state ``k mod 50`` and runs ``SETTLE_STEPS`` no-op steps.
     ``init_index < 0`` keeps the state LIBERO's own placement sampler drew from ``s`` instead (the
-    distribution the 50 fixed states were drawn from): training starts, disjoint from evaluation's.
+    distribution the 50 fixed states were drawn from), with the arm's joints moved off the reset pose as
+    those states hold them (``suite.arm_start_noise``): training starts, disjoint from evaluation's.
 
     Observation: the flat float32 state vector (``suite.obs_dim``) by default; with ``cameras`` (names
     from ``CAMERAS``) a dict ``{"state": vector, <camera>: uint8 (size, size, 3) upright image}``.

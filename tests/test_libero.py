@@ -265,6 +265,33 @@ def test_settle_and_protocol(libero):
     assert fp["render_digest"] == env.render_digest()  # stable within a process
 
 
+def test_a_sampled_start_moves_the_arm_as_libero_s_initial_states_do_and_nothing_else(libero, monkeypatch):
+    """libero-goal v4: a demo start (init index -1) holds the arm's joints off the reset pose by the seeded
+    N(0, ARM_START_NOISE²) each, the same for the same seed; the objects and fixtures are where the same
+    seed put them without the noise (the global RNG LIBERO's samplers read is untouched), and a fixed
+    initial state (an evaluation start) is exactly what it was. Fails if the noise is dropped, drawn from
+    the global RNG (the objects move), or applied to the evaluation starts."""
+    from suites.libero import ARM_START_NOISE
+
+    assert GOAL.arm_start_noise == ARM_START_NOISE > 0 and GOAL.protocol()["arm_start_noise"] == ARM_START_NOISE
+    env = _env(libero, GOAL, BOWL_STOVE, cameras=())
+    reset_pose = np.asarray(env._arm.init_qpos)
+    seed, k = GOAL.eval_init(BOWL_STOVE, 3)
+    noisy = [env.reset(seed=s, options={"init_index": -1})[0] for s in (11, 12, 11)]
+    eval_noisy = env.reset(seed=seed, options={"init_index": k})[0]
+    np.testing.assert_array_equal(noisy[0], noisy[2])
+    off = np.stack([o[11:18] for o in noisy[:2]]) - reset_pose
+    assert np.all(np.abs(off).max(1) > 0.2 * ARM_START_NOISE) and np.all(np.abs(off) < 6 * ARM_START_NOISE)
+    monkeypatch.setattr(type(GOAL), "arm_start_noise", 0.0)
+    plain = env.reset(seed=11, options={"init_index": -1})[0]
+    np.testing.assert_allclose(plain[11:18], reset_pose, atol=2e-3)  # the settle steps move it a hair
+    # objects, fixtures and their joints: where the seed put them (to MuJoCo's solver: the settle steps
+    # solve every contact together, so another arm pose changes their last bits)
+    np.testing.assert_allclose(plain[18:], noisy[0][18:], atol=1e-4)
+    assert np.abs(plain[18:] - env.reset(seed=12, options={"init_index": -1})[0][18:]).max() > 1e-2
+    np.testing.assert_array_equal(env.reset(seed=seed, options={"init_index": k})[0], eval_noisy)
+
+
 # ---- scripted demonstrators ----------------------------------------------------------------------------
 def test_uncovered_tasks_are_a_clear_error():
     from suites.libero import Libero10
