@@ -4,7 +4,8 @@
 # point, and VQActFlow through the K = 512 tokenizer trained 6000 steps; 5 episodes per task.
 # Usage: experiments/libero_goal_learning.sh [RESULTS_DIR]   (default results/; resumes: every stage is cached)
 # Rows measured on libero-goal version 1 came from a checkout of version 1 (commit 25913a1 or earlier; version 2 is 7d2f7b4);
-# a checkout of today runs them on version 3's demos (same starts).
+# rows of version 3 from a checkout of 2a3cd7b or earlier (bc19db0 made version 4); a checkout of today runs
+# them all on version 4's demos (same evaluation starts).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=${1:-results}
@@ -111,4 +112,17 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.st
     --set obs.features=relative --set eval.episodes=10 --workers 2 --results "$root"
 # (2026-12-24) the 30 000-step point at two threads (66.0 %), paired with the 20 000-step cell above
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=30000 --set train.threads=2 \
+    --set eval.episodes=10 --workers 2 --results "$root"
+# (2026-12-24, AMD EPYC, the same root) where the 30 000-step policy fails: from its held-out demos' starts
+# (eval.starts=val, new) and its training starts, the state blocks that differ, and the arm-pose probe
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=30000 --set train.threads=2 \
+    --set eval.episodes=10 --workers 2 --set eval.starts=val --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=30000 --set train.threads=2 \
+    --set eval.episodes=10 --workers 2 --set eval.starts=train --results "$root"
+#   python experiments/start_shift.py "$root"/runs/libero-goal/mtact/<the 30 000-step key> 10
+#   python experiments/arm_pose_probe.py "$root"/runs/libero-goal/mtact/<key> <its evaluation dir> 10
+# version 4 (the demos start with the arm off its reset pose, as LIBERO's states hold it): 200 demos per task
+# and the 20 000-step cell, paired on the same starts with version 3's 64.0 % cell (e85f0002bec5ee13)
+$h demos --suite libero-goal --n 200 --workers 2 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
     --set eval.episodes=10 --workers 2 --results "$root"
