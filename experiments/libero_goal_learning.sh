@@ -126,3 +126,7 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.st
 $h demos --suite libero-goal --n 200 --workers 2 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
     --set eval.episodes=10 --workers 2 --results "$root"
+# the same pair at 20 episodes per task (init states 0-19): this line, and the version 3 cell's from a checkout
+# of 2a3cd7b (the same command)
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+    --set eval.episodes=20 --workers 2 --results "$root"
