@@ -275,8 +275,9 @@ MOVED = 0.02  # m: an object moved this far from its settled start is engaged
 NEAR_GOAL = 0.10  # m (xy): a target shared with a sibling task is engaged once this close to the instructed goal
 JOINT_FRACTION = 0.10  # an articulated target is engaged once its joint moved this fraction of its range
 # rad: the std of the Gaussian noise on each of the arm's seven joints at a sampled (demo) start. LIBERO's
-# 50 fixed initial states hold the arm off its reset pose (Gaussian, std 0.012-0.017 rad per joint over the
-# 500 states of libero-goal: `python experiments/start_shift.py RUN_DIR`), where LIBERO's sampler (rpent's
+# 50 fixed initial states hold the arm off its reset pose (std 0.0125-0.0159 rad per joint after the settle
+# steps, 100 states of libero-goal: `python experiments/start_shift.py RUN_DIR`; this sigma leaves
+# 0.0095-0.0122 after them: docs/results.md), where LIBERO's sampler (rpent's
 # robosuite initialization noise is 0) starts every demo from the same pose: a policy never shown another
 # start of its hand met one 1-2 cm off in every evaluation episode (issue 21). 0 restores the fixed pose.
 ARM_START_NOISE = 0.015
