@@ -203,6 +203,9 @@ class Suite(ABC):
     # ObsFeatures: each point's position minus the hand's joins the observation): (the hand's offset, the
     # offsets of the objects', fixtures' or goals' positions); None = not declared (the feature is refused)
     positions: tuple[int, tuple[int, ...]] | None = None
+    # named blocks of the "state" vector, (name, offset, length), that ``obs.drop`` may leave out of what the
+    # policy observes (harness/stages/data.py ObsFeatures); () = none declared
+    state_blocks: tuple[tuple[str, int, int], ...] = ()
     # the tasks where only the instruction decides success (a policy that does a sibling task fails):
     # claims about language (``harness claims``: CFG cuts wrong-task outcomes) are about these; None =
     # every task (libero-goal: ten tasks in one scene). Not part of the episodes, so no version bump.

@@ -682,6 +682,7 @@ class LiberoSuite(Suite):
             n_obj, n_fix, _ = cls.layout
             cls.obs_dim = PROPRIO_DIM + (n_obj + n_fix) * POSE_DIM + cls.layout[2]
             cls.positions = (0, tuple(PROPRIO_DIM + k * POSE_DIM for k in range(n_obj + n_fix)))  # eef; each pose
+            cls.state_blocks = (("arm_joints", PROPRIO_DIM - 7, 7),)  # the proprioception's last seven values
             cls.tasks = tuple(Task(t, _language(t), _scene(cls.benchmark, t)) for t in TASK_NAMES[cls.benchmark])
 
     # -- episode starts: episode i of a task -> LIBERO's fixed initial state i mod 50 ------------------

@@ -142,6 +142,9 @@ def test_env_smoke(libero, cls):
     assert st.shape == (suite.obs_dim,) and st.dtype == np.float32 and np.all(np.isfinite(st))
     assert info["success"] is False and info["achieved"] == () and info["engaged"] is False
     assert len(info["ee_pos"]) == 3 and info["qpos"].shape == (7,)
+    (name, off, n), = suite.state_blocks  # obs.drop=arm_joints leaves out the arm's joint angles, these
+    assert name == "arm_joints" and n == 7
+    np.testing.assert_allclose(st[off:off + n], info["qpos"], atol=1e-5)
     # LIBERO's 8-d proprioception (obs.mode proprio / image+proprio): the eef site position and the finger
     # joints the state holds too, and the axis-angle of the eef body quaternion (robosuite's own observable)
     p = env.proprio()

@@ -1,5 +1,5 @@
-"""obs.features = "relative": the feature map, its place in the keys, its errors, and that training and
-evaluation see one and the same featured observation (harness/stages/data.py ObsFeatures)."""
+"""obs.features = "relative" and obs.drop: the feature map, its place in the keys, its errors, and that
+training and evaluation see one and the same featured observation (harness/stages/data.py ObsFeatures)."""
 from __future__ import annotations
 
 import io
@@ -25,6 +25,17 @@ def test_relative_features_are_each_position_minus_the_hands_and_zero_for_a_padd
     np.testing.assert_array_equal(out[:, 11:14], [[4.0, 5.0, 8.0], [0.5, 0.5, 0.5]])  # x[4:7] - x[1:4]
     np.testing.assert_array_equal(out[:, 14:17], 0.0)  # x[8:11] is all zero: a slot the scene does not fill
     np.testing.assert_array_equal(f(x[0]), out[0])  # one observation as a batch of them
+
+
+def test_a_dropped_block_leaves_the_vector_and_relative_positions_are_taken_before_it_goes():
+    f = ObsFeatures(hand=1, points=(4,), drop=((1, 3), (7, 1)))
+    x = np.arange(11, dtype=np.float32)[None] + np.array([[0.0], [10.0]], dtype=np.float32)
+    out = f(x)
+    assert out.shape == (2, 11 - 4 + 3) and f.dim(11) == 10
+    np.testing.assert_array_equal(out[:, :7], x[:, [0, 4, 5, 6, 8, 9, 10]])  # x[1:4] and x[7] gone, in order
+    np.testing.assert_array_equal(out[:, 7:], x[:, 4:7] - x[:, 1:4])  # the hand's position still served
+    back = ObsFeatures.from_state_dict(f.state_dict())
+    assert back == f and ObsFeatures.from_state_dict({"hand": 1, "points": [4]}).drop == ()  # an older checkpoint
 
 
 def _episodes(rng, n=3, T=20, D=12):
@@ -65,6 +76,32 @@ def test_obs_features_are_in_the_training_key_only_when_set():
     img = resolve("cpu", suite="metaworld-goal", method="mtact", overrides=["obs.mode=image+state"])
     assert "features" not in store.train_preimage(img, method_class(img))["obs"]  # nor earlier image runs
     assert store.tokenizer_preimage(rel) == store.tokenizer_preimage(base)  # the tokenizer reads no observation
+
+
+def test_obs_drop_is_in_the_training_key_only_when_set_and_names_the_suites_blocks():
+    from harness.protocol.registry import SUITES
+    from harness.stages.data import obs_features
+
+    base = resolve("cpu", suite="libero-goal", method="mtact")
+    drop = resolve("cpu", suite="libero-goal", method="mtact", overrides=["obs.drop=arm_joints"])
+    both = resolve("cpu", suite="libero-goal", method="mtact", overrides=["obs.drop=arm_joints", "obs.features=relative"])
+    assert "obs" not in store.train_preimage(base, method_class(base))
+    assert store.train_preimage(drop, method_class(drop))["obs"] == {"drop": "arm_joints"}
+    assert store.train_preimage(both, method_class(both))["obs"] == {"features": "relative", "drop": "arm_joints"}
+    assert len({_key(base), _key(drop), _key(both)}) == 3
+    lg = SUITES.load("libero-goal")
+    assert lg.state_blocks == (("arm_joints", 11, 7),)  # eef pos 3, rotation 6, fingers 2, then the 7 joints
+    assert obs_features(base, lg) is None and obs_features(drop, lg) == ObsFeatures(0, (), ((11, 7),))
+    assert obs_features(both, lg) == ObsFeatures(*lg.positions, ((11, 7),))
+    with pytest.raises(ConfigError, match="metaworld-goal has no state block 'arm_joints'; it declares none") as e:
+        resolve("cpu", suite="metaworld-goal", overrides=["obs.drop=arm_joints"])
+    assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match="has no state block 'joints'; it declares arm_joints"):
+        resolve("cpu", suite="libero-goal", overrides=["obs.drop=joints"])
+    with pytest.raises(ConfigError, match="names a block twice"):
+        resolve("cpu", suite="libero-goal", overrides=["obs.drop=arm_joints,arm_joints"])
+    with pytest.raises(ConfigError, match="obs.mode=image does not give the policy"):
+        resolve("cpu", suite="libero-goal", overrides=["obs.drop=arm_joints", "obs.mode=image"])
 
 
 def test_what_obs_features_cannot_serve_is_one_line():

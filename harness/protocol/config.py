@@ -112,6 +112,9 @@ class ObsConfig:
                                "relative (each object's, fixture's or goal's position minus the hand's, on suites "
                                "that declare their positions: LIBERO, Metaworld; docs/protocol.md)",
                        ("none", "relative"))
+    drop: str = _f("", "comma-separated blocks of the state vector the policy does not observe, by the names "
+                       "the suite declares (Suite.state_blocks; LIBERO: arm_joints, the arm's seven joint angles, "
+                       "which LIBERO's own proprioception leaves out); \"\" = the whole vector (docs/protocol.md)")
     cameras: str = _f("", "comma-separated camera names (\"\": the suite's default cameras)")
     image_size: int = _f(64, "square image side in pixels (rendered once per demo step, cached in HDF5)", ge=16)
     encoder: str = _f("conv", "image trunk: conv (small CNN, the cpu preset) or resnet18 (the paper's)",
@@ -407,6 +410,22 @@ def check_obs_features(cfg: RunConfig, suite) -> None:
                           f"(Suite.positions); use obs.features=none")
 
 
+def check_obs_drop(cfg: RunConfig, suite) -> None:
+    """``obs.drop`` names blocks ``suite`` declares (``Suite.state_blocks``), each once, of a state vector the
+    policy observes (one-line ``ConfigError``s otherwise)."""
+    if cfg.obs.mode not in ("state", "image+state"):
+        raise ConfigError(f"obs.drop={cfg.obs.drop} removes part of the state vector, which obs.mode={cfg.obs.mode} "
+                          f"does not give the policy: use obs.mode=state or image+state, or obs.drop=\"\"")
+    names = [n.strip() for n in cfg.obs.drop.split(",")]
+    known = [b[0] for b in suite.state_blocks]
+    for n in names:
+        if n not in known:
+            have = f"it declares {', '.join(known)}" if known else "it declares none (Suite.state_blocks)"
+            raise ConfigError(f"obs.drop: {suite.name} has no state block {n!r}; {have}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"obs.drop={cfg.obs.drop} names a block twice: name each once")
+
+
 def check(cfg: RunConfig) -> None:
     """Cross-field checks, each a one-line error naming the fix (per-field ranges are checked in from_dict)."""
     if cfg.data.demo_noise and cfg.data.demos:
@@ -445,6 +464,8 @@ def check(cfg: RunConfig) -> None:
     SUITES.entry(cfg.data.suite.partition("@")[0])
     if cfg.obs.features != "none":
         check_obs_features(cfg, SUITES.load(cfg.data.suite.partition("@")[0]))
+    if cfg.obs.drop:
+        check_obs_drop(cfg, SUITES.load(cfg.data.suite.partition("@")[0]))
     if "@" in cfg.data.suite:  # a task subset: its selector names real tasks
         from harness.protocol.registry import make_suite
 

@@ -257,18 +257,23 @@ def random_shift(images: "torch.Tensor", pad: int, gen: "torch.Generator") -> "t
 # ---- observation features (obs.features) -----------------------------------------------------------------
 @dataclass(frozen=True)
 class ObsFeatures:
-    """``obs.features = "relative"``: each declared point's position minus the hand's, appended to the
+    """What the policy observes of the state vector, before normalisation.
+
+    ``obs.features = "relative"``: each declared point's position minus the hand's, appended to the
     observation vector (robomimic's object-to-eef convention), where a network would otherwise have to
     learn the difference of two absolute positions from their normalised coordinates. ``hand`` and
     ``points`` are offsets of 3-d positions in the vector (``Suite.positions``). A point whose three
     values are all zero is a padded slot (a scene without that object): its relative position is zero.
-    A pure function of the one vector, applied by ``Normalizer.obs`` in training and evaluation alike."""
+    ``obs.drop``: the ``drop`` blocks, (offset, length) of the vector (``Suite.state_blocks``), left out
+    (after the relative positions were taken from the whole vector). A pure function of the one vector,
+    applied by ``Normalizer.obs`` in training and evaluation alike."""
 
     hand: int
     points: tuple[int, ...]
+    drop: tuple[tuple[int, int], ...] = ()
 
     def dim(self, d: int) -> int:
-        return d + 3 * len(self.points)
+        return d + 3 * len(self.points) - sum(n for _, n in self.drop)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x)
@@ -277,23 +282,33 @@ class ObsFeatures:
         for p in self.points:
             pos = x[..., p:p + 3]
             rel.append(np.where(np.any(pos != 0, axis=-1, keepdims=True), pos - hand, 0).astype(x.dtype))
+        if self.drop:
+            keep = np.ones(x.shape[-1], dtype=bool)
+            for off, n in self.drop:
+                keep[off:off + n] = False
+            x = x[..., keep]
         return np.concatenate([x, *rel], axis=-1)
 
     def state_dict(self) -> dict:
-        return {"hand": self.hand, "points": list(self.points)}
+        return {"hand": self.hand, "points": list(self.points)} | (
+            {"drop": [list(b) for b in self.drop]} if self.drop else {})
 
     @classmethod
     def from_state_dict(cls, d: dict) -> "ObsFeatures":
-        return cls(int(d["hand"]), tuple(int(p) for p in d["points"]))
+        return cls(int(d["hand"]), tuple(int(p) for p in d["points"]),
+                   tuple((int(o), int(n)) for o, n in d.get("drop", ())))  # no "drop": written before it existed
 
 
 def obs_features(cfg, suite) -> ObsFeatures | None:
-    """The feature map of ``cfg.obs.features`` on ``suite``'s state vector (None for "none"); the config's
-    ``check`` made sure the suite declares its positions (``harness.protocol.config.check_obs_features``)."""
-    if cfg.obs.features == "none":
+    """The feature map of ``cfg.obs.features`` and ``cfg.obs.drop`` on ``suite``'s state vector (None when
+    neither is set); the config's ``check`` made sure the suite declares its positions and the blocks named
+    (``harness.protocol.config.check_obs_features``, ``check_obs_drop``)."""
+    if cfg.obs.features == "none" and not cfg.obs.drop:
         return None
-    hand, points = suite.positions
-    return ObsFeatures(hand, tuple(points))
+    hand, points = suite.positions if cfg.obs.features == "relative" else (0, ())
+    blocks = {name: (off, n) for name, off, n in suite.state_blocks}
+    drop = tuple(sorted(blocks[b.strip()] for b in cfg.obs.drop.split(","))) if cfg.obs.drop else ()
+    return ObsFeatures(hand, tuple(points), drop)
 
 
 @dataclass
