@@ -23,7 +23,6 @@ from harness.stages import evaluator as ev  # noqa: E402
 
 
 def main(run_dir: str, eval_dir: str, episodes: int = 10) -> None:
-    from harness.stages.pipeline import load_policy
     from suites import libero
 
     original = libero.LiberoEnv.reset
@@ -49,6 +48,14 @@ def main(run_dir: str, eval_dir: str, episodes: int = 10) -> None:
         return self._obs(), self._info()
 
     libero.LiberoEnv.reset = reset
+    evaluate_paired(run_dir, eval_dir, episodes, "with the arm at the reset pose")
+
+
+def evaluate_paired(run_dir: str, eval_dir: str, episodes: int, what: str) -> None:
+    """Evaluate the policy of ``run_dir`` on the first ``episodes`` evaluation starts per task as the evaluator
+    does (with whatever the caller patched into the env), paired with ``eval_dir``'s episodes.csv."""
+    from harness.stages.pipeline import load_policy
+
     run = Path(run_dir)
     cfg = load_policy(run).cfg
     ev._init_worker(str(run), {"cfg_weight": 1.0, "critic_lambda": 0.0}, 1, None)
@@ -64,10 +71,11 @@ def main(run_dir: str, eval_dir: str, episodes: int = 10) -> None:
             s, b = int(row["success"]), before[(task, e)]
             wins, total = wins + s, total + s
             gained, lost = gained + (s > b), lost + (s < b)
-        print(f"{task}: {wins}/{episodes} with the arm at the reset pose, "
+        print(f"{task}: {wins}/{episodes} {what}, "
               f"{sum(before[(task, e)] for e in range(episodes))}/{episodes} from LIBERO's states", flush=True)
     n = episodes * len(suite.task_ids)
-    print(f"all: {100 * total / n:.1f} % with the arm at the reset pose, {100 * sum(before.values()) / n:.1f} % "
+    ref = sum(before[(task, e)] for task in suite.task_ids for e in range(episodes))  # the episodes run here only
+    print(f"all: {100 * total / n:.1f} % {what}, {100 * ref / n:.1f} % "
           f"from LIBERO's states; {gained} gained, {lost} lost")
 
 

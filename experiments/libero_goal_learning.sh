@@ -130,3 +130,20 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.st
 # of 2a3cd7b (the same command)
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
     --set eval.episodes=20 --workers 2 --results "$root"
+# version 5 (2026-12-24, AMD EPYC, the same root): the arm's start noise 0.015 -> 0.02 rad per joint, so that
+# after the settle steps the demo starts spread the joints as LIBERO's states do; the same seeds and evaluation
+# starts. 200 demos per task, the 20 000-step cell at 20 episodes per task, paired with version 4's (73.5 %
+# against 72.5 %, +1.0 [-4.5, +6.5]: not kept, docs/results.md "sigma = 0.02"). Run from a checkout with
+#   sed -i 's/^ARM_START_NOISE = 0.015/ARM_START_NOISE = 0.02/; s/version = "4"/version = "5"/' suites/libero.py
+#   python experiments/paired_episodes.py <version 4's 20-episode cell>/episodes.csv <this cell>/episodes.csv
+#   python experiments/start_shift.py "$root"/runs/libero-goal/mtact/<this key> 10
+$h demos --suite libero-goal --n 200 --workers 2 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+    --set eval.episodes=20 --workers 2 --results "$root"
+# (2026-12-24) the joint-input probe on version 4's policy: only the joint angles it reads are shifted to the
+# reset pose (65.0 % against 70.0 %, 5 gained / 10 lost)
+#   python experiments/joint_input_probe.py "$root"/runs/libero-goal/mtact/<version 4's key> <its 10-episode eval dir> 10
+# (not yet run) the state without the arm's seven joint angles (obs.drop=arm_joints), on version 4's demos, paired with
+# version 4's 20-episode cell
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+    --set obs.drop=arm_joints --set eval.episodes=20 --workers 2 --results "$root"

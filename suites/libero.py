@@ -280,6 +280,8 @@ JOINT_FRACTION = 0.10  # an articulated target is engaged once its joint moved t
 # 0.0095-0.0122 after them: docs/results.md), where LIBERO's sampler (rpent's
 # robosuite initialization noise is 0) starts every demo from the same pose: a policy never shown another
 # start of its hand met one 1-2 cm off in every evaluation episode (issue 21). 0 restores the fixed pose.
+# 0.02, whose demo starts spread the joints as LIBERO's do after settling, scored no better (MT-ACT 73.5 %
+# against 72.5 %, paired, docs/results.md "σ = 0.02"), so the smaller sigma stays.
 ARM_START_NOISE = 0.015
 PROPRIO_DIM = 18  # eef pos 3, eef rotation 6 (first two columns of R), gripper qpos 2, arm joint pos 7
 POSE_DIM = 9  # per object / fixture: position 3, rotation 6
