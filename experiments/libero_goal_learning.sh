@@ -146,6 +146,9 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.st
 # (2026-12-24) version 4's policy replanning every 4 steps instead of 8 (68.5 % against 72.5 %, paired)
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
     --set eval.episodes=20 --set eval.n_exec=4 --workers 2 --results "$root"
+# ... and with ACT's temporal ensembling, a query every step (71.5 % against 72.5 %, paired)
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+    --set eval.episodes=20 --set eval.n_exec=1 --set eval.temporal_ensemble=0.01 --workers 2 --results "$root"
 # (2026-12-24) the demonstrator from LIBERO's states, closed loop (92.0 %)
 $h ceiling --suite libero-goal --episodes 10 --modes demonstrator --workers 2 --results "$root"
 # (not yet run) the state without the arm's seven joint angles (obs.drop=arm_joints), on version 4's demos, paired with
