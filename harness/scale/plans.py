@@ -211,6 +211,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     from harness.stages.pipeline import (
         critic_dir,
         demo_processes,
+        larger_demo_cache,
         method_class,
         policy_done,
         smaller_demo_cache,
@@ -230,6 +231,9 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
         if not cfg.data.demos:  # scripted demos, generated once per (suite, n, seed, noise) before any training
             cache = demo_cache_path(store.cache_dir(root), suites[cfg.data.suite], cfg.data.n_demos,
                                     cfg.data.demo_seed, cfg.data.demo_noise)
+            if not cache.exists() and cache not in demos and larger_demo_cache(
+                    suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed, cfg.data.demo_noise):
+                demos[cache] = 0.0  # the first n of a larger cache of the same demos: nothing to generate
             if not cache.exists() and cache not in demos:  # a smaller cache of the same demos: only the rest
                 smaller = smaller_demo_cache(suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed,
                                              cfg.data.demo_noise)

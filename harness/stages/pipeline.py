@@ -98,6 +98,11 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
                           f"actions (no Suite.demo_noise_dims); set data.demo_noise=0")
     path = demo_cache_path(store.cache_dir(root), suite, n, seed, noise)
     episodes = store.load_artefact(path, lambda p: read_demos(p, suite, n), "demo cache")
+    if episodes is None and (prefix := larger_demo_cache(suite, path, n, seed, noise)) is not None:
+        episodes, attempts, source = prefix
+        if progress:
+            log(f"[demos] {suite.name}: the first {n} demos per task of {source.name}")
+        store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
     if episodes is None:
         kw = {"noise": noise} if noise else {}  # suites without demo_noise_dims keep the plain signature
         resume, reused = smaller_demo_cache(suite, path, n, seed, noise), 0
@@ -230,6 +235,46 @@ def smaller_demo_cache(suite, path: Path, n: int, seed: int, noise: float):
         if set(attempts) != set(suite.task_ids):
             continue
         return m, {t: ([e for e in demos if e.task_id == t], attempts[t]) for t in suite.task_ids}, f
+    return None
+
+
+def larger_demo_cache(suite, path: Path, n: int, seed: int, noise: float):
+    """(demos, {task: attempts}, file): the first ``n`` demos per task of the smallest cached scripted-demo
+    file of the same (suite, version, seed, noise) with more than ``n`` per task, for a suite whose demos
+    come from ``suites.base.scripted_demos`` (``resume=``) and record their starts. ``scripted_demos`` tries
+    the starts ``demo_init(task, 0, seed), demo_init(task, 1, seed), ...`` in order and every attempt is a
+    pure function of its start, so those demos are the ones a run of ``n`` would make, and the attempts it
+    would take are found by walking the starts up to the n-th demo's (what the file of a fresh run records).
+    None when there is no such file, or when a task's n-th demo lies past ``max_demo_attempts(n)`` (a fresh
+    run of ``n`` would stop there, with its error)."""
+    import inspect
+    import re
+
+    from suites.base import max_demo_attempts
+
+    if "resume" not in inspect.signature(suite.generate_demos).parameters:
+        return None
+    pattern = re.compile(re.escape(path.name.rsplit("-n", 1)[0]) + r"-n(\d+)\.npz")
+    found = sorted((int(hit.group(1)), f) for f in path.parent.glob("*.npz")
+                   if (hit := pattern.fullmatch(f.name)) and int(hit.group(1)) > n)
+    cap = max_demo_attempts(n)
+    for m, f in found:
+        try:
+            demos = read_demos(f, suite, m)
+        except Exception:  # an unreadable larger cache is no reason to fail: generate from scratch
+            continue
+        picked, attempts = [], {}
+        for t in suite.task_ids:
+            mine = [e for e in demos if e.task_id == t][:n]
+            if any(e.start is None for e in mine):
+                return None
+            last = tuple(mine[-1].start)
+            idx = next((i for i in range(cap) if tuple(suite.demo_init(t, i, seed)) == last), None)
+            if idx is None:
+                return None
+            picked.extend(mine)
+            attempts[t] = idx + 1
+        return picked, attempts, f
     return None
 
 
