@@ -28,7 +28,7 @@ NECK = np.array([0.0, 0.0, 0.12])  # the scripts' grasp point over the bottle's 
 
 def trace(env, act, max_steps: int) -> dict:
     """Run ``act(obs)`` (None: the episode's script) to the end; the grasp's figures."""
-    d, m = env.raw.sim.data, env.raw.sim.model
+    d = env.raw.sim.data
     bid = env.raw.obj_body_id["wine_bottle_1"]
     z0 = float(d.xpos[bid][2])
     site = env._arm.eef_site_id["right"]

@@ -224,6 +224,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     tps = {s: throughput(root, s) for s in suites}
     n_tasks = {s: len(obj.task_ids) for s, obj in suites.items()}
     tokenizers, runs, critics, demos, renders, eval_s, episodes = {}, {}, {}, {}, {}, 0.0, 0
+    prefixes: set = set()
     for pc in planned:
         cfg, cls = pc.cfg, method_class(pc.cfg)
         tp = tps[cfg.data.suite]
@@ -231,10 +232,10 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
         if not cfg.data.demos:  # scripted demos, generated once per (suite, n, seed, noise) before any training
             cache = demo_cache_path(store.cache_dir(root), suites[cfg.data.suite], cfg.data.n_demos,
                                     cfg.data.demo_seed, cfg.data.demo_noise)
-            if not cache.exists() and cache not in demos and larger_demo_cache(
+            if not cache.exists() and cache not in demos and cache not in prefixes and larger_demo_cache(
                     suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed, cfg.data.demo_noise):
-                demos[cache] = 0.0  # the first n of a larger cache of the same demos: nothing to generate
-            if not cache.exists() and cache not in demos:  # a smaller cache of the same demos: only the rest
+                prefixes.add(cache)  # the first n of a larger cache of the same demos: nothing to generate
+            if not cache.exists() and cache not in demos and cache not in prefixes:  # a smaller cache: the rest
                 smaller = smaller_demo_cache(suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed,
                                              cfg.data.demo_noise)
                 have = smaller[0] if smaller else 0
