@@ -155,3 +155,22 @@ $h ceiling --suite libero-goal --episodes 10 --modes demonstrator --workers 2 --
 # version 4's 20-episode cell
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
     --set obs.drop=arm_joints --set eval.episodes=20 --workers 2 --results "$root"
+# (2026-12-24, session 37) where version 4's policy fails: from its held-out demos' starts (79.5 %), the wine-bottle
+# grasps beside the demonstrator's, the feedback slope on its training demos' first states (docs/results.md,
+# "it has not learnt its demonstrator's feedback"), and how far DART's noise moves the hand
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+    --set eval.episodes=20 --workers 2 --set eval.starts=val --results "$root"
+#   python experiments/bottle_grasp_trace.py "$root"/runs/libero-goal/mtact/86a1767497577120 10
+#   python experiments/feedback_gain.py "$root"/runs/libero-goal/mtact/86a1767497577120
+#   python experiments/feedback_gain.py "$root"/runs/libero-goal/mtact/<a version 3 run> "$root"/cache/demos/libero-goal-v3-seed0-n200.npz
+#   python experiments/dart_rates.py 0.05 0,1,2 8 put_the_wine_bottle_on_the_rack,put_the_wine_bottle_on_top_of_the_cabinet  # and 0.3
+#   python experiments/dart_rates.py 0.3 0,1,2 24 open_the_top_drawer_and_put_the_bowl_inside                                 # and 0
+# DART sized to the policy's errors (sigma = 0.3: the hand 0.9-1.4 cm off the clean path) against clean demos, MT-ACT at
+# 50 demos per task x 10 000 steps, 20 episodes per task, paired on the same starts (the clean 50 are the first 50 per
+# task of the 200-demo cache: no generation)
+$h demos --suite libero-goal --n 50 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.steps=10000 --set eval.episodes=20 \
+    --workers 2 --results "$root"
+$h demos --suite libero-goal --n 50 --set data.demo_noise=0.3 --workers 2 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.steps=10000 --set data.demo_noise=0.3 \
+    --set eval.episodes=20 --workers 2 --results "$root"
