@@ -1,11 +1,12 @@
 """How often LIBERO's scripts still succeed under DART noise: the choice of ``data.demo_noise`` and of the
 dimensions it perturbs (``LiberoSuite.demo_noise_dims``, docs/protocol.md).
 
-Usage: MUJOCO_GL=egl python experiments/dart_rates.py SIGMA DIMS N [TASK,TASK,...]
+Usage: MUJOCO_GL=egl python experiments/dart_rates.py SIGMA DIMS N [TASK,TASK,...] [--until=engaged]
   SIGMA  the noise's std in action units (0 = the clean scripts)
   DIMS   the action dimensions perturbed, comma-separated (0-2 the hand's position deltas, 3-5 its
          orientation deltas, 6 the gripper)
   N      attempts per task, from the first N of ``demo_init``'s training starts (seed 0)
+  --until=engaged  the noise stops once the task's target is engaged (``data.demo_noise_until``)
 Prints each task's successes over its attempts, the seconds they took, and how far the noise moves the hand
 from the clean script's path from the same start: the median over the attempts of the largest |noisy - clean|
 hand position per axis over the first 40 steps, in cm (the scale of the off-path states the demos then show;
@@ -25,6 +26,8 @@ WINDOW = 40  # steps: the approach to the first grasp
 
 
 def main(argv: list[str]) -> None:
+    until = next((a.split("=", 1)[1] for a in argv if a.startswith("--until=")), "end")
+    argv = [a for a in argv if not a.startswith("--until=")]
     if len(argv) not in (3, 4):
         sys.exit(__doc__)
     from harness.protocol.registry import make_suite
@@ -40,7 +43,7 @@ def main(argv: list[str]) -> None:
         env, ok, t0, dev = suite.make_env(tid), 0, time.time(), []
         for i in range(n):
             seed, k = suite.demo_init(tid, i, 0)
-            ep = rollout(env, tid, seed, k, suite.max_steps, noise=sigma, noise_dims=dims)
+            ep = rollout(env, tid, seed, k, suite.max_steps, noise=sigma, noise_dims=dims, noise_until=until)
             ok += ep["success_step"] is not None
             if sigma:
                 clean = rollout(env, tid, seed, k, suite.max_steps)["obs"]

@@ -80,7 +80,8 @@ def cmd_demos(args) -> None:
         from harness.stages.data import demo_cache_path, read_demo_attempts
 
         attempts = read_demo_attempts(demo_cache_path(store.cache_dir(_root(args)), suite, cfg.data.n_demos,
-                                                      cfg.data.demo_seed, cfg.data.demo_noise))
+                                                      cfg.data.demo_seed, cfg.data.demo_noise,
+                                                      cfg.data.demo_noise_until))
     for t in suite.tasks:
         ls = lengths.get(t.id, [])
         rate = ""

@@ -812,13 +812,15 @@ class LiberoSuite(Suite):
     demo_noise_dims = (0, 1, 2)
 
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True, noise: float = 0.0,
-                       resume=None, tasks=None) -> list[Episode]:
+                       resume=None, tasks=None, noise_until: str = "end") -> list[Episode]:
         """Scripted demos (``suites.libero_demos``) for the tasks (``tasks``, default all) that have a
         demonstrator; a task without one is an error naming it (use recorded demonstrations for those).
-        ``noise``: ``data.demo_noise``; ``resume``: go on from a smaller run (``scripted_demos``)."""
+        ``noise``: ``data.demo_noise``, ``noise_until``: ``data.demo_noise_until``; ``resume``: go on from a
+        smaller run (``scripted_demos``)."""
         from .libero_demos import generate_demos
 
-        return generate_demos(self, n_per_task, seed, progress=progress, tasks=tasks, noise=noise, resume=resume)
+        return generate_demos(self, n_per_task, seed, progress=progress, tasks=tasks, noise=noise, resume=resume,
+                              noise_until=noise_until)
 
 
 class LiberoGoal(LiberoSuite):

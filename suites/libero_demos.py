@@ -702,12 +702,15 @@ COVERED = {"libero-goal": ("put_the_bowl_on_the_stove", "put_the_bowl_on_the_pla
 
 
 def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail: int | None = DEMO_TAIL_STEPS,
-            suite_name: str = "libero-goal", noise: float = 0.0, noise_dims: tuple[int, ...] = ()) -> dict:
+            suite_name: str = "libero-goal", noise: float = 0.0, noise_dims: tuple[int, ...] = (),
+            noise_until: str = "end") -> dict:
     """Run the task's script from (seed, init_index); stop ``tail`` steps after the first success (or
     when the script ends / at ``max_steps``). Returns obs, actions, first-success step, outcome parts.
     With ``noise`` > 0 (DART, ``data.demo_noise``) the env executes ``dart_action`` of the script's action
     on ``noise_dims`` (seeded by the start, as every suite's DART stream) and the script's own action is
-    recorded: the scripts read the hand's pose every step, so within a phase they correct the error."""
+    recorded: the scripts read the hand's pose every step, so within a phase they correct the error.
+    ``noise_until = "engaged"`` (``data.demo_noise_until``): the noise stops, for good, after the first step
+    at which the task's target is engaged (``info["engaged"]``): the approach is perturbed, the contact not."""
     rng = np.random.default_rng(stable_seed("dart", seed, init_index)) if noise else None
     obs, info = env.reset(seed=seed, options={"init_index": init_index})
     script = SCRIPTS[suite_name](env, task_id)
@@ -719,7 +722,8 @@ def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail:
             break
         obs_l.append(obs["state"] if isinstance(obs, dict) else obs)
         act_l.append(a.astype(np.float32))
-        obs, _, _, truncated, info = env.step(dart_action(a, noise, noise_dims, rng) if noise else a)
+        noisy = noise and not (noise_until == "engaged" and engaged)
+        obs, _, _, truncated, info = env.step(dart_action(a, noise, noise_dims, rng) if noisy else a)
         achieved.update(info["achieved"])
         engaged |= info["engaged"]
         if info["success"] and success_step is None:
@@ -734,10 +738,11 @@ def rollout(env, task_id: str, seed: int, init_index: int, max_steps: int, tail:
 
 
 def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tasks=None,
-                   noise: float = 0.0, resume=None) -> list[Episode]:
+                   noise: float = 0.0, resume=None, noise_until: str = "end") -> list[Episode]:
     """``n_per_task`` successful scripted demos per task from ``suite.demo_init`` starts (LIBERO's sampler,
     never an evaluation state; ``scripted_demos``, which caps the attempts per task at
-    ``suites.base.max_demo_attempts(n)``). ``noise``: ``data.demo_noise`` (DART, ``rollout``)."""
+    ``suites.base.max_demo_attempts(n)``). ``noise``, ``noise_until``: ``data.demo_noise`` (DART, ``rollout``)
+    and ``data.demo_noise_until``."""
     tasks = tuple(tasks or suite.task_ids)
     missing = [t for t in tasks if t not in COVERED.get(suite.seed_name, ())]
     if missing:
@@ -747,7 +752,7 @@ def generate_demos(suite, n_per_task: int, seed: int, progress: bool = True, tas
 
     def attempt(env, tid, s, k):
         ep = rollout(env, tid, s, k, suite.max_steps, suite_name=suite.seed_name, noise=noise,
-                     noise_dims=suite.demo_noise_dims)
+                     noise_dims=suite.demo_noise_dims, noise_until=noise_until)
         return Episode(tid, ep["obs"], ep["actions"], True, start=(s, k)) if ep["success_step"] is not None else None
 
     return scripted_demos(suite, n_per_task, seed, attempt, progress=progress, tasks=tasks, resume=resume)

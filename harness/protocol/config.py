@@ -86,6 +86,12 @@ class DataConfig:
                                 "at every visited state, so the demos show recoveries; 0 = off (docs/protocol.md). "
                                 "Suites whose demonstrators are closed-loop only (Suite.demo_noise_dims); in the "
                                 "data key and the demo cache name when set", ge=0.0)
+    demo_noise_until: str = _f("end", "when data.demo_noise stops perturbing a demo: \"end\" = every step; "
+                                      "\"engaged\" = until the task's target is first engaged (the evaluator's "
+                                      "test: an object moved 2 cm, a fixture's joint a tenth of its range), so the "
+                                      "approach is perturbed and the contact that follows (lifts, pushes, pulls) is "
+                                      "not (LIBERO suites); in the data key and the demo cache name when not \"end\"",
+                               ("end", "engaged"))
     demos: str = _f("", "recorded demonstrations instead of the suite's scripted experts (LIBERO suites only; "
                         "\"\" = scripted): a LIBERO HDF5 file, a folder of *.hdf5 files, a glob pattern of them "
                         "(quote it) or a LeRobot-format folder (meta/info.json, data/**/*.parquet; obs.mode=state needs "
@@ -431,6 +437,9 @@ def check(cfg: RunConfig) -> None:
     if cfg.data.demo_noise and cfg.data.demos:
         raise ConfigError(f"data.demo_noise={cfg.data.demo_noise:g} perturbs the scripted demonstrator, and data.demos "
                           f"reads recorded demos: set one of them")
+    if cfg.data.demo_noise_until != "end" and not cfg.data.demo_noise:
+        raise ConfigError(f"data.demo_noise_until={cfg.data.demo_noise_until} bounds the DART noise, and "
+                          f"data.demo_noise is 0: set data.demo_noise too, or leave data.demo_noise_until=end")
     if cfg.data.demo_noise and cfg.obs.mode != "state":
         raise ConfigError(f"data.demo_noise={cfg.data.demo_noise:g} needs obs.mode=state: the image cache replays a "
                           f"demo's recorded actions, and noisy demos record the demonstrator's action, not the one executed")

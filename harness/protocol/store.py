@@ -218,7 +218,7 @@ def check_writable(root: Path) -> Path:
 SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)}  # what varies across seeds of a cell
 # Fields added after protocol 2's results were made: part of a key only when they differ from these
 # values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
-LATER_DEFAULTS = {"data": {"demos": "", "demo_noise": 0.0}, "obs": {"features": "none", "drop": ""},
+LATER_DEFAULTS = {"data": {"demos": "", "demo_noise": 0.0, "demo_noise_until": "end"}, "obs": {"features": "none", "drop": ""},
                   "train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
                   "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1, "starts": "eval", "temperature": 1.0},
                   "tokenizer": {"loss_scale": "none"}}

@@ -231,7 +231,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
         run = store.run_dir(root, cfg, cls)
         if not cfg.data.demos:  # scripted demos, generated once per (suite, n, seed, noise) before any training
             cache = demo_cache_path(store.cache_dir(root), suites[cfg.data.suite], cfg.data.n_demos,
-                                    cfg.data.demo_seed, cfg.data.demo_noise)
+                                    cfg.data.demo_seed, cfg.data.demo_noise, cfg.data.demo_noise_until)
             if not cache.exists() and cache not in demos and cache not in prefixes and larger_demo_cache(
                     suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed, cfg.data.demo_noise):
                 prefixes.add(cache)  # the first n of a larger cache of the same demos: nothing to generate

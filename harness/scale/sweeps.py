@@ -175,7 +175,7 @@ def prepare(configs: list[RunConfig], root: Path, jobs: int = 1, progress: bool 
     # stage reads them: two jobs generating the same demos would each pay for them
     from harness.stages.pipeline import ensure_demos
 
-    for cfg in {(c.data.suite, c.data.n_demos, c.data.demo_seed, c.data.demo_noise): c
+    for cfg in {(c.data.suite, c.data.n_demos, c.data.demo_seed, c.data.demo_noise, c.data.demo_noise_until): c
                 for c in todo + to_train if not c.data.demos}.values():
         ensure_demos(cfg, root, progress, workers=max(getattr(backend, "jobs", 1), cfg.eval.workers))
     stage(tokenize_task, todo, f"training {len(todo)} tokenizers")

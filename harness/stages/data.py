@@ -46,9 +46,10 @@ def uses_images(cfg) -> bool:
 
 
 # ---- the demo cache file (one compressed .npz per (suite, version, seed, n)) ---------------------------
-def demo_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int, noise: float = 0.0) -> Path:
-    """The scripted demos' cache file; ``noise``: ``data.demo_noise`` (DART), named only when set."""
-    dart = f"-dart{noise:g}" if noise else ""
+def demo_cache_path(cache_dir: Path, suite, n_per_task: int, seed: int, noise: float = 0.0, until: str = "end") -> Path:
+    """The scripted demos' cache file; ``noise``: ``data.demo_noise`` (DART), named only when set, with
+    ``until`` (``data.demo_noise_until``) where it is not "end"."""
+    dart = (f"-dart{noise:g}" + ("" if until == "end" else f"-until-{until}")) if noise else ""
     return Path(cache_dir) / "demos" / f"{suite.name}-v{suite.version}-seed{seed}{dart}-n{n_per_task}.npz"
 
 

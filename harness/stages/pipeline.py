@@ -96,7 +96,16 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
 
         raise ConfigError(f"data.demo_noise={noise:g}: {suite.name}'s demonstrator cannot recover from perturbed "
                           f"actions (no Suite.demo_noise_dims); set data.demo_noise=0")
-    path = demo_cache_path(store.cache_dir(root), suite, n, seed, noise)
+    until = cfg.data.demo_noise_until if noise else "end"
+    if until != "end":
+        import inspect
+
+        if "noise_until" not in inspect.signature(suite.generate_demos).parameters:
+            from harness.protocol.config import ConfigError
+
+            raise ConfigError(f"data.demo_noise_until={until}: {suite.name}'s demonstrators do not report when their "
+                              f"target is engaged (LIBERO suites do); leave data.demo_noise_until=end")
+    path = demo_cache_path(store.cache_dir(root), suite, n, seed, noise, until)
     episodes = store.load_artefact(path, lambda p: read_demos(p, suite, n), "demo cache")
     if episodes is None and (prefix := larger_demo_cache(suite, path, n, seed, noise)) is not None:
         episodes, attempts, source = prefix
@@ -105,6 +114,8 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
     if episodes is None:
         kw = {"noise": noise} if noise else {}  # suites without demo_noise_dims keep the plain signature
+        if until != "end":
+            kw["noise_until"] = until
         resume, reused = smaller_demo_cache(suite, path, n, seed, noise), 0
         if resume is not None:
             kw["resume"], reused = resume[1], sum(len(d) for d, _ in resume[1].values())
