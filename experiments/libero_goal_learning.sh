@@ -174,3 +174,9 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.ste
 $h demos --suite libero-goal --n 50 --set data.demo_noise=0.3 --workers 2 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.steps=10000 --set data.demo_noise=0.3 \
     --set eval.episodes=20 --workers 2 --results "$root"
+# the DART arm stalled: under sigma 0.3 (and 0.15) on every step the plate push succeeds on 0 of 6 starts. The noise on the
+# approach only (data.demo_noise_until=engaged: 3 of 6 for the push at sigma 0.3), then the same pair against the clean arm:
+#   python experiments/dart_rates.py 0.3 0,1,2 6 push_the_plate_to_the_front_of_the_stove,turn_on_the_stove --until=engaged
+$h demos --suite libero-goal --n 50 --set data.demo_noise=0.3 --set data.demo_noise_until=engaged --workers 2 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.steps=10000 --set data.demo_noise=0.3 \
+    --set data.demo_noise_until=engaged --set eval.episodes=20 --workers 2 --results "$root"
