@@ -63,7 +63,7 @@ def test_default_keys_are_unchanged():
     for method in ("vqactflow", "cfm", "mtact"):
         c = resolve("cpu", method=method, suite="metaworld-goal")
         pre = store.train_preimage(c, method_class(c))
-        assert pre["data"] == {k: v for k, v in to_dict(c)["data"].items() if k not in ("demos", "demo_noise")}
+        assert pre["data"] == {k: v for k, v in to_dict(c)["data"].items() if k not in ("demos", "demo_noise", "demo_noise_until")}
         assert '"demos' not in store.canonical(pre) and '"demo_noise' not in store.canonical(pre)
     assert '"demos' not in store.canonical(store.tokenizer_preimage(resolve("cpu", suite="metaworld-goal")))
 
