@@ -222,20 +222,25 @@ def _task_demos(job):
     return task, episodes, (getattr(suite, "demo_attempts", None) or {}).get(task)
 
 
+def _sibling_caches(path: Path) -> list[tuple[int, Path]]:
+    """[(m, file)] of the scripted-demo cache files beside ``path`` of the same demos (its name but for the
+    demos per task: the same suite, version, seed and noise), by m."""
+    import re
+
+    pattern = re.compile(re.escape(path.name.rsplit("-n", 1)[0]) + r"-n(\d+)\.npz")
+    return sorted((int(hit.group(1)), f) for f in path.parent.glob("*.npz") if (hit := pattern.fullmatch(f.name)))
+
+
 def smaller_demo_cache(suite, path: Path, n: int, seed: int, noise: float):
     """(m, {task: (its m demos, the attempts they took)}, file) from the largest cached scripted-demo file of
     the same (suite, version, seed, noise) with m < n demos per task and its attempts recorded, for a suite
     whose ``generate_demos`` takes ``resume=`` (``suites.base.scripted_demos``): its demos are the first m
     of the n asked for, so generation goes on from there. None when there is none (or it is unreadable)."""
     import inspect
-    import re
 
     if "resume" not in inspect.signature(suite.generate_demos).parameters:
         return None
-    pattern = re.compile(re.escape(path.name.rsplit("-n", 1)[0]) + r"-n(\d+)\.npz")
-    found = sorted(((int(hit.group(1)), f) for f in path.parent.glob("*.npz")
-                    if (hit := pattern.fullmatch(f.name)) and int(hit.group(1)) < n), reverse=True)
-    for m, f in found:
+    for m, f in reversed([(m, f) for m, f in _sibling_caches(path) if m < n]):
         try:
             attempts = read_demo_attempts(f)
             if not attempts:
@@ -259,17 +264,13 @@ def larger_demo_cache(suite, path: Path, n: int, seed: int, noise: float):
     None when there is no such file, or when a task's n-th demo lies past ``max_demo_attempts(n)`` (a fresh
     run of ``n`` would stop there, with its error)."""
     import inspect
-    import re
 
     from suites.base import max_demo_attempts
 
     if "resume" not in inspect.signature(suite.generate_demos).parameters:
         return None
-    pattern = re.compile(re.escape(path.name.rsplit("-n", 1)[0]) + r"-n(\d+)\.npz")
-    found = sorted((int(hit.group(1)), f) for f in path.parent.glob("*.npz")
-                   if (hit := pattern.fullmatch(f.name)) and int(hit.group(1)) > n)
     cap = max_demo_attempts(n)
-    for m, f in found:
+    for m, f in [(m, f) for m, f in _sibling_caches(path) if m > n]:
         try:
             demos = read_demos(f, suite, m)
         except Exception:  # an unreadable larger cache is no reason to fail: generate from scratch
