@@ -308,6 +308,11 @@ class Suite(ABC):
     # loop (it reads the state at every step, so it recovers from a perturbed action) and whose
     # ``generate_demos`` takes ``noise=``; None: the suite's demos cannot be generated with noise.
     demo_noise_dims: tuple[int, ...] | None = None
+    # (an earlier version, the tasks whose scripted demos differ from that version's): a version that
+    # changed only some tasks' demonstrators (same starts, the other scripts untouched) declares it, and
+    # ``harness.stages.pipeline.ensure_demos`` takes every other task's demos from that version's cache
+    # (the same bytes as generating them). None: nothing is taken from another version.
+    demos_kept_from: tuple[str, tuple[str, ...]] | None = None
 
     @abstractmethod
     def generate_demos(self, n_per_task: int, seed: int, progress: bool = True) -> list[Episode]:

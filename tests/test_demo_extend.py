@@ -11,6 +11,8 @@ attempt cap would hand out demos a fresh run stops before (the cap test); an est
 cache counts demos to generate."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -204,3 +206,114 @@ def test_the_plan_estimate_counts_no_demos_for_a_prefix_of_a_larger_cache(tmp_pa
     assert estimate(planned, tmp_path, 1)["demo_sets"] == 0
     planned = [PlannedCell("demos", None, resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=6"]))]
     assert estimate(planned, tmp_path, 1)["demo_sets"] == 1
+
+
+# ---- a version that changed only some tasks' demonstrators (Suite.demos_kept_from) ---------------------
+# How these fail: a lookup that ignores the declaration regenerates every task (the spy sees them all); one
+# that also takes the changed task from the earlier version copies its tampered demos (the bytes differ
+# from a fresh run's); one that takes the earlier version's demos of another seed or noise fails the seed
+# case; an estimate that ignores the earlier version counts every task's demos.
+def _kept_spy(monkeypatch, version="2") -> list:
+    """PointmassGoal at ``version``, its first task's demonstrator declared changed since version 1; returns
+    the tasks every ``generate_demos`` call is asked for."""
+    from suites.pointmass import PointmassGoal
+
+    made, real = [], PointmassGoal.generate_demos
+
+    def generate_demos(self, n_per_task, seed, progress=True, noise=0.0, resume=None, tasks=None):
+        made.append(tuple(tasks or self.task_ids))
+        return real(self, n_per_task, seed, progress=progress, noise=noise, resume=resume, tasks=tasks)
+
+    monkeypatch.setattr(PointmassGoal, "generate_demos", generate_demos)
+    _same_starts(monkeypatch)
+    monkeypatch.setattr(PointmassGoal, "version", version)
+    monkeypatch.setattr(PointmassGoal, "demos_kept_from", ("1", (PointmassGoal().task_ids[0],)))
+    return made
+
+
+def _same_starts(monkeypatch):
+    """PointmassGoal's demo starts independent of its version (as LIBERO's ``starts_version`` keeps them)."""
+    from suites.base import stable_seed
+    from suites.pointmass import PointmassGoal
+
+    monkeypatch.setattr(PointmassGoal, "demo_init", lambda self, t, i, seed: (stable_seed("pm", "demo", seed, t, i), i))
+
+
+def _tamper(path, task):
+    """Shift the observations of ``task``'s demos in a cache file (what a changed demonstrator would make)."""
+    from harness.stages.data import read_demos, write_demos
+    from suites.pointmass import PointmassGoal
+
+    demos, attempts = read_demos(path, PointmassGoal(), 2), read_demo_attempts(path)
+    moved = [Episode(e.task_id, e.obs + (1.0 if e.task_id == task else 0.0), e.actions, e.success, start=e.start)
+             for e in demos]
+    path.unlink()
+    write_demos(path, moved, attempts)
+
+
+def test_a_version_takes_its_unchanged_tasks_demos_from_the_earlier_one(tmp_path, monkeypatch, capsys):
+    from suites.pointmass import PointmassGoal
+
+    cfg = lambda *o: resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=2", *o])
+    _same_starts(monkeypatch)
+    ensure_demos(cfg(), tmp_path / "a", progress=False)  # version 1
+    first = PointmassGoal().task_ids[0]
+    _tamper(demo_cache_path(store.cache_dir(tmp_path / "a"), PointmassGoal(), 2, 0), first)
+    made = _kept_spy(monkeypatch)
+    ensure_demos(cfg(), tmp_path / "a")
+    assert made == [(first,)]
+    assert f"{len(PointmassGoal().task_ids) - 1} of {len(PointmassGoal().task_ids)} tasks' demos from " \
+           "pointmass-goal-v1-seed0-n2.npz" in capsys.readouterr().err
+    ensure_demos(cfg(), tmp_path / "b", progress=False)  # version 2, fresh: every task
+    assert made[1:] == [tuple(PointmassGoal().task_ids)]
+    a, b = (demo_cache_path(store.cache_dir(tmp_path / r), PointmassGoal(), 2, 0) for r in "ab")
+    assert a.name == "pointmass-goal-v2-seed0-n2.npz" and a.read_bytes() == b.read_bytes()
+    made.clear()
+    ensure_demos(cfg("data.demo_seed=1"), tmp_path / "a", progress=False)  # no version 1 cache of that seed
+    assert made == [tuple(PointmassGoal().task_ids)]
+
+
+def test_the_unchanged_tasks_come_from_a_larger_cache_of_the_earlier_version(tmp_path, monkeypatch):
+    from suites.pointmass import PointmassGoal
+
+    cfg = lambda n: resolve("cpu", suite="pointmass-goal", overrides=[f"data.n_demos={n}"])
+    _same_starts(monkeypatch)
+    ensure_demos(cfg(4), tmp_path / "a", progress=False)  # version 1, 4 per task
+    made = _kept_spy(monkeypatch)
+    ensure_demos(cfg(2), tmp_path / "a", progress=False)
+    assert made == [(PointmassGoal().task_ids[0],)]
+    ensure_demos(cfg(2), tmp_path / "b", progress=False)
+    a, b = (demo_cache_path(store.cache_dir(tmp_path / r), PointmassGoal(), 2, 0) for r in "ab")
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_the_plan_estimate_counts_only_the_changed_tasks_demos(tmp_path, monkeypatch):
+    from harness.scale.plans import PlannedCell, estimate, throughput
+    from suites.pointmass import PointmassGoal
+
+    cfg = lambda: resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=3"])
+    _same_starts(monkeypatch)
+    ensure_demos(cfg(), tmp_path, progress=False)  # version 1
+    _kept_spy(monkeypatch)
+    planned = [PlannedCell("demos", None, cfg())]
+    kept, per = estimate(planned, tmp_path, 1), throughput(tmp_path, "pointmass-goal")["demo"]
+    old = demo_cache_path(store.cache_dir(tmp_path), SimpleNamespace(name="pointmass-goal", version="1"), 3, 0)
+    old.rename(old.with_name("kept-aside.npz"))  # its timing sidecar stays: the same seconds per demo
+    every, per_every = estimate(planned, tmp_path, 1), throughput(tmp_path, "pointmass-goal")["demo"]
+    n_tasks = len(PointmassGoal().task_ids)
+    assert kept["demo_sets"] == every["demo_sets"] == 1
+    # everything but the demos costs the same; one task's 3 demos are left to generate, not every task's
+    assert kept["seconds"] - 3 * per == pytest.approx(every["seconds"] - 3 * n_tasks * per_every)
+
+
+def test_a_declared_version_whose_demo_starts_moved_is_an_error(tmp_path, monkeypatch):
+    """Base suites seed their demo starts with the version: declaring demos_kept_from there would hand out
+    demos from other starts."""
+    from suites.pointmass import PointmassGoal
+
+    cfg = resolve("cpu", suite="pointmass-goal", overrides=["data.n_demos=2"])
+    ensure_demos(cfg, tmp_path, progress=False)  # version 1, its own starts
+    monkeypatch.setattr(PointmassGoal, "version", "2")
+    monkeypatch.setattr(PointmassGoal, "demos_kept_from", ("1", (PointmassGoal().task_ids[0],)))
+    with pytest.raises(RuntimeError, match="did not start where this version's would"):
+        ensure_demos(cfg, tmp_path, progress=False)

@@ -211,6 +211,7 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
     from harness.stages.pipeline import (
         critic_dir,
         demo_processes,
+        kept_demo_source,
         larger_demo_cache,
         method_class,
         policy_done,
@@ -239,7 +240,11 @@ def estimate(planned: list[PlannedCell], root: Path, jobs: int) -> dict:
                 smaller = smaller_demo_cache(suites[cfg.data.suite], cache, cfg.data.n_demos, cfg.data.demo_seed,
                                              cfg.data.demo_noise)
                 have = smaller[0] if smaller else 0
+                suite = suites[cfg.data.suite]
                 finished = len(list(demo_parts_dir(cache).glob("*.npz")))  # a stopped run's finished tasks
+                if kept_demo_source(suite, cache, cfg.data.n_demos, cfg.data.demo_seed, cfg.data.demo_noise,
+                                    cfg.data.demo_noise_until) is not None:  # an earlier version's, unchanged
+                    finished += len(set(suite.task_ids) - set(suite.demos_kept_from[1]))  # (never in parts)
                 serial = (cfg.data.n_demos - have) * max(0, n_tasks[cfg.data.suite] - finished) * tp["demo"]
                 demos[cache] = serial / demo_processes(serial, max(jobs, cfg.eval.workers), n_tasks[cfg.data.suite])
         if cls.uses_tokenizer:

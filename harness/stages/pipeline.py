@@ -121,13 +121,18 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
             kw["resume"], reused = resume[1], sum(len(d) for d, _ in resume[1].values())
             if progress:
                 log(f"[demos] {suite.name}: going on from the {resume[0]} demos per task of {resume[2].name}")
+        kept, source = kept_demos(suite, path, n, seed, noise, until)
+        if kept and progress:
+            log(f"[demos] {suite.name}: {len(kept)} of {len(suite.task_ids)} tasks' demos from {source.name} (their "
+                f"demonstrators are version {suite.demos_kept_from[0]}'s)")
         from harness.stages.data import demo_seconds
 
-        serial_s = (n - reused // max(1, len(suite.task_ids))) * len(suite.task_ids) * demo_seconds(root, suite.name)[0]
+        left = len(suite.task_ids) - len(kept)
+        serial_s = (n - reused // max(1, len(suite.task_ids))) * left * demo_seconds(root, suite.name)[0]
         long = serial_s >= PARALLEL_DEMOS_S  # a pool pays only then (spawning a process costs seconds)
-        workers = demo_processes(serial_s, workers or cfg.eval.workers, len(suite.task_ids))
+        workers = demo_processes(serial_s, workers or cfg.eval.workers, max(1, left))
         parts = demo_parts_dir(path) if long else None
-        episodes, attempts, used, made = generate_demos(suite, n, seed, kw, workers, progress, parts)
+        episodes, attempts, used, made = generate_demos(suite, n, seed, kw, workers, progress, parts, kept)
         store.atomic_write(path, lambda tmp: write_demos(tmp, episodes, attempts))
         store.write_json(demo_timing_path(path), {"seconds": round(time.perf_counter() - t0, 3),
                                                   "demos": made, "workers": used})
@@ -137,33 +142,34 @@ def ensure_demos(cfg: RunConfig, root: Path, progress: bool = True, workers: int
 
 
 def generate_demos(suite, n: int, seed: int, kw: dict, workers: int = 1, progress: bool = True,
-                   parts: Path | None = None):
+                   parts: Path | None = None, done: dict | None = None):
     """(demos, {task: attempts} or None, processes used, demos generated here): ``suite.generate_demos(n,
     seed, **kw)``, or, on a suite whose ``generate_demos`` takes ``tasks=``, a task per call (``_task_demos``)
-    with ``workers`` > 1 or ``parts`` set: in a pool of ``workers`` spawned processes, each finished task's
-    demos kept in ``parts`` (``demo_parts_dir``: a stopped run goes on from its finished tasks). Every
-    attempt is a pure function of its start, so the demos and their order (the suite's task order) are
-    those of one process."""
+    with ``workers`` > 1, ``parts`` or ``done`` set: in a pool of ``workers`` spawned processes, each finished
+    task's demos kept in ``parts`` (``demo_parts_dir``: a stopped run goes on from its finished tasks);
+    ``done``: {task: (demos, attempts)} already in hand (``kept_demos``), not generated. Every attempt is a
+    pure function of its start, so the demos and their order (the suite's task order) are those of one
+    process."""
     import inspect
 
     tasks = tuple(suite.task_ids)
     workers = min(workers, len(tasks))
     per_task = "tasks" in inspect.signature(suite.generate_demos).parameters
     kw = dict(kw)
-    if not per_task or (workers <= 1 and parts is None):
+    if not per_task or (workers <= 1 and parts is None and not done):
         episodes = suite.generate_demos(n, seed, progress=progress, **kw)
         made = len(episodes) - sum(len(d) for d, _ in (kw.get("resume") or {}).values())
         return episodes, getattr(suite, "demo_attempts", None), 1, made  # suites that count their attempts
     from tqdm import tqdm
 
     resume = kw.pop("resume", None) or {}
-    by_task = _demo_parts(parts, suite, n) if parts is not None else {}
+    by_task = dict(done or {}) | (_demo_parts(parts, suite, n) if parts is not None else {})
     reused = {t: len(by_task[t][0]) if t in by_task else len(resume.get(t, ((),))[0]) for t in tasks}
     jobs = [(suite.name, n, seed, kw, t, resume.get(t)) for t in tasks if t not in by_task]
     bar = tqdm(total=n * len(tasks), initial=sum(reused.values()), disable=not progress,
                desc=f"demos {suite.name} ({min(workers, max(1, len(jobs)))} process(es), a task each)")
-    if by_task and progress:
-        log(f"[demos] {suite.name}: {len(by_task)} of {len(tasks)} tasks' demos from {parts}")
+    if len(by_task) > len(done or {}) and progress:
+        log(f"[demos] {suite.name}: {len(by_task) - len(done or {})} of {len(tasks)} tasks' demos from {parts}")
 
     def finished(t, demos, attempts):
         by_task[t] = (demos, attempts)
@@ -288,6 +294,57 @@ def larger_demo_cache(suite, path: Path, n: int, seed: int, noise: float):
             attempts[t] = idx + 1
         return picked, attempts, f
     return None
+
+
+def _kept_cache(suite, path: Path, n: int, seed: int, noise: float, until: str) -> Path | None:
+    """The cache file of the same demos (seed, noise, n) at the earlier version ``suite.demos_kept_from`` names
+    (it may not exist); None where the suite declares none or its ``generate_demos`` takes no ``tasks=`` (it
+    cannot generate only the changed tasks). ``path``: this version's cache file."""
+    import inspect
+    from types import SimpleNamespace
+
+    if not suite.demos_kept_from or "tasks" not in inspect.signature(suite.generate_demos).parameters:
+        return None
+    return demo_cache_path(path.parent.parent, SimpleNamespace(name=suite.name, version=suite.demos_kept_from[0]),
+                           n, seed, noise, until)
+
+
+def kept_demo_source(suite, path: Path, n: int, seed: int, noise: float, until: str = "end") -> Path | None:
+    """The file ``kept_demos`` would read, unread (for plan estimates): ``_kept_cache`` or a larger one of it."""
+    old = _kept_cache(suite, path, n, seed, noise, until)
+    if old is None:
+        return None
+    return old if old.exists() else next((f for m, f in _sibling_caches(old) if m > n), None)
+
+
+def kept_demos(suite, path: Path, n: int, seed: int, noise: float, until: str = "end") -> tuple[dict, Path | None]:
+    """({task: (its n demos, attempts or None)}, file) for every task but those ``suite.demos_kept_from`` names:
+    from the same demos at that earlier version (``_kept_cache``), or the first n of a larger set of them
+    (``larger_demo_cache``); ({}, None) where there is none or it does not read."""
+    old = _kept_cache(suite, path, n, seed, noise, until)
+    if old is None:
+        return {}, None
+    try:
+        demos, attempts = read_demos(old, suite, n), read_demo_attempts(old)
+    except Exception:  # missing or unreadable: the first n of a larger one, else generate every task
+        prefix = larger_demo_cache(suite, old, n, seed, noise)
+        if prefix is None:
+            return {}, None
+        demos, attempts, old = prefix
+    from suites.base import max_demo_attempts
+
+    changed, cap, out = suite.demos_kept_from[1], max_demo_attempts(n), {}
+    for t in suite.task_ids:
+        if t in changed:
+            continue
+        mine = [e for e in demos if e.task_id == t]
+        starts = iter(tuple(suite.demo_init(t, i, seed)) for i in range(cap))
+        if any(e.start is None for e in mine) or not all(tuple(e.start) in starts for e in mine):
+            raise RuntimeError(f"{suite.name} version {suite.version} declares demos_kept_from="
+                               f"{suite.demos_kept_from!r}, but {old.name}'s demos of {t!r} did not start where this "
+                               f"version's would (its demo starts moved with the version): declare no demos_kept_from")
+        out[t] = (mine, (attempts or {}).get(t))
+    return out, old
 
 
 def recorded_demo_cache_path(cache_dir: Path, suite, digest: str, n_per_task: int, vector: str = "state") -> Path:
