@@ -180,3 +180,11 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.ste
 $h demos --suite libero-goal --n 50 --set data.demo_noise=0.3 --set data.demo_noise_until=engaged --workers 2 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.steps=10000 --set data.demo_noise=0.3 \
     --set data.demo_noise_until=engaged --set eval.episodes=20 --workers 2 --results "$root"
+# (2026-12-24, session 38) version 6: the top drawer's script slides the bowl out from under the open drawer
+# (16 of 16 training starts, 20 of 20 evaluation states; version 4: 7 of 16); the other nine tasks' demos come
+# from version 4's cache (Suite.demos_kept_from), then version 4's 200 x 20 000 MT-ACT cell on version 6's demos,
+# paired with version 4's 20-episode cell (the same evaluation starts)
+#   python experiments/top_drawer_phases.py 16 demo; python experiments/top_drawer_phases.py 20 eval
+$h demos --suite libero-goal --n 200 --workers 1 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+    --set eval.episodes=20 --workers 2 --results "$root"

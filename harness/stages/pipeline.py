@@ -334,12 +334,14 @@ def kept_demos(suite, path: Path, n: int, seed: int, noise: float, until: str = 
     from suites.base import max_demo_attempts
 
     changed, cap, out = suite.demos_kept_from[1], max_demo_attempts(n), {}
+    if any(e.start is None for e in demos):  # starts not recorded: nothing to check them by, generate every task
+        return {}, None
     for t in suite.task_ids:
         if t in changed:
             continue
         mine = [e for e in demos if e.task_id == t]
         starts = iter(tuple(suite.demo_init(t, i, seed)) for i in range(cap))
-        if any(e.start is None for e in mine) or not all(tuple(e.start) in starts for e in mine):
+        if not all(tuple(e.start) in starts for e in mine):  # each in order among this version's starts
             raise RuntimeError(f"{suite.name} version {suite.version} declares demos_kept_from="
                                f"{suite.demos_kept_from!r}, but {old.name}'s demos of {t!r} did not start where this "
                                f"version's would (its demo starts moved with the version): declare no demos_kept_from")
