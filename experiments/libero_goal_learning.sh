@@ -177,9 +177,14 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.ste
 # the DART arm stalled: under sigma 0.3 (and 0.15) on every step the plate push succeeds on 0 of 6 starts. The noise on the
 # approach only (data.demo_noise_until=engaged: 3 of 6 for the push at sigma 0.3), then the same pair against the clean arm:
 #   python experiments/dart_rates.py 0.3 0,1,2 6 push_the_plate_to_the_front_of_the_stove,turn_on_the_stove --until=engaged
+# (2026-12-24, session 38, on version 4 at commit 27a9e7b: 62.5 % against the clean arm's 67.5 %, -5.0 [-12.5, +2.5]; the rack 3 -> 12, the stove 18 -> 6;
+# its feedback slopes the rack x / y 1.77 / 2.82 against 0.67 / 0.75)
 $h demos --suite libero-goal --n 50 --set data.demo_noise=0.3 --set data.demo_noise_until=engaged --workers 2 --results "$root"
 $h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.steps=10000 --set data.demo_noise=0.3 \
     --set data.demo_noise_until=engaged --set eval.episodes=20 --workers 2 --results "$root"
+#   python experiments/paired_episodes.py "$root"/runs/libero-goal/mtact/aa3db021aa8d55cb/eval/9f0b6f6c4339bc30/episodes.csv \
+#       "$root"/runs/libero-goal/mtact/ffa838ab78db4c5c/eval/eccc4a95617a945b/episodes.csv
+#   python experiments/feedback_gain.py "$root"/runs/libero-goal/mtact/ffa838ab78db4c5c
 # (2026-12-24, session 38) version 6: the top drawer's script slides the bowl out from under the open drawer
 # (16 of 16 training starts, 20 of 20 evaluation states; version 4: 7 of 16); the other nine tasks' demos come
 # from version 4's cache (Suite.demos_kept_from), then version 4's 200 x 20 000 MT-ACT cell on version 6's demos,
