@@ -185,11 +185,14 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.ste
 #   python experiments/paired_episodes.py "$root"/runs/libero-goal/mtact/aa3db021aa8d55cb/eval/9f0b6f6c4339bc30/episodes.csv \
 #       "$root"/runs/libero-goal/mtact/ffa838ab78db4c5c/eval/eccc4a95617a945b/episodes.csv
 #   python experiments/feedback_gain.py "$root"/runs/libero-goal/mtact/ffa838ab78db4c5c
-# (2026-12-24, session 38) version 6: the top drawer's script slides the bowl out from under the open drawer
-# (16 of 16 training starts, 20 of 20 evaluation states; version 4: 7 of 16); the other nine tasks' demos come
-# from version 4's cache (Suite.demos_kept_from), then version 4's 200 x 20 000 MT-ACT cell on version 6's demos,
-# paired with version 4's 20-episode cell (the same evaluation starts)
-#   python experiments/top_drawer_phases.py 16 demo; python experiments/top_drawer_phases.py 20 eval
-$h demos --suite libero-goal --n 200 --workers 1 --results "$root"
-$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
-    --set eval.episodes=20 --workers 2 --results "$root"
+# (2026-12-24, session 38) the top drawer's slide variant, tried as version 6 (16 of 16 training starts, 20 of 20
+# evaluation states; version 4's script: 7 of 16) and not kept: version 4's 200 x 20 000 MT-ACT cell on its demos
+# scored 59.5 % against 72.5 %, paired -13.0 [-19.0, -7.0]. The two lines below ran in a worktree of commit 3115d0d
+# (version 6 the default there; the other nine tasks' demos from version 4's cache, Suite.demos_kept_from)
+#   python experiments/top_drawer_phases.py 16 demo --slide; python experiments/top_drawer_phases.py 20 eval --slide
+#   git worktree add /tmp/v6 3115d0d, then from it:
+#   $h demos --suite libero-goal --n 200 --workers 1 --results "$root"
+#   $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=2 \
+#       --set eval.episodes=20 --workers 2 --results "$root"
+#   python experiments/paired_episodes.py "$root"/runs/libero-goal/mtact/86a1767497577120/eval/ff9a9d0943c7e524/episodes.csv \
+#       "$root"/runs/libero-goal/mtact/8966c1852b5b7a30/eval/e687fe8c038790b2/episodes.csv

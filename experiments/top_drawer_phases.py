@@ -3,7 +3,9 @@
 cabinet (m), how high the bowl was ever lifted, the drawer joint at the end, and the step each phase began
 (the 300-step budget ends the episode where a phase is missing).
 
-Usage: MUJOCO_GL=egl python experiments/top_drawer_phases.py N [demo|eval]
+Usage: MUJOCO_GL=egl python experiments/top_drawer_phases.py N [demo|eval] [--slide]
+  --slide: the slide variant (``top_drawer_and_bowl(phi=0.35, slide_margin=0.015)``, tried as version 6 and
+  not kept: docs/results.md) instead of the suite's script.
 """
 from __future__ import annotations
 
@@ -17,9 +19,9 @@ import numpy as np  # noqa: E402
 TASK = "open_the_top_drawer_and_put_the_bowl_inside"
 
 
-def main(n: int, kind: str = "demo") -> None:
+def main(n: int, kind: str = "demo", slide: bool = False) -> None:
     from harness.protocol.registry import make_suite
-    from suites.libero_demos import SCRIPTS
+    from suites.libero_demos import SCRIPTS, top_drawer_and_bowl
 
     suite = make_suite("libero-goal")
     env = suite.make_env(TASK)
@@ -31,7 +33,7 @@ def main(n: int, kind: str = "demo") -> None:
         seed, k = suite.demo_init(TASK, i, 0) if kind == "demo" else suite.eval_init(TASK, i)
         env.reset(seed=seed, options={"init_index": k})
         d = env.raw.sim.data
-        script = SCRIPTS["libero-goal"](env, TASK)
+        script = top_drawer_and_bowl(env, phi=0.35, slide_margin=0.015) if slide else SCRIPTS["libero-goal"](env, TASK)
         b0, starts, lift, success = np.array(d.xpos[bowl]), {}, 0.0, None
         for t in range(suite.max_steps):
             a = script.action()
@@ -54,4 +56,5 @@ def main(n: int, kind: str = "demo") -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]), sys.argv[2] if len(sys.argv) > 2 else "demo")
+    args = [a for a in sys.argv[1:] if a != "--slide"]
+    main(int(args[0]), args[1] if len(args) > 1 else "demo", "--slide" in sys.argv)

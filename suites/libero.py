@@ -833,12 +833,10 @@ class LiberoGoal(LiberoSuite):
     #    short of its lowering target until the phase's step budget ran out
     # 4: the demos start with the arm's joints off the reset pose (ARM_START_NOISE), as LIBERO's initial
     #    states hold it; the same seeds, so the evaluation starts are version 3's
-    # (5: a probe of a larger arm-pose spread, never committed; its caches may exist: skipped)
-    # 6: the top drawer's script slides the grasped bowl out from under the open drawer before lifting
-    #    it and grasps the rim 0.35 rad round from +x, clear of the drawer's handle (27 % -> 100 % of its
-    #    training starts); the same starts
-    version = "6"
-    demos_kept_from = ("4", ("open_the_top_drawer_and_put_the_bowl_inside",))
+    # (5 and 6 were tried and not kept, and their caches may exist in a results root: never reuse them.
+    #  5: a wider arm-pose spread; 6: the top drawer's slide variant, suites/libero_demos.py
+    #  top_drawer_and_bowl, a better demonstrator whose demos trained a worse policy: docs/results.md)
+    version = "4"
     arm_start_noise = ARM_START_NOISE
     benchmark = "libero_goal"
     max_steps = 300

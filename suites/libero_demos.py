@@ -307,22 +307,23 @@ BOWL_RIM_X = np.array([0.034, 0.0, 0.02])  # the rim grasp on the bowl's +x side
 
 
 def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "wooden_cabinet_1_top_region",
-                        pull: float = 0.15, tilt: float = 0.5, phi: float = 0.35, slide_margin: float = 0.015) -> Script:
+                        pull: float = 0.15, tilt: float = 0.5, phi: float = 0.0,
+                        slide_margin: float | None = None) -> Script:
     """Open the top drawer to q ~ -0.145 (not all the way: fully open, its front stands over the bowl's
     usual place), raise the hand turning it back to pointing down (fingers along x),
     rim-grasp the bowl at ``phi`` rad round its rim from +x toward +y with the hand tilted ``tilt`` rad
     about the fingers' axis (the bowl sits just in front of the drawer: an upright palm hits the
-    drawer's front), slide it out from under the open drawer (toward +y until its back edge is
-    ``slide_margin`` in front of the drawer's front, both read when the slide starts; 0 where it is
-    clear), lift it and lower it into the drawer, centred in y between the cabinet's front edge and the
-    drawer's front (read after the drawer opened), at the region site's x.
+    drawer's front), lower it into the drawer, centred in y between the cabinet's front edge and the
+    drawer's front (read after the drawer opened), at the region site's x. Fails where the bowl stands
+    so close to the cabinet (its centre under 0.245 m in front of the cabinet's origin) that the open
+    drawer overhangs its back: the outer finger lands on the drawer's handle.
 
-    Version 6 of libero-goal (the slide, phi 0.35 instead of 0): where the bowl stood close to the
-    cabinet (its centre under 0.245 m in front of the cabinet's origin) the open drawer overhangs the
-    bowl's back; at phi = 0 the outer finger landed on the drawer's handle and the hand hung above the
-    bowl for the phase's 100 steps, and at phi = 0.35 without the slide the lifted bowl caught under
-    the drawer and slipped out of the grasp (experiments/top_drawer_phases.py: 7 of 16 training starts
-    before, 16 of 16 after)."""
+    ``phi = 0.35, slide_margin = 0.015`` (tried as libero-goal version 6 on 2026-12-24, not kept): the grasp
+    clear of the handle, then a slide of the grasped bowl toward +y until its back edge is ``slide_margin`` in
+    front of the drawer's front (both read when the slide starts), before the lift (without it the lifted bowl
+    catches under the drawer and slips out). The demonstrator then succeeds from 16 of 16 training starts
+    (7 of 16 without) and 20 of 20 of LIBERO's states (experiments/top_drawer_phases.py --slide), but MT-ACT
+    trained on its demos scored 0 of 20 on the task against 8 (docs/results.md, "The slide variant")."""
     m, d = env.raw.sim.model, env.raw.sim.data
     base = m.body_name2id("wooden_cabinet_1_base")
     drawer = m.body_name2id("wooden_cabinet_1_cabinet_top")
@@ -336,18 +337,19 @@ def top_drawer_and_bowl(env, obj: str = "akita_black_bowl_1", region: str = "woo
     drawer_front = lambda: float(d.xpos[drawer][1]) - front0 + cab_front  # the open drawer's front (world y)
 
     def place():
-        y = 0.5 * (cab_front + drawer_front() - 0.005)
+        front = drawer_front() - 0.005
+        y = 0.5 * (cab_front + front)
         return np.array([env._place(region)[0], y, 0.0])
 
     def phases(ref):
         eef = lambda: ref[0].eef()
         out = lambda: max(0.0, drawer_front() + slide_margin - (env._place(obj)[1] - BOWL_RADIUS))
         pp = pick_place_phases(env, ref, obj, place, grasp, 1.20, 1.105, yaw, rot=rot, descend_steps=30)
+        slide = [] if slide_margin is None else [
+            Phase("slide", lambda: eef() + [0, out(), 0.01], 1, tol=0.01, steps=40, yaw=yaw, rot=rot)]
         return [*drawer_phases(env, "top", ref, pull=pull, back=False),
                 Phase("rise", lambda: eef() + [0, 0.04, 0.12], -1, tol=0.02, steps=40, rot=rot, wmax=0.6),
-                *pp[:3],  # above, descend, close
-                Phase("slide", lambda: eef() + [0, out(), 0.01], 1, tol=0.01, steps=40, yaw=yaw, rot=rot),
-                *pp[3:]]  # lift, carry, lower, open, retreat
+                *pp[:3], *slide, *pp[3:]]  # above, descend, close, (slide), lift, carry, lower, open, retreat
     return _script(env, phases, yaw=yaw)
 
 

@@ -380,20 +380,21 @@ def test_demos_in_two_worker_processes_equal_one_process(libero):
     assert all(np.array_equal(x.obs, y.obs) and np.array_equal(x.actions, y.actions) for x, y in zip(one, two))
 
 
-# The top drawer's script failed where the bowl stands close to the cabinet (version 4: 7 of 16 training
-# starts, 5 of 12 of these evaluation states): at phi = 0 the outer finger landed on the open drawer's
-# handle, and a bowl grasped clear of it caught under the open drawer when lifted. Version 6 grasps at
-# phi = 0.35 and slides the bowl out first (20 of 20 evaluation states, 40 of 40 training starts,
-# experiments/top_drawer_phases.py). Its check is a rate over twelve fixed starts plus the close layouts by
-# name: a rate alone hides which layout a change broke (version 3's minimum approach speed turned eval
-# state 0 from a success into a missed grasp, CI 2026-12-18, while the old rate held).
+# The one script that fails on many layouts (docs/suites-libero.md: 25/81 of the sampled training starts;
+# scripts version 3, eval init states 0-11: 5/12 here). Where the bowl stands close to the cabinet, the
+# open top drawer's handle overhangs it and the outer finger lands on the handle. Its check is a rate over
+# twelve fixed starts, not two starts: version 3's minimum approach speed turned eval state 0 from a
+# success into a missed grasp (CI, 2026-12-18) while the rate stayed where it was.
 TOP_DRAWER = "open_the_top_drawer_and_put_the_bowl_inside"
-TOP_DRAWER_MIN = 11  # of 12
-TOP_DRAWER_CLOSE = (7, 8)  # training starts (demo_init, seed 0) with the bowl 0.223 / 0.228 m in front of the cabinet
+TOP_DRAWER_MIN = 3  # of 12
+# training starts (demo_init, seed 0) with the bowl 0.223 / 0.228 m in front of the cabinet: the default script
+# fails on both, the slide variant (tried as version 6, not kept: docs/results.md) succeeds
+TOP_DRAWER_CLOSE = (7, 8)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task_id", __import__("suites.libero_demos", fromlist=["COVERED"]).COVERED["libero-goal"])
+@pytest.mark.parametrize("task_id", [t for t in __import__("suites.libero_demos", fromlist=["COVERED"]).COVERED[
+    "libero-goal"] if t != TOP_DRAWER])
 def test_demonstrator_on_two_init_states(libero, task_id):
     from suites.libero_demos import COVERED, rollout
 
@@ -423,18 +424,34 @@ def test_top_drawer_demonstrator_keeps_its_rate(libero):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("i", TOP_DRAWER_CLOSE)
-def test_top_drawer_demonstrator_where_the_bowl_is_close(libero, i):
-    """Regression (version 6): the bowl close to the cabinet, under the open drawer's front."""
-    from suites.libero_demos import rollout
+def test_top_drawer_slide_variant_where_the_bowl_is_close(libero, i):
+    """The slide variant (``top_drawer_and_bowl(phi=0.35, slide_margin=0.015)``) succeeds where the bowl stands
+    close to the cabinet, under the open drawer's front, and the default script fails there."""
+    from suites.libero_demos import SCRIPTS, top_drawer_and_bowl
 
     env = _env(libero, GOAL, TOP_DRAWER, cameras=())
     seed, k = GOAL.demo_init(TOP_DRAWER, i, 0)
+
+    def run(make):
+        env.reset(seed=seed, options={"init_index": k})
+        script = make(env)
+        for _ in range(GOAL.max_steps):
+            a = script.action()
+            if a is None:
+                return False
+            _, _, _, truncated, info = env.step(a)
+            if info["success"]:
+                return True
+            if truncated:
+                return False
+        return False
+
     env.reset(seed=seed, options={"init_index": k})
     m, d = env.raw.sim.model, env.raw.sim.data
     gap = d.xpos[m.body_name2id("akita_black_bowl_1_main")][1] - d.xpos[m.body_name2id("wooden_cabinet_1_base")][1]
     assert gap < 0.235, f"start {i} is no longer a close layout ({gap:.3f} m): pick another"
-    ep = rollout(env, TOP_DRAWER, seed, k, GOAL.max_steps)
-    assert ep["success_step"] is not None and ep["achieved"] == {TOP_DRAWER}, i
+    assert run(lambda e: top_drawer_and_bowl(e, phi=0.35, slide_margin=0.015)), i
+    assert not run(lambda e: SCRIPTS["libero-goal"](e, TOP_DRAWER)), i
 
 
 # ---- recorded demonstrations (suites/libero_data.py) ---------------------------------------------------

@@ -50,11 +50,11 @@ def test_default_keys_are_unchanged():
     (so every earlier tokenizer and training keeps its key): no ``demos`` or ``demos_digest`` entry."""
     cfg = resolve(None, suite="libero-goal")  # the defaults, no preset
     assert to_dict(cfg)["data"]["demos"] == ""
-    # libero-goal's version 6 (its scripted demonstrators and demo starts, docs/suites-libero.md) is in the
+    # libero-goal's version 4 (its scripted demonstrators and demo starts, docs/suites-libero.md) is in the
     # key as every bumped suite version is (harness/protocol/store.py ``_data``); data.demos adds nothing
     # when unset
     before = {"suite": "libero-goal", "n_demos": 25, "demo_seed": 0, "horizon": 16, "val_every": 10,
-              "suite_version": "6"}
+              "suite_version": "4"}
     tok = store.tokenizer_preimage(cfg)
     d = to_dict(cfg)
     old_tokenizer = {k: v for k, v in d["tokenizer"].items() if k != "loss_scale"}  # a later field, out at its default
