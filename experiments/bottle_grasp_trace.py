@@ -63,37 +63,52 @@ def line(who: str, r: dict) -> str:
             f"x, y, z every 8 steps before (cm): " + " ".join("%.1f,%.1f,%.1f" % tuple(100 * p) for p in r["path"]))
 
 
-def main(run_dir: str, per_task: int = 10, starts: str = "eval") -> None:
-    from harness.stages.pipeline import load_policy
+def actors(env, policy, suite, cfg, task: str, k: int):
+    """(policy, demonstrator) for ``trace``, each starting from episode ``k``'s state of ``task`` ("reset"
+    resets ``env`` there): the policy as the evaluator runs it (its chunks, ``eval.n_exec`` open loop, w = 1,
+    episode k's generator), the task's scripted demonstrator."""
     from suites.libero_demos import SCRIPTS
+
+    seed, init = suite.eval_init(task, k)
+    exe, gen = ev.ChunkExecutor(cfg.eval.n_exec), torch.Generator().manual_seed(k)
+
+    def pol(obs):
+        if isinstance(obs, str):
+            return env.reset(seed=seed, options={"init_index": init})[0]
+        if exe.needs_plan():
+            exe.push(policy.act(np.asarray(obs)[None], [task], ev.Guidance(), [gen])[0])
+        return exe.next()
+
+    script = []
+
+    def demo(obs):
+        if isinstance(obs, str):
+            o = env.reset(seed=seed, options={"init_index": init})[0]
+            script[:] = [SCRIPTS["libero-goal"](env, task)]
+            return o
+        return script[0].action()
+
+    return pol, demo
+
+
+def load_run(run_dir: str, starts: str = "eval"):
+    """(cfg, policy, suite) of a finished training, loaded as an evaluation worker loads it (``starts``:
+    eval, val or train, ``eval.starts``)."""
+    from harness.stages.pipeline import load_policy
 
     run = Path(run_dir)
     cfg = load_policy(run).cfg
     ev._init_worker(str(run), {"cfg_weight": 1.0, "critic_lambda": 0.0}, 1, None,
                     starts=training_starts(cfg, run.parents[3], starts) if starts != "eval" else None)
-    policy, suite = ev._W["policy"], ev._W["suite"]
+    return cfg, ev._W["policy"], ev._W["suite"]
+
+
+def main(run_dir: str, per_task: int = 10, starts: str = "eval") -> None:
+    cfg, policy, suite = load_run(run_dir, starts)
     for task in TASKS:
         env = suite.make_env(task)
         for k in range(per_task):
-            seed, init = suite.eval_init(task, k)
-            exe, gen = ev.ChunkExecutor(cfg.eval.n_exec), torch.Generator().manual_seed(k)
-
-            def pol(obs):
-                if isinstance(obs, str):
-                    return env.reset(seed=seed, options={"init_index": init})[0]
-                if exe.needs_plan():
-                    exe.push(policy.act(np.asarray(obs)[None], [task], ev.Guidance(), [gen])[0])
-                return exe.next()
-
-            script = []
-
-            def demo(obs):
-                if isinstance(obs, str):
-                    o = env.reset(seed=seed, options={"init_index": init})[0]
-                    script[:] = [SCRIPTS["libero-goal"](env, task)]
-                    return o
-                return script[0].action()
-
+            pol, demo = actors(env, policy, suite, cfg, task, k)
             print(f"{task} start {k}:\n  {line('policy      ', trace(env, pol, suite.max_steps))}\n"
                   f"  {line('demonstrator', trace(env, demo, suite.max_steps))}", flush=True)
         env.close()

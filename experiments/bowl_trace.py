@@ -15,14 +15,11 @@ from __future__ import annotations
 import math
 import os
 import sys
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
 
-from harness.stages import evaluator as ev  # noqa: E402
 
 TARGETS = {"put_the_bowl_on_the_plate": "plate_1", "put_the_bowl_on_the_stove": "flat_stove_1_cook_region",
            "put_the_bowl_on_top_of_the_cabinet": "wooden_cabinet_1_top_side",
@@ -62,34 +59,12 @@ def trace(env, act, max_steps: int, target: str) -> str:
 
 
 def main(run_dir: str, n: int, task: str = "put_the_bowl_on_the_plate") -> None:
-    from harness.stages.pipeline import load_policy
-    from suites.libero_demos import SCRIPTS
+    from bottle_grasp_trace import actors, load_run  # this folder is on sys.path when the script runs
 
-    run = Path(run_dir)
-    cfg = load_policy(run).cfg
-    ev._init_worker(str(run), {"cfg_weight": 1.0, "critic_lambda": 0.0}, 1, None, starts=None)
-    policy, suite = ev._W["policy"], ev._W["suite"]
+    cfg, policy, suite = load_run(run_dir)
     env = suite.make_env(task)
     for k in range(n):
-        seed, init = suite.eval_init(task, k)
-        exe, gen = ev.ChunkExecutor(cfg.eval.n_exec), torch.Generator().manual_seed(k)
-
-        def pol(obs):
-            if isinstance(obs, str):
-                return env.reset(seed=seed, options={"init_index": init})[0]
-            if exe.needs_plan():
-                exe.push(policy.act(np.asarray(obs)[None], [task], ev.Guidance(), [gen])[0])
-            return exe.next()
-
-        script = []
-
-        def demo(obs):
-            if isinstance(obs, str):
-                o = env.reset(seed=seed, options={"init_index": init})[0]
-                script[:] = [SCRIPTS["libero-goal"](env, task)]
-                return o
-            return script[0].action()
-
+        pol, demo = actors(env, policy, suite, cfg, task, k)
         print(f"{task} start {k}:\n  policy       {trace(env, pol, suite.max_steps, TARGETS[task])}\n"
               f"  demonstrator {trace(env, demo, suite.max_steps, TARGETS[task])}", flush=True)
     env.close()
