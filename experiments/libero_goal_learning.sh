@@ -196,3 +196,23 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=50 --set train.ste
 #       --set eval.episodes=20 --workers 2 --results "$root"
 #   python experiments/paired_episodes.py "$root"/runs/libero-goal/mtact/86a1767497577120/eval/ff9a9d0943c7e524/episodes.csv \
 #       "$root"/runs/libero-goal/mtact/8966c1852b5b7a30/eval/e687fe8c038790b2/episodes.csv
+# (2026-12-24, session 39, AMD EPYC) the training-to-training spread of version 4's 200 x 20 000 MT-ACT cell: the same
+# recipe at train.seed 1 (and 2), one thread each (two trainings side by side, one core each; the seed-0 cell ran at
+# two threads, so each pair differs in the seed and in the float reduction order), paired on the same 200 starts
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
+    --set train.seed=1 --set eval.episodes=20 --workers 1 --results "$root"
+#   python experiments/paired_episodes.py "$root"/runs/libero-goal/mtact/86a1767497577120/eval/ff9a9d0943c7e524/episodes.csv \
+#       "$root"/runs/libero-goal/mtact/<the seed-1 key>/eval/<its key>/episodes.csv
+# VQActFlow's S = 1 recipe (unit-rms codes, K 512, 128 channels, d_e 64, 6000 tokenizer steps) on version 4's 200
+# clean demos, 10 000 steps, one thread, beside the seed-1 training: the matched comparison with MT-ACT on the same
+# demos and starts
+$h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set train.steps=10000 --set eval.episodes=20 \
+    --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
+    --set 'methods.vqactflow.latent_scale="codebook_rms"' --set tokenizer.stages=1 --set train.threads=1 --workers 1 \
+    --results "$root"
+# ... and the same VQActFlow policy evaluated at w = 2 (evaluation only)
+$h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set train.steps=10000 --set eval.episodes=20 \
+    --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
+    --set 'methods.vqactflow.latent_scale="codebook_rms"' --set tokenizer.stages=1 --set train.threads=1 --cfg-weight 2 \
+    --workers 1 --results "$root"
+#   python experiments/paired_episodes.py <the w = 1 evaluation's episodes.csv> <the w = 2 one's>

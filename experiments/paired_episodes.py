@@ -1,10 +1,12 @@
 """B - A on the episodes two evaluations share (task, episode index: the same initial states), for cells
 ``harness compare`` cannot name apart (another train.steps, eval.n_exec, data version, demo count):
 
-    python experiments/paired_episodes.py A/episodes.csv B/episodes.csv
+    python experiments/paired_episodes.py A/episodes.csv B/episodes.csv [C/episodes.csv ...]
 
 Prints each file's success, the paired difference with ``harness.protocol.stats.paired``'s stratified bootstrap
-interval, the discordant pairs (only A, only B) and McNemar's exact two-sided p on them.
+interval, the discordant pairs (only A, only B) and McNemar's exact two-sided p on them, and the successes per
+task. With three or more files (e.g. one recipe trained at several seeds: the training-to-training spread), every
+pair's difference, the per-task successes side by side, the mean success and its standard deviation over the files.
 """
 from __future__ import annotations
 
@@ -29,26 +31,40 @@ def mcnemar(only_a: int, only_b: int) -> float:
     return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2**n)
 
 
-def main(a_path: str, b_path: str) -> None:
-    a, b = read(a_path), read(b_path)
-    keys = sorted(set(a) & set(b))
+def shared(runs: list[dict[tuple[str, int], int]], paths: list[str]) -> tuple[list[str], dict[str, list[int]]]:
+    """The tasks and, per task, the episode indices every file holds (the same count for every task)."""
+    keys = sorted(set.intersection(*(set(r) for r in runs)))
     if not keys:
-        raise SystemExit(f"no shared (task, episode) between {a_path} and {b_path}: were they evaluated on the same suite?")
+        raise SystemExit(f"no (task, episode) shared by {', '.join(paths)}: were they evaluated on the same suite?")
     tasks = sorted({t for t, _ in keys})
     E = min(sum(1 for t2, _ in keys if t2 == t) for t in tasks)
-    eps = {t: sorted(e for t2, e in keys if t2 == t)[:E] for t in tasks}
-    A = np.array([[[a[(t, e)] for e in eps[t]] for t in tasks]], dtype=float)
-    B = np.array([[[b[(t, e)] for e in eps[t]] for t in tasks]], dtype=float)
-    res = paired(A, B)
-    oa, ob = int(((A == 1) & (B == 0)).sum()), int(((B == 1) & (A == 0)).sum())
-    print(f"A {100 * A.mean():.1f} %  B {100 * B.mean():.1f} %  ({len(tasks)} tasks x {E} episodes, paired)")
-    print(f"B - A = {100 * res['diff']:+.1f} [{100 * res['lo']:+.1f}, {100 * res['hi']:+.1f}]; only A {oa}, only B {ob}; "
-          f"McNemar p = {mcnemar(oa, ob):.3f}")
-    for i, t in enumerate(tasks):
-        print(f"  {t}: {int(A[0, i].sum())}/{E} -> {int(B[0, i].sum())}/{E}")
+    return tasks, {t: sorted(e for t2, e in keys if t2 == t)[:E] for t in tasks}
+
+
+def main(paths: list[str]) -> None:
+    runs = [read(p) for p in paths]
+    tasks, eps = shared(runs, paths)
+    E = len(eps[tasks[0]])
+    X = [np.array([[[r[(t, e)] for e in eps[t]] for t in tasks]], dtype=float) for r in runs]  # (1, T, E) each
+    names = [chr(ord("A") + i) for i in range(len(paths))]
+    for n, p, x in zip(names, paths, X):
+        print(f"{n} {100 * x.mean():.1f} %  {p}")
+    print(f"({len(tasks)} tasks x {E} episodes, paired)")
+    for i in range(len(X)):
+        for j in range(i + 1, len(X)):
+            res = paired(X[i], X[j])
+            oa, ob = int(((X[i] == 1) & (X[j] == 0)).sum()), int(((X[j] == 1) & (X[i] == 0)).sum())
+            print(f"{names[j]} - {names[i]} = {100 * res['diff']:+.1f} [{100 * res['lo']:+.1f}, {100 * res['hi']:+.1f}]; "
+                  f"only {names[i]} {oa}, only {names[j]} {ob}; McNemar p = {mcnemar(oa, ob):.3f}")
+    if len(X) > 2:
+        rates = np.array([100 * x.mean() for x in X])
+        print(f"mean {rates.mean():.1f} %, standard deviation over the {len(X)} files {rates.std(ddof=1):.1f} points")
+    sep = " -> " if len(X) == 2 else " | "
+    for k, t in enumerate(tasks):
+        print(f"  {t}: " + sep.join(f"{int(x[0, k].sum())}/{E}" for x in X))
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
+    if len(sys.argv) < 3:
         raise SystemExit(__doc__)
-    main(sys.argv[1], sys.argv[2])
+    main(sys.argv[1:])
