@@ -216,3 +216,7 @@ $h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set trai
     --set 'methods.vqactflow.latent_scale="codebook_rms"' --set tokenizer.stages=1 --set train.threads=1 --cfg-weight 2 \
     --workers 1 --results "$root"
 #   python experiments/paired_episodes.py <the w = 1 evaluation's episodes.csv> <the w = 2 one's>
+# ... and its tokenizer's ceiling, the demonstrator's chunks through it from the first 5 of LIBERO's states per task (80.0 %)
+$h ceiling --suite libero-goal --episodes 5 --modes tokens --set data.n_demos=200 --set tokenizer.steps=6000 \
+    --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 --set tokenizer.stages=1 \
+    --set train.threads=1 --workers 1 --results "$root"
