@@ -220,3 +220,7 @@ $h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set trai
 $h ceiling --suite libero-goal --episodes 5 --modes tokens --set data.n_demos=200 --set tokenizer.steps=6000 \
     --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 --set tokenizer.stages=1 \
     --set train.threads=1 --workers 1 --results "$root"
+# the spread's third training (seed 2: 70.0 %), then the three seeds and version 6's cell side by side
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
+    --set train.seed=2 --set eval.episodes=20 --workers 2 --results "$root"
+#   python experiments/paired_episodes.py <seed 0's episodes.csv> <seed 1's> <seed 2's> <version 6's>
