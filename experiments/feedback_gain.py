@@ -6,7 +6,10 @@ the hand. This fits, per task and per axis, the slope of that command on the obj
 over the training demos' first states, for the demonstrator's recorded action and for the policy's first
 predicted action on the same states (teacher-forced: the policy reads the demo's state and instruction).
 A policy that learnt the feedback has the demonstrator's slope (10) and R^2 near 1; one that learnt the
-average approach has a slope near 0. Tasks whose demo moves no object are skipped.
+average approach has a slope near 0. Tasks whose demo moves no object are skipped. For a token method
+(VQActFlow, Discrete Policy, VQ-BeT's tokenizer) one more column: the demonstrator's own first chunk through
+the policy's tokenizer (normalise, encode, nearest codes, decode: the tokens ceiling's codec), so a slope the
+codes cannot carry is told apart from one the policy did not learn.
 
 Usage: experiments/feedback_gain.py RUN_DIR [DEMO_CACHE.npz]
   RUN_DIR: a finished libero-goal training (results/runs/libero-goal/<method>/<key>); DEMO_CACHE: the demo
@@ -23,6 +26,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from harness.stages.ceiling import TokenCodec  # noqa: E402
 from harness.stages.data import split_episodes  # noqa: E402
 from harness.stages.pipeline import ensure_demos, load_policy  # noqa: E402
 from methods.base import Guidance  # noqa: E402
@@ -53,7 +57,10 @@ def main(run_dir: str, cache: str | None = None) -> None:
     episodes = load_cache(Path(cache)) if cache else ensure_demos(cfg, run.parents[3], progress=False)[1]
     train, _ = split_episodes(episodes, cfg.data.val_every)
     print(f"{run.name}: {cfg.method}, {cfg.train.steps} steps, {len(train)} training demos")
-    print(f"{'task':44s} axis  start offset std (cm)  demonstrator slope, R2   policy slope, R2   |policy - demo|")
+    tok = getattr(policy.method, "tokenizer", None)
+    codec = TokenCodec(tok, policy.norm) if tok is not None else None
+    print(f"{'task':44s} axis  start offset std (cm)  demonstrator slope, R2   policy slope, R2   |policy - demo|"
+          + ("   demo through the tokenizer: slope, R2" if codec else ""))
     for task in dict.fromkeys(e.task_id for e in train):
         eps = [e for e in train if e.task_id == task]
         first, last = np.stack([e.obs[0] for e in eps]), np.stack([e.obs[-1] for e in eps])
@@ -67,10 +74,17 @@ def main(run_dir: str, cache: str | None = None) -> None:
         demo = np.stack([e.actions[0] for e in eps])
         gens = [torch.Generator().manual_seed(i) for i in range(len(eps))]
         pred = policy.act(first, [task] * len(eps), Guidance(), gens)[:, 0]
+        H = cfg.data.horizon
+        coded = np.stack([codec(e.actions[:H])[0] for e in eps if len(e.actions) >= H]) if codec else None
         for d, axis in enumerate("xyz"):
             (da, dr), (pa, pr) = fit(rel[:, d], demo[:, d]), fit(rel[:, d], pred[:, d])
-            print(f"{task[:44]:44s} {axis}     {100 * rel[:, d].std():5.2f}               {da:6.2f}, {dr:.3f}"
-                  f"          {pa:6.2f}, {pr:.3f}       {np.abs(pred[:, d] - demo[:, d]).mean():.3f}", flush=True)
+            line = (f"{task[:44]:44s} {axis}     {100 * rel[:, d].std():5.2f}               {da:6.2f}, {dr:.3f}"
+                    f"          {pa:6.2f}, {pr:.3f}       {np.abs(pred[:, d] - demo[:, d]).mean():.3f}")
+            if coded is not None:
+                keep = np.array([len(e.actions) >= H for e in eps])
+                ta, tr = fit(rel[keep, d], coded[:, d])
+                line += f"              {ta:6.2f}, {tr:.3f}"
+            print(line, flush=True)
 
 
 if __name__ == "__main__":
