@@ -224,3 +224,14 @@ $h ceiling --suite libero-goal --episodes 5 --modes tokens --set data.n_demos=20
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
     --set train.seed=2 --set eval.episodes=20 --workers 2 --results "$root"
 #   python experiments/paired_episodes.py <seed 0's episodes.csv> <seed 1's> <seed 2's> <version 6's>
+# (2026-12-24, session 40, AMD EPYC) the 54.0 % VQActFlow policy from its own training demos' starts (63.0 %), its
+# feedback slopes (with the demonstrator's first chunk through its tokenizer), and the same recipe at 20 000 steps
+$h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set train.steps=10000 --set eval.episodes=20 \
+    --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
+    --set 'methods.vqactflow.latent_scale="codebook_rms"' --set tokenizer.stages=1 --set train.threads=1 --set eval.starts=train \
+    --workers 1 --results "$root"
+#   python experiments/feedback_gain.py "$root"/runs/libero-goal/vqactflow/4db73a81b59415bf
+$h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set eval.episodes=20 \
+    --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
+    --set 'methods.vqactflow.latent_scale="codebook_rms"' --set tokenizer.stages=1 --set train.threads=1 --workers 1 \
+    --results "$root"
