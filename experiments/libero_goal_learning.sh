@@ -226,6 +226,7 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.st
 #   python experiments/paired_episodes.py <seed 0's episodes.csv> <seed 1's> <seed 2's> <version 6's>
 # (2026-12-24, session 40, AMD EPYC) the 54.0 % VQActFlow policy from its own training demos' starts (63.0 %), its
 # feedback slopes (with the demonstrator's first chunk through its tokenizer), and the same recipe at 20 000 steps
+# (50.5 %: -3.5 [-10.0, +3.0] paired against 10 000 steps, experiments/paired_episodes.py)
 $h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set train.steps=10000 --set eval.episodes=20 \
     --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
     --set 'methods.vqactflow.latent_scale="codebook_rms"' --set tokenizer.stages=1 --set train.threads=1 --set eval.starts=train \

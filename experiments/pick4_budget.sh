@@ -21,3 +21,9 @@ both --set data.demo_noise=0.1
 $h eval --method vqactflow --suite robosuite-pick4 --set eval.episodes=5 --results "$root"
 $h eval --method vqactflow --suite robosuite-pick4 --set eval.episodes=5 --set 'methods.vqactflow.latent_scale="codebook_rms"' \
     --results "$root"
+# twice the data at the 100-demo row's steps, 10 episodes per task (2026-12-24, AMD EPYC: 17.5 % and 17.5 %)
+$h demos --suite robosuite-pick4 --n 200 --workers 1 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=200 --set train.steps=10000 --set train.threads=1 \
+    --set eval.episodes=10 --workers 1 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=200 --set train.steps=10000 --set train.threads=1 \
+    --set eval.episodes=10 --set eval.starts=train --workers 1 --results "$root"
