@@ -8,6 +8,11 @@ With ``posterior`` (MT-ACT only), each first chunk is decoded twice: from z = 0,
 the CVAE posterior's mean given the demo's own chunk, which sees the target: where the second error is
 far below the first, the decision is carried by z in training and is not learnt from (o, c).
 
+The last line looks at the first yaw command alone (action dimension 5, robosuite's wrist turn): over the
+demos whose first yaw command is clear of zero (|a| > 0.5), the share where the policy's first command has
+the demonstrator's sign, and the mean |command| of each: a policy that averages the two turns has a small
+|command|, one that turns the wrong way has the demonstrator's size and the other sign.
+
 Usage: experiments/first_chunk_error.py RUN_DIR [MAX_DEMOS] [posterior]
   RUN_DIR: a finished training under a results root (results/runs/<suite>/<method>/<key>); the demos are
   read from that root's cache (the same suite version as the tree that runs this script).
@@ -48,6 +53,17 @@ def errors(policy, episodes, t: int, tasks=None, posterior: bool = False) -> np.
     return np.abs(chunks - target).mean((0, 1))
 
 
+def first_yaw(policy, episodes, dim: int = 5) -> tuple[int, float, float, float]:
+    """(demos with a clear first turn, share turned the demonstrator's way, mean |demo|, mean |policy|)."""
+    obs = np.stack([e.obs[0] for e in episodes])
+    gens = [torch.Generator().manual_seed(i) for i in range(len(episodes))]
+    pred = policy.act(obs, [e.task_id for e in episodes], Guidance(), gens)[:, 0, dim]
+    demo = np.array([e.actions[0, dim] for e in episodes])
+    clear = np.abs(demo) > 0.5
+    return (int(clear.sum()), float((np.sign(pred[clear]) == np.sign(demo[clear])).mean()),
+            float(np.abs(demo[clear]).mean()), float(np.abs(pred[clear]).mean()))
+
+
 def main(run_dir: str, max_demos: int = 400, posterior: bool = False) -> None:
     run = Path(run_dir)
     policy = load_policy(run)
@@ -60,6 +76,10 @@ def main(run_dir: str, max_demos: int = 400, posterior: bool = False) -> None:
     ids = list(make_suite(policy.cfg.data.suite).task_ids)
     other = {a: ids[(i + 1) % len(ids)] for i, a in enumerate(ids)}
     print(f"  t =   0, another task's instruction: {errors(policy, episodes, 0, [other[e.task_id] for e in episodes])}")
+    if policy.cfg.data.suite.startswith("robosuite-"):
+        n, agree, d, q = first_yaw(policy, episodes)
+        print(f"  t =   0, the first yaw command: {n} demos turn clearly (|a| > 0.5); the policy turns their way in "
+              f"{100 * agree:.0f} %; mean |command| demonstrator {d:.2f}, policy {q:.2f}")
     if posterior:
         policy.method.eval()
         for t in TIMES:
