@@ -53,15 +53,17 @@ def errors(policy, episodes, t: int, tasks=None, posterior: bool = False) -> np.
     return np.abs(chunks - target).mean((0, 1))
 
 
-def first_yaw(policy, episodes, dim: int = 5) -> tuple[int, float, float, float]:
-    """(demos with a clear first turn, share turned the demonstrator's way, mean |demo|, mean |policy|)."""
+def first_yaw(policy, episodes, dim: int = 5) -> tuple[int, float, float, float, float]:
+    """(demos with a clear first turn, share turned the demonstrator's way, mean |demo|, mean |policy|, and the
+    R^2 of the policy's first command as a predictor of the demonstrator's over all demos)."""
     obs = np.stack([e.obs[0] for e in episodes])
     gens = [torch.Generator().manual_seed(i) for i in range(len(episodes))]
     pred = policy.act(obs, [e.task_id for e in episodes], Guidance(), gens)[:, 0, dim]
     demo = np.array([e.actions[0, dim] for e in episodes])
     clear = np.abs(demo) > 0.5
+    r2 = 1.0 - float(((pred - demo) ** 2).sum() / max(((demo - demo.mean()) ** 2).sum(), 1e-12))
     return (int(clear.sum()), float((np.sign(pred[clear]) == np.sign(demo[clear])).mean()),
-            float(np.abs(demo[clear]).mean()), float(np.abs(pred[clear]).mean()))
+            float(np.abs(demo[clear]).mean()), float(np.abs(pred[clear]).mean()), r2)
 
 
 def main(run_dir: str, max_demos: int = 400, posterior: bool = False) -> None:
@@ -77,9 +79,10 @@ def main(run_dir: str, max_demos: int = 400, posterior: bool = False) -> None:
     other = {a: ids[(i + 1) % len(ids)] for i, a in enumerate(ids)}
     print(f"  t =   0, another task's instruction: {errors(policy, episodes, 0, [other[e.task_id] for e in episodes])}")
     if policy.cfg.data.suite.startswith("robosuite-"):
-        n, agree, d, q = first_yaw(policy, episodes)
+        n, agree, d, q, r2 = first_yaw(policy, episodes)
         print(f"  t =   0, the first yaw command: {n} demos turn clearly (|a| > 0.5); the policy turns their way in "
-              f"{100 * agree:.0f} %; mean |command| demonstrator {d:.2f}, policy {q:.2f}")
+              f"{100 * agree:.0f} %; mean |command| demonstrator {d:.2f}, policy {q:.2f}; R2 of the policy's "
+              f"command against the demonstrator's, all demos: {r2:.2f}")
     if posterior:
         policy.method.eval()
         for t in TIMES:
