@@ -27,3 +27,7 @@ $h eval --method mtact --suite robosuite-pick4 --set data.n_demos=200 --set trai
     --set eval.episodes=10 --workers 1 --results "$root"
 $h eval --method mtact --suite robosuite-pick4 --set data.n_demos=200 --set train.steps=10000 --set train.threads=1 \
     --set eval.episodes=10 --set eval.starts=train --workers 1 --results "$root"
+# the first yaw command's learnability: MT-ACT at 50 demos per task x 3000 steps, version 3 (this line) against the
+# probe branch probe/pick4-rot-gain (commit 4ed897f: ROT_GAIN 0.6 as version 5; run the same two lines from a
+# worktree of it), then `python experiments/first_chunk_error.py <run> 200` on each (2026-12-24: R2 -0.01 and 0.05)
+$h train --method mtact --suite robosuite-pick4 --set data.n_demos=50 --set train.threads=1 --results "$root"
