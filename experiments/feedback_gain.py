@@ -74,14 +74,13 @@ def main(run_dir: str, cache: str | None = None) -> None:
         demo = np.stack([e.actions[0] for e in eps])
         gens = [torch.Generator().manual_seed(i) for i in range(len(eps))]
         pred = policy.act(first, [task] * len(eps), Guidance(), gens)[:, 0]
-        H = cfg.data.horizon
-        coded = np.stack([codec(e.actions[:H])[0] for e in eps if len(e.actions) >= H]) if codec else None
+        keep = np.array([len(e.actions) >= cfg.data.horizon for e in eps])  # demos with a whole first chunk
+        coded = np.stack([codec(e.actions[:cfg.data.horizon])[0] for e, k in zip(eps, keep) if k]) if codec else None
         for d, axis in enumerate("xyz"):
             (da, dr), (pa, pr) = fit(rel[:, d], demo[:, d]), fit(rel[:, d], pred[:, d])
             line = (f"{task[:44]:44s} {axis}     {100 * rel[:, d].std():5.2f}               {da:6.2f}, {dr:.3f}"
                     f"          {pa:6.2f}, {pr:.3f}       {np.abs(pred[:, d] - demo[:, d]).mean():.3f}")
             if coded is not None:
-                keep = np.array([len(e.actions) >= H for e in eps])
                 ta, tr = fit(rel[keep, d], coded[:, d])
                 line += f"              {ta:6.2f}, {tr:.3f}"
             print(line, flush=True)
