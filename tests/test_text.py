@@ -22,3 +22,53 @@ def test_clip_without_local_checkpoint_is_a_clear_error(tmp_path):
         embed(["x"], "clip-b32", "", cache_dir=tmp_path)
     with pytest.raises(TextEncoderError, match="no such folder"):
         embed(["x"], "clip-b32", str(tmp_path / "nope"), cache_dir=tmp_path)
+
+
+def test_standard_text_scale_centres_the_suites_instructions_at_unit_rms():
+    """text.scale = "standard" (issue 21: pick4's four MiniLM vectors differ from their mean by 0.027 rms per
+    entry, and MT-ACT's first chunk moved with the instruction by 0.28 of what the demos do). Fails if the
+    mean is not removed, if the scale is not the remainder's rms, if one instruction gives anything but
+    zeros (or a division by zero), or if "none" changes a bit."""
+    from harness.stages.pipeline import scale_text
+
+    rng = np.random.default_rng(0)
+    v = (0.9 * rng.normal(size=(1, 384)) + 0.03 * rng.normal(size=(4, 384))).astype(np.float32)
+    s = scale_text(v, "standard")
+    assert s.dtype == np.float32 and s.shape == v.shape
+    np.testing.assert_allclose(s.mean(0), 0, atol=1e-5)
+    assert abs(float(np.sqrt((s ** 2).mean())) - 1) < 1e-5
+    d = v - v.mean(0)
+    np.testing.assert_allclose(s, d / np.sqrt((d ** 2).mean()), rtol=1e-5)  # a single scalar for the whole table
+    assert np.array_equal(scale_text(v[:1], "standard"), np.zeros_like(v[:1]))
+    assert scale_text(v, "none") is v
+
+
+def test_the_text_scale_is_in_the_training_key_only_when_set_and_reaches_the_saved_policy(tmp_path):
+    """The default keeps every earlier run's key; "standard" is its own run, and its checkpoint's
+    instruction table is the scaled one, so evaluation conditions the policy on the vectors it was trained
+    on. Fails if the scale is dropped from the key, moves default keys, or is applied in training only."""
+    import torch
+
+    from harness.cli import main
+    from harness.protocol import store
+    from harness.protocol.config import resolve
+    from harness.protocol.registry import make_suite
+    from harness.stages.pipeline import load_policy, method_class, scale_text
+
+    base = resolve("cpu", suite="pointmass-goal", method="mtact")
+    assert "scale" not in store.train_preimage(base, method_class(base))["text"]
+    over = ["data.n_demos=2", "model.d_model=32", "model.layers=1", "model.heads=2", "train.steps=20",
+            "train.batch_size=16", "eval.episodes=1", "text.scale=standard"]
+    cfg = resolve("cpu", suite="pointmass-goal", method="mtact", overrides=over)
+    plain = resolve("cpu", suite="pointmass-goal", method="mtact", overrides=over[:-1])
+    key = lambda c: store.key_of(store.train_preimage(c, method_class(c)))  # noqa: E731
+    assert key(cfg) != key(plain)
+    args = ["eval", "--method", "mtact", "--suite", "pointmass-goal", "--results", str(tmp_path), "--quiet"]
+    for o in over:
+        args += ["--set", o]
+    assert main(args) == 0
+    run = store.run_dir(tmp_path, cfg, method_class(cfg))
+    assert list(run.glob("eval/*/episodes.csv"))
+    suite_texts = [t.instruction for t in make_suite("pointmass-goal").tasks]
+    want = scale_text(embed(suite_texts, "minilm", cache_dir=store.cache_dir(tmp_path)), "standard")
+    torch.testing.assert_close(load_policy(run).text, torch.as_tensor(want), rtol=0, atol=0)

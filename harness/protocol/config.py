@@ -105,6 +105,10 @@ class DataConfig:
 class TextConfig:
     encoder: str = _f("minilm", "frozen text encoder", ("minilm", "clip-b32"))
     path: str = _f("", "local checkpoint folder for clip-b32 (HF CLIP format); minilm ships in its wheel")
+    scale: str = _f("none", "the instruction embeddings as the policy gets them: as encoded, or 'standard': minus "
+                            "their mean over the suite's instructions, divided by the rms of what is left (what "
+                            "tells the tasks apart, at unit scale); in the training key only when set",
+                    ("none", "standard"))
 
 
 @dataclass(frozen=True)

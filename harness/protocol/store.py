@@ -219,6 +219,7 @@ SEED_FIELDS = {"train": ("seed",), "tokenizer": ("seed",), "critic": ("seed",)} 
 # Fields added after protocol 2's results were made: part of a key only when they differ from these
 # values, so every earlier result keeps its key (and stays a cache hit) under the default setting.
 LATER_DEFAULTS = {"data": {"demos": "", "demo_noise": 0.0, "demo_noise_until": "end"}, "obs": {"features": "none", "drop": ""},
+                  "text": {"scale": "none"},
                   "train": {"device": "cpu", "autocast": "none", "fused_adamw": False},
                   "eval": {"device": "cpu", "autocast": "none", "batch_envs": 1, "starts": "eval", "temperature": 1.0},
                   "tokenizer": {"loss_scale": "none"}}
@@ -309,7 +310,7 @@ def train_preimage(cfg: RunConfig, method_cls) -> dict:
     opts = {k: v for k, v in opts.items() if not (k in later and v == later[k])}
     pre = {
         "protocol": PROTOCOL_VERSION, "stage": "policy", "method": cfg.method,
-        "options": opts, "data": _data(cfg, d), "text": d["text"],
+        "options": opts, "data": _data(cfg, d), "text": _section(d["text"], "text"),
         "model": d["model"], "train": _section(d["train"], "train", ("log_every", "keep_ckpt")),
     }
     version = str(getattr(method_cls, "version", "1"))
