@@ -2,7 +2,12 @@
 the evaluator does (its chunks, n_exec open loop, w = 1) and, at every step, ask the scripted demonstrator
 for its action at the same state (DAgger's labelling question; the demonstrator follows the policy's
 trajectory, it never acts). Prints, per 20-step window, the mean |policy - demonstrator| of the arm
-dimensions and the share of steps whose gripper command has the other sign, then the outcome.
+dimensions and the share of steps whose gripper command has the other sign, then the outcome; then the
+demonstrator's phase at the start of each window (on pick4: hover, descend, close, lift, ...), which says
+how far along the demonstrator's plan the policy's state is (a policy stuck above the object keeps the
+demonstrator in its hover); and, on suites whose observation holds each object's position relative to the
+grip site (``object_relative``), per window the horizontal distance (cm) from the grip site to the target
+and the nearest object's name: which object the arm heads for.
 
 Usage: experiments/expert_agreement.py RUN_DIR [EPISODES_PER_TASK] [train]
   RUN_DIR: a finished training (results/runs/<suite>/<method>/<key>); "train": start from the training
@@ -25,6 +30,17 @@ from harness.stages.pipeline import training_starts  # noqa: E402
 WINDOW = 20
 
 
+def nearest(suite, obs: np.ndarray, task: str) -> str:
+    """'<the target's horizontal distance from the grip site, cm>/<the nearest object>' from an observation
+    whose object slots end in their position relative to the grip site and name their tasks
+    (``slot_tasks``: robosuite-pick4); '' on other suites."""
+    if not (getattr(suite, "object_relative", False) and getattr(suite, "slot_tasks", None)):
+        return ""
+    ids, base, k = list(suite.slot_tasks), suite.arm_dim * suite.n_arms, suite.object_dim
+    xy = [np.linalg.norm(obs[base + k * j + k - 3: base + k * j + k - 1]) for j in range(len(ids))]
+    return f"{100 * xy[ids.index(task)]:.0f}/{ids[int(np.argmin(xy))]}"
+
+
 def main(run_dir: str, per_task: int = 2, starts: str = "eval") -> None:
     run = Path(run_dir)
     from harness.stages.pipeline import load_policy
@@ -43,12 +59,14 @@ def main(run_dir: str, per_task: int = 2, starts: str = "eval") -> None:
             obs, info = env.reset(seed=seed, options={"init_index": init})
             exe = ev.ChunkExecutor(n_exec)
             gen = torch.Generator().manual_seed(k)
-            arm_err, grip_flip, success = [], [], False
+            arm_err, grip_flip, phases, near, success = [], [], [], [], False
             for t in range(suite.max_steps):
                 if exe.needs_plan():
                     exe.push(policy.act(np.asarray(obs)[None], [task], ev.Guidance(), [gen])[0])
                 a = np.clip(exe.next(), -1, 1)
                 e = env.expert_action()
+                phases.append(str(getattr(env._expert, "phase", "-")))
+                near.append(nearest(suite, np.asarray(obs), task))
                 arm_err.append(float(np.abs(a[arm] - e[arm]).mean()))
                 grip_flip.append(float(np.any(np.sign(a[grip]) != np.sign(e[grip]))))
                 obs, _, _, truncated, info = env.step(a)
@@ -61,6 +79,10 @@ def main(run_dir: str, per_task: int = 2, starts: str = "eval") -> None:
                  for i in range(0, len(arm_err), WINDOW)]
             print(f"{task} {starts} start {k}: {'success' if success else 'fail'} at step {t + 1}; "
                   f"|arm diff| / gripper flips per {WINDOW} steps: {' '.join(w)}", flush=True)
+            print(f"  the demonstrator's phase per {WINDOW} steps: {' '.join(phases[::WINDOW])}", flush=True)
+            if near[0]:
+                print(f"  target's distance (cm) / the nearest object per {WINDOW} steps: {' '.join(near[::WINDOW])}",
+                      flush=True)
         env.close()
 
 

@@ -419,6 +419,7 @@ class RobosuitePick4(RobosuiteSuite):
     #    what the policy observes (suites/robosuite_pick4_expert.py); the starts are version 1's
     # 3: each object's position relative to the grip site joins the observation (robomimic's low-dim
     #    "object" observation has the same: ``<object>_to_robot0_eef_pos``)
+    # 4, 5, 6: probes on branches, never on main (docs/results.md, issue 21); a next version is 7
     version = "3"
     starts_version = "1"  # the seeds of the starts: versions 2 and 3 are evaluated on version 1's starts (paired)
     arm_velocities = True
@@ -432,6 +433,7 @@ class RobosuitePick4(RobosuiteSuite):
     tasks = tuple(Task(n.lower(), f"pick up the {n.lower()} and place it in its bin", "bin1")
                   for n in ("Can", "Milk", "Bread", "Cereal"))
     env_classes = {n.lower(): PickPlaceEnv for n in PICK4_OBJECTS}
+    slot_tasks = tuple(n.lower() for n in PICK4_OBJECTS)  # the task whose object fills each object slot, in order
 
     # Episode i of every task starts from the same state (paired evaluation and paired demos: the
     # observation never says which object is meant), in disjoint "eval" / "demo" namespaces.

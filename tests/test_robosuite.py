@@ -63,6 +63,15 @@ def test_pick4_starts_are_shared_by_the_tasks_and_disjoint_from_the_demos():
     assert len(demos) == 50 and not demos & {s for s, _ in starts["can"]}
 
 
+def test_pick4_names_the_task_of_each_object_slot_in_the_observation_order():
+    """The state's object slots follow robosuite's object order (PICK4_OBJECTS: milk, bread, cereal, can), not
+    the task order (can, milk, bread, cereal); ``slot_tasks`` says which task's object is in each slot. A
+    probe that assumed the task order read the can's slot as the milk's (experiments/first_turn_probe.py's
+    ``selected`` model, fixed). Fails if the slots and their names part."""
+    assert PICK4.slot_tasks == tuple(n.lower() for n in PICK4_OBJECTS) == ("milk", "bread", "cereal", "can")
+    assert sorted(PICK4.slot_tasks) == sorted(PICK4.task_ids) and PICK4.slot_tasks != tuple(PICK4.task_ids)
+
+
 def test_outcome_rules():
     o = PICK4.outcome
     assert o("can", EpisodeSummary(success=True, achieved={"can"})) == "success"
