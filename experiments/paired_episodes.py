@@ -1,12 +1,14 @@
 """B - A on the episodes two evaluations share (task, episode index: the same initial states), for cells
 ``harness compare`` cannot name apart (another train.steps, eval.n_exec, data version, demo count):
 
-    python experiments/paired_episodes.py A/episodes.csv B/episodes.csv [C/episodes.csv ...]
+    python experiments/paired_episodes.py A/episodes.csv B/episodes.csv [C/episodes.csv ...] [--count=OUTCOMES]
 
 Prints each file's success, the paired difference with ``harness.protocol.stats.paired``'s stratified bootstrap
 interval, the discordant pairs (only A, only B) and McNemar's exact two-sided p on them, and the successes per
 task. With three or more files (e.g. one recipe trained at several seeds: the training-to-training spread), every
 pair's difference, the per-task successes side by side, the mean success and its standard deviation over the files.
+With ``--count=success,missed_grasp`` an episode counts when its outcome column is one of those (here: the
+instructed target engaged, grasped or not) instead of when it succeeded.
 """
 from __future__ import annotations
 
@@ -19,9 +21,13 @@ import numpy as np
 from harness.protocol.stats import paired
 
 
-def read(path: str) -> dict[tuple[str, int], int]:
+def read(path: str, count: frozenset = frozenset()) -> dict[tuple[str, int], int]:
+    """(task, episode) → 1 if the episode succeeded (or, with ``count``, if its outcome is one of them), else 0."""
     with open(path, newline="") as f:
-        return {(r["task"], int(r["episode"])): int(float(r["success"])) for r in csv.DictReader(f)}
+        rows = list(csv.DictReader(f))
+    if count and rows and "outcome" not in rows[0]:
+        raise SystemExit(f"{path} has no outcome column: --count needs episodes.csv files written with outcomes")
+    return {(r["task"], int(r["episode"])): int(r["outcome"] in count if count else float(r["success"])) for r in rows}
 
 
 def mcnemar(only_a: int, only_b: int) -> float:
@@ -41,8 +47,8 @@ def shared(runs: list[dict[tuple[str, int], int]], paths: list[str]) -> tuple[li
     return tasks, {t: sorted(e for t2, e in keys if t2 == t)[:E] for t in tasks}
 
 
-def main(paths: list[str]) -> None:
-    runs = [read(p) for p in paths]
+def main(paths: list[str], count: frozenset = frozenset()) -> None:
+    runs = [read(p, count) for p in paths]
     tasks, eps = shared(runs, paths)
     E = len(eps[tasks[0]])
     X = [np.array([[[r[(t, e)] for e in eps[t]] for t in tasks]], dtype=float) for r in runs]  # (1, T, E) each
@@ -65,6 +71,8 @@ def main(paths: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 3:
+    files = [a for a in sys.argv[1:] if not a.startswith("--count=")]
+    counted = frozenset(o for a in sys.argv[1:] if a.startswith("--count=") for o in a.split("=", 1)[1].split(",") if o)
+    if len(files) < 2:
         raise SystemExit(__doc__)
-    main(sys.argv[1:])
+    main(files, counted)

@@ -31,3 +31,23 @@ $h eval --method mtact --suite robosuite-pick4 --set data.n_demos=200 --set trai
 # probe branch probe/pick4-rot-gain (commit 4ed897f: ROT_GAIN 0.6 as version 5; run the same two lines from a
 # worktree of it), then `python experiments/first_chunk_error.py <run> 200` on each (2026-12-24: R2 -0.01 and 0.05)
 $h train --method mtact --suite robosuite-pick4 --set data.n_demos=50 --set train.threads=1 --results "$root"
+# the instruction's grip (2026-12-25, AMD EPYC, version 3): the 50-demo baseline and the same with the suite's instruction
+# vectors at unit scale, 10 episodes per task (5.0 % and 7.5 %); then `python experiments/first_chunk_error.py <run> 200`
+# on each (grip 0.28 and 0.55). Version 6's one-way grasp turn: experiments/probes/pick4-v6-grasp-turn.patch applied to a
+# worktree of commit 35f3f19, the demos and the first line there (7.5 %)
+$h demos --suite robosuite-pick4 --n 50 --workers 1 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=50 --set train.threads=1 --set eval.episodes=10 \
+    --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=50 --set train.threads=1 --set eval.episodes=10 \
+    --set text.scale=standard --results "$root"
+# 100 demos per task x 10 000 steps, with and without the scale (the two trainings side by side, one thread each)
+$h demos --suite robosuite-pick4 --n 100 --workers 2 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=1 \
+    --set eval.episodes=10 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=1 \
+    --set eval.episodes=10 --set text.scale=standard --results "$root"
+# the scaled policy replanning more often (10.0 % at n_exec 8; 12.5 % and 5.0 %)
+for n in 4 2; do
+  $h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=1 \
+      --set eval.episodes=10 --set text.scale=standard --set eval.n_exec=$n --results "$root"
+done
