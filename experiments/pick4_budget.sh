@@ -51,3 +51,10 @@ for n in 4 2; do
   $h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=1 \
       --set eval.episodes=10 --set text.scale=standard --set eval.n_exec=$n --results "$root"
 done
+# version 6 (experiments/probes/pick4-v6-grasp-turn.patch applied to a worktree of a1fc990; run this script there with
+# its own results root): the same recipe with the scale (2026-12-25: 32.5 %) and without
+$h demos --suite robosuite-pick4 --n 100 --workers 2 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=1 \
+    --set eval.episodes=10 --set text.scale=standard --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=2 \
+    --set eval.episodes=10 --results "$root"
