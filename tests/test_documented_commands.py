@@ -26,8 +26,13 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted((ROOT / "experiments").glob("*.sh"))
 
 RECORDER = """#!/bin/sh
-# records one call: the program's name, then its arguments, NUL-separated, one call per record
-{ printf '%s\\0' "$(basename "$0")" "$@"; printf '\\036\\0'; } >> "$RECORD"
+# records one call: the program's name, then its arguments, NUL-separated, one call per record. The record is
+# built in a file of its own and appended by one write, so calls a script runs side by side (`&`) do not
+# interleave their arguments (printf writes argument by argument)
+t=$(mktemp)
+{ printf '%s\\0' "$(basename "$0")" "$@"; printf '\\036\\0'; } > "$t"
+cat "$t" >> "$RECORD"
+rm -f "$t"
 """
 
 
@@ -53,6 +58,26 @@ def _recorded_calls(script: Path, tmp: Path) -> list[list[str]]:
     assert r.returncode == 0, f"{script.name} did not run through with a recording harness:\n{r.stderr[-2000:]}"
     raw = record.read_text() if record.exists() else ""
     return [c.split("\0")[:-1] for c in raw.split("\036\0") if c]
+
+
+def test_the_recorder_keeps_calls_made_side_by_side_apart(tmp_path):
+    """pick4_versions.sh runs two harness calls at once. The recorder appended each call in two writes (its
+    arguments, then the record's end), and now and then another call's write fell between them: the two
+    merged into one record that no longer parsed (a flaky failure of the test below). Here 20 rounds of 32
+    calls side by side: with the two-write recorder a round of 32 merged two records about once in six
+    tries, and this test failed in 2 of 3 runs; with a record appended by one write it has not failed."""
+    exe = tmp_path / "harness"
+    exe.write_text(RECORDER)
+    exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
+    args = [f"--arg{i}" for i in range(40)]
+    for round_ in range(20):
+        record = tmp_path / f"calls{round_}"
+        procs = [subprocess.Popen([str(exe), f"call{k}", *args], env=dict(os.environ, RECORD=str(record)))
+                 for k in range(32)]
+        assert all(p.wait(timeout=60) == 0 for p in procs)
+        calls = [c.split("\0")[:-1] for c in record.read_text().split("\036\0") if c]
+        assert sorted(c[1] for c in calls) == sorted(f"call{k}" for k in range(32)), f"round {round_}: merged records"
+        assert all(c == ["harness", c[1], *args] for c in calls)
 
 
 def _harness_args(call: list[str]) -> list[str] | None:
