@@ -29,7 +29,7 @@ def test_standard_text_scale_centres_the_suites_instructions_at_unit_rms():
     entry, and MT-ACT's first chunk moved with the instruction by 0.28 of what the demos do). Fails if the
     mean is not removed, if the scale is not the remainder's rms, if one instruction gives anything but
     zeros (or a division by zero), or if "none" changes a bit."""
-    from harness.stages.pipeline import scale_text
+    from harness.stages.text import scale_text
 
     rng = np.random.default_rng(0)
     v = (0.9 * rng.normal(size=(1, 384)) + 0.03 * rng.normal(size=(4, 384))).astype(np.float32)
@@ -53,7 +53,8 @@ def test_the_text_scale_is_in_the_training_key_only_when_set_and_reaches_the_sav
     from harness.protocol import store
     from harness.protocol.config import resolve
     from harness.protocol.registry import make_suite
-    from harness.stages.pipeline import load_policy, method_class, scale_text
+    from harness.stages.pipeline import load_policy, method_class
+    from harness.stages.text import scale_text
 
     base = resolve("cpu", suite="pointmass-goal", method="mtact")
     assert "scale" not in store.train_preimage(base, method_class(base))["text"]

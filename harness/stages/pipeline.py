@@ -45,7 +45,7 @@ from harness.stages.data import (
     write_demos,
     write_images,
 )
-from harness.stages.text import DIMS, embed
+from harness.stages.text import DIMS, embed, scale_text
 from harness.stages.tokenizer import VQVAE
 from harness.stages.trainer import LoopConfig, train
 from methods.base import PolicySpec
@@ -445,18 +445,6 @@ def text_table(cfg: RunConfig, suite, root: Path) -> torch.Tensor:
     vectors it was trained with."""
     vecs = embed([t.instruction for t in suite.tasks], cfg.text.encoder, cfg.text.path, store.cache_dir(root))
     return torch.as_tensor(scale_text(vecs, cfg.text.scale))
-
-
-def scale_text(vecs: np.ndarray, scale: str) -> np.ndarray:
-    """``standard``: the (n, Dt) embeddings minus their mean over the n instructions, divided by the rms of
-    the remainder, so what tells the tasks apart has unit scale per entry (MiniLM's unit vectors of a suite's
-    instructions share most of their length: pick4's four differ from their mean by an rms of 0.027 per
-    entry); one instruction (nothing to tell apart) gives zeros. ``none``: as encoded."""
-    if scale == "none":
-        return vecs
-    centred = vecs - vecs.mean(0, keepdims=True)
-    rms = float(np.sqrt((centred ** 2).mean()))
-    return (centred / rms if rms > 0 else centred).astype(vecs.dtype)
 
 
 @dataclass

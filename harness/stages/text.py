@@ -103,6 +103,18 @@ def embed(texts: list[str], encoder: str = "minilm", path: str = "", cache_dir: 
     return np.stack([out[t] for t in texts]).astype(np.float32)
 
 
+def scale_text(vecs: np.ndarray, scale: str) -> np.ndarray:
+    """``standard``: the (n, Dt) embeddings minus their mean over the n instructions, divided by the rms of
+    the remainder, so what tells the tasks apart has unit scale per entry (MiniLM's unit vectors of a suite's
+    instructions share most of their length: pick4's four differ from their mean by an rms of 0.027 per
+    entry); one instruction (nothing to tell apart) gives zeros. ``none``: as encoded."""
+    if scale == "none":
+        return vecs
+    centred = vecs - vecs.mean(0, keepdims=True)
+    rms = float(np.sqrt((centred ** 2).mean()))
+    return (centred / rms if rms > 0 else centred).astype(vecs.dtype)
+
+
 def _read_vector(path: Path, dim: int) -> np.ndarray:
     v = np.load(path, allow_pickle=False)
     if v.shape != (dim,) or not np.all(np.isfinite(v)):
