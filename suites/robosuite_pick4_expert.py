@@ -19,7 +19,9 @@ Design (measured in ../shared/notes/robosuite-and-libero.md §1.4, reimplemented
 - position: P-control ``clip(10 (target − site), −1, 1)``; orientation: ``clip(2 axisangle(R* Rᵀ))``
   towards a top-down gripper whose closing axis (the grip site's x axis) makes the object's yaw plus
   a per-object offset (``GRASP_YAW``: across each box's narrow side), taken modulo
-  π (the two fingers are symmetric) nearest to the current yaw;
+  π (the two fingers are symmetric): version 7 turns onto the grasp that leaves the wrist joint in a fixed
+  window (``grasp_turn``: from the start pose nearly always the same way, up to π), and the hover ends
+  only once the gripper is turned; version 3 took the nearer of the two;
 - after the lift, robosuite's own grasp check (``env._check_grasp``); a failed grasp re-approaches the
   object where it now is, up to ``RETRIES`` times.
 
@@ -42,6 +44,8 @@ OPEN_GAP = 0.075  # m: finger separation (joint 0 − joint 1) of a fully open g
 OPEN_STOP = 0.037  # m: a finger joint beyond this is at its open stop (0.04)
 RETRIES = 2
 POS_GAIN, ROT_GAIN = 10.0, 2.0
+WRIST_TOP = 0.9  # rad: the highest wrist joint (Panda joint 7, limits ±2.90) a grasp turn ends at (version 7)
+YAW_TOL = 0.1  # rad: the hover ends once the gripper is also this close to its grasp yaw (version 7)
 TOL = 0.01  # m: a waypoint is reached within this distance
 PHASE_STEPS = 80  # a move phase gives up waiting for its waypoint after this many steps
 STALL = 0.001  # m per step: a move phase slower than this (observed velocity × step) has stalled (contact)
@@ -67,6 +71,23 @@ def topdown(yaw: float) -> np.ndarray:
 def wrap_half_pi(a: float) -> float:
     """``a`` modulo π, in [−π/2, π/2)."""
     return float((a + np.pi / 2) % np.pi - np.pi / 2)
+
+
+def grasp_turn(offset: float, wrist: float) -> float:
+    """The yaw turn (rad) onto one of the two symmetric grasps, ``offset`` modulo π: the one after which the
+    wrist joint (``wrist``, rad; a positive yaw turn lowers it one for one) lies in (WRIST_TOP − π, WRIST_TOP]
+    (suite version 7). From the start pose (wrist ≈ 0.77 rad) that is a turn in [−0.13, π − 0.13): nearly
+    always the same way, so the first command is +1 or small wherever the object lies. Version 3 took the
+    nearer grasp (``wrap_half_pi``: a turn in [−π/2, π/2)), whose first command flips from +1 to −1 as the
+    object's yaw crosses a boundary: a step function of the observation at the first step, where nothing
+    else tells a policy which way to turn (issue 21, docs/results.md)."""
+    turn = wrap_half_pi(offset)
+    after = wrist - turn
+    if after > WRIST_TOP:
+        turn += np.pi
+    elif after <= WRIST_TOP - np.pi:
+        turn -= np.pi
+    return float(turn)
 
 
 def site_velocity(sim, site: int) -> np.ndarray:
@@ -107,6 +128,16 @@ class PickPlaceExpert:
         R = np.array(d.body_xmat[self.body]).reshape(3, 3)
         return np.array(d.body_xpos[self.body]), float(np.arctan2(R[1, 0], R[0, 0]))
 
+    def _wrist(self) -> float:
+        """The wrist joint's angle (Panda joint 7, in the observation)."""
+        return float(self.env.sim.data.qpos[self.robot._ref_joint_pos_indexes[-1]])
+
+    def _yaw_error(self) -> float:
+        """|grasp yaw − the grip site's yaw|, wrapped to [0, π]."""
+        _, R = self._site()
+        d = self.yaw - float(np.arctan2(R[1, 0], R[0, 0]))
+        return abs(float(np.arctan2(np.sin(d), np.cos(d))))
+
     def _fingers(self) -> tuple[np.ndarray, np.ndarray]:
         """The two finger joints' positions and velocities (both in the observation)."""
         d = self.env.sim.data
@@ -133,7 +164,7 @@ class PickPlaceExpert:
         if phase == "hover":  # fix the grasp yaw and point from the object's pose at the start of an attempt
             _, R = self._site()
             cur = float(np.arctan2(R[1, 0], R[0, 0]))
-            self.yaw = cur + wrap_half_pi(yaw + GRASP_YAW[self.target] - cur)
+            self.yaw = cur + grasp_turn(yaw + GRASP_YAW[self.target] - cur, self._wrist())
             self.grasp = pos  # the body origin (grasping 2-4 cm lower measured worse for the can and cereal)
 
     # -- control --------------------------------------------------------------------------------------------
@@ -151,9 +182,9 @@ class PickPlaceExpert:
         self.t += 1
         p = self.phase
         above = self.grasp + np.array([0.0, 0.0, HOVER])
-        if p == "hover":
+        if p == "hover":  # above the grasp point, and turned onto the grasp (a turn can take up to π)
             a, done = self._move(above, -1.0)
-            nxt = "descend"
+            done, nxt = done and self._yaw_error() < YAW_TOL, "descend"
         elif p == "descend":
             a, done = self._move(self.grasp, -1.0)
             nxt = "close"

@@ -419,9 +419,12 @@ class RobosuitePick4(RobosuiteSuite):
     #    what the policy observes (suites/robosuite_pick4_expert.py); the starts are version 1's
     # 3: each object's position relative to the grip site joins the observation (robomimic's low-dim
     #    "object" observation has the same: ``<object>_to_robot0_eef_pos``)
-    # 4, 5, 6: probes on branches, never on main (docs/results.md, issue 21); a next version is 7
-    version = "3"
-    starts_version = "1"  # the seeds of the starts: versions 2 and 3 are evaluated on version 1's starts (paired)
+    # 4, 5, 6: probes on branches, never on main (docs/results.md, issue 21)
+    # 7: version 6's probe on main: the demonstrator turns onto the grasp that leaves the wrist in a fixed window
+    #    (nearly always the same way from the start pose) and hovers until turned
+    #    (suites/robosuite_pick4_expert.py ``grasp_turn``)
+    version = "7"
+    starts_version = "1"  # the seeds of the starts: versions 2 to 7 are evaluated on version 1's starts (paired)
     arm_velocities = True
     object_relative = True
     max_steps = 360

@@ -117,4 +117,4 @@ def test_a_new_suite_version_gets_new_tokenizer_and_policy_keys(monkeypatch):
     assert store.key_of(store.tokenizer_preimage(cfg)) != tok and store.key_of(store.train_preimage(cfg, cls)) != pol
     assert store.train_preimage(cfg, cls)["data"]["suite_version"] == "2"
     pick4 = resolve("cpu", suite="robosuite-pick4", method="mtact")
-    assert store.train_preimage(pick4, METHODS.load("mtact"))["data"]["suite_version"] == "3"
+    assert store.train_preimage(pick4, METHODS.load("mtact"))["data"]["suite_version"] == "7"

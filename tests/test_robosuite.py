@@ -83,6 +83,27 @@ def test_outcome_rules():
     assert o("can", EpisodeSummary(sim_error=True, success=True)) == "sim_error"
 
 
+def test_the_grasp_turn_goes_one_way_from_the_start_pose_and_keeps_the_wrist_in_its_window():
+    """Version 7 (issue 21; the probe numbered 6): of the two symmetric grasps (offset modulo π), the demonstrator turns onto the
+    one that leaves the wrist in (WRIST_TOP - π, WRIST_TOP]. From the start pose's wrist (0.77 rad) every
+    offset gives a turn in [-0.13, π - 0.13), so the first yaw command is never a clear -1: version 3's
+    nearer grasp (a turn in [-π/2, π/2)) flipped it from +1 to -1 as the object's yaw crossed a boundary,
+    which no policy learnt at the first step. Fails if the turn is the nearer one again, if it is not the
+    offset modulo π, or if a retry could drive the wrist past its limit (±2.90 rad)."""
+    from suites.robosuite_pick4_expert import ROT_GAIN, WRIST_TOP, grasp_turn
+
+    offsets = np.linspace(-2 * np.pi, 2 * np.pi, 2001)
+    for wrist in (0.77, 0.0, -1.5, -2.4, 0.9, 2.0):
+        turns = np.array([grasp_turn(o, wrist) for o in offsets])
+        assert np.allclose(np.cos(2 * (turns - offsets)), 1.0, atol=1e-9)  # a grasp of the two: offset mod π
+        after = wrist - turns
+        assert np.all(after <= WRIST_TOP + 1e-9) and np.all(after > WRIST_TOP - np.pi - 1e-9)
+        assert np.all(np.abs(after) < 2.90)  # inside Panda joint 7's range
+    start = np.array([grasp_turn(o, 0.77) for o in offsets])
+    assert start.min() >= 0.77 - WRIST_TOP - 1e-9 and start.max() < np.pi
+    assert np.clip(ROT_GAIN * start, -1, 1).min() > -0.3  # the first command: +1 or small, never a clear -1
+
+
 def test_missing_robosuite_is_a_one_line_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "robosuite", None)  # import robosuite -> ImportError
     with pytest.raises(ImportError) as exc:
