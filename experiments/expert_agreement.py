@@ -7,7 +7,9 @@ demonstrator's phase at the start of each window (on pick4: hover, descend, clos
 how far along the demonstrator's plan the policy's state is (a policy stuck above the object keeps the
 demonstrator in its hover); and, on suites whose observation holds each object's position relative to the
 grip site (``object_relative``), per window the horizontal distance (cm) from the grip site to the target
-and the nearest object's name: which object the arm heads for.
+and the nearest object's name: which object the arm heads for. On pick4, every time the policy closes the
+gripper (its grip command turns from open to close), the grip site's offset from the target (x, y, z, cm) and
+its yaw's error from the nearer of the target's two grasps (degrees): where a missed grasp closed.
 
 Usage: experiments/expert_agreement.py RUN_DIR [EPISODES_PER_TASK] [train]
   RUN_DIR: a finished training (results/runs/<suite>/<method>/<key>); "train": start from the training
@@ -41,6 +43,22 @@ def nearest(suite, obs: np.ndarray, task: str) -> str:
     return f"{100 * xy[ids.index(task)]:.0f}/{ids[int(np.argmin(xy))]}"
 
 
+def close_pose(env, task: str) -> str:
+    """'<dx>,<dy>,<dz> cm / <yaw error> deg' of the grip site against the target of a pick4 demonstrator
+    (``env._expert``, a ``PickPlaceExpert``): the offset from the object's body origin (the demonstrator's
+    grasp point) and the yaw error modulo π (the two fingers are symmetric); '' on other suites."""
+    expert = getattr(env, "_expert", None)
+    if expert is None or not hasattr(expert, "_object"):
+        return ""
+    from suites.robosuite_pick4_expert import GRASP_YAW, wrap_half_pi
+
+    site, R = expert._site()
+    pos, yaw = expert._object()
+    err = wrap_half_pi(float(np.arctan2(R[1, 0], R[0, 0])) - yaw - GRASP_YAW[expert.target])
+    d = 100 * (site - pos)
+    return f"{d[0]:+.1f},{d[1]:+.1f},{d[2]:+.1f} cm / {np.degrees(err):+.0f} deg"
+
+
 def main(run_dir: str, per_task: int = 2, starts: str = "eval") -> None:
     run = Path(run_dir)
     from harness.stages.pipeline import load_policy
@@ -59,16 +77,23 @@ def main(run_dir: str, per_task: int = 2, starts: str = "eval") -> None:
             obs, info = env.reset(seed=seed, options={"init_index": init})
             exe = ev.ChunkExecutor(n_exec)
             gen = torch.Generator().manual_seed(k)
-            arm_err, grip_flip, phases, near, success = [], [], [], [], False
+            arm_err, grip_flip, phases, near, closes, success, turn0 = [], [], [], [], [], False, None
+            prev_grip = -1.0
             for t in range(suite.max_steps):
                 if exe.needs_plan():
                     exe.push(policy.act(np.asarray(obs)[None], [task], ev.Guidance(), [gen])[0])
                 a = np.clip(exe.next(), -1, 1)
                 e = env.expert_action()
+                if t == 0 and hasattr(env._expert, "yaw"):  # the demonstrator's grasp turn from the start pose
+                    _, R0 = env._expert._site()
+                    turn0 = float(np.degrees(env._expert.yaw - np.arctan2(R0[1, 0], R0[0, 0])))
                 phases.append(str(getattr(env._expert, "phase", "-")))
                 near.append(nearest(suite, np.asarray(obs), task))
                 arm_err.append(float(np.abs(a[arm] - e[arm]).mean()))
                 grip_flip.append(float(np.any(np.sign(a[grip]) != np.sign(e[grip]))))
+                if grip and prev_grip <= 0 < a[grip[0]] and (pose := close_pose(env, task)):
+                    closes.append(f"t{t} {pose} ({phases[-1]})")
+                prev_grip = float(a[grip[0]]) if grip else prev_grip
                 obs, _, _, truncated, info = env.step(a)
                 if info["success"]:
                     success = True
@@ -83,6 +108,9 @@ def main(run_dir: str, per_task: int = 2, starts: str = "eval") -> None:
             if near[0]:
                 print(f"  target's distance (cm) / the nearest object per {WINDOW} steps: {' '.join(near[::WINDOW])}",
                       flush=True)
+            if closes:
+                print(f"  the policy closes at (grip site - target, yaw error; the demonstrator's phase): "
+                      f"{'; '.join(closes)}; the demonstrator's turn from the start: {turn0:+.0f} deg", flush=True)
         env.close()
 
 

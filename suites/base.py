@@ -191,6 +191,9 @@ class Suite(ABC):
     # that data.horizon = 0 and eval.n_exec = 0 resolve to (harness/protocol/config.py suite_timing). In seconds of
     # control they are H * control_dt and n_exec * control_dt; docs/protocol.md gives each suite's choice.
     chunk: tuple[int, int] = (16, 8)
+    # what text.scale = "" resolves to (harness/protocol/config.py suite_text_scale): "none", the encoder's
+    # vectors as they are, or "standard", the suite's instruction vectors centred at unit rms (docs/protocol.md)
+    text_scale: str = "none"
     cameras: tuple[str, ...] = ()  # cameras its envs can render (the first is the default); () = none
     native_cameras: bool = False  # make_env(task, cameras=, image_size=) returns image observations itself
     default_cameras: tuple[str, ...] = ()  # what obs.cameras = "" names (() = the first camera)

@@ -425,6 +425,10 @@ class RobosuitePick4(RobosuiteSuite):
     #    (suites/robosuite_pick4_expert.py ``grasp_turn``)
     version = "7"
     starts_version = "1"  # the seeds of the starts: versions 2 to 7 are evaluated on version 1's starts (paired)
+    # the four instructions differ in one word: MiniLM's vectors differ from their mean by an rms of 0.027 per
+    # entry, and a policy barely told them apart; at unit scale MT-ACT gains +20 points on version 7's demos
+    # (docs/results.md, "robosuite-pick4: what stops the policies")
+    text_scale = "standard"
     arm_velocities = True
     object_relative = True
     max_steps = 360

@@ -73,3 +73,54 @@ def test_the_text_scale_is_in_the_training_key_only_when_set_and_reaches_the_sav
     suite_texts = [t.instruction for t in make_suite("pointmass-goal").tasks]
     want = scale_text(embed(suite_texts, "minilm", cache_dir=store.cache_dir(tmp_path)), "standard")
     torch.testing.assert_close(load_policy(run).text, torch.as_tensor(want), rtol=0, atol=0)
+
+
+def test_an_unset_text_scale_takes_the_suites_choice_and_names_the_same_key_as_the_explicit_one():
+    """text.scale = "" resolves to Suite.text_scale: "standard" on robosuite-pick4 (issue 21: +20 points for
+    MT-ACT on version 7's demos), "none" elsewhere, whose keys do not move. Fails if the suite's choice is
+    not applied, if naming it explicitly gives another key, or if another suite's key gains the field."""
+    from harness.protocol import store
+    from harness.protocol.config import resolve
+    from harness.stages.pipeline import method_class
+
+    key = lambda c: store.key_of(store.train_preimage(c, method_class(c)))  # noqa: E731
+    pick4 = resolve("cpu", suite="robosuite-pick4", method="mtact")
+    assert pick4.text.scale == "standard"
+    assert key(pick4) == key(resolve("cpu", suite="robosuite-pick4", method="mtact", overrides=["text.scale=standard"]))
+    assert key(pick4) != key(resolve("cpu", suite="robosuite-pick4", method="mtact", overrides=["text.scale=none"]))
+    for suite in ("pointmass-goal", "metaworld-goal", "libero-goal", "robosuite-bimanual"):
+        cfg = resolve("cpu", suite=suite, method="mtact")
+        assert cfg.text.scale == "none" and "scale" not in store.train_preimage(cfg, method_class(cfg))["text"]
+    with pytest.raises(ValueError, match="text.scale=''"):
+        scale_text_of("")
+
+
+def scale_text_of(scale):
+    from harness.stages.text import scale_text
+
+    return scale_text(np.ones((2, 3), np.float32), scale)
+
+
+def test_a_checkpoint_saved_before_text_scale_existed_loads_with_the_vectors_as_encoded(tmp_path):
+    """A policy whose saved config has no text.scale was trained on the encoder's vectors: it loads as
+    "none" (so its eval keys and tables do not move), not as the suite's choice. Fails if the missing field
+    resolves to "" or to the suite's scale."""
+    from harness.cli import main
+    from harness.protocol import store
+    from harness.protocol.config import resolve
+    from harness.stages.pipeline import load_policy, method_class
+
+    over = ["data.n_demos=2", "model.d_model=32", "model.layers=1", "model.heads=2", "train.steps=2",
+            "train.batch_size=8"]
+    args = ["train", "--method", "mtact", "--suite", "pointmass-goal", "--results", str(tmp_path), "--quiet"]
+    for o in over:
+        args += ["--set", o]
+    assert main(args) == 0
+    cfg = resolve("cpu", suite="pointmass-goal", method="mtact", overrides=over)
+    run = store.run_dir(tmp_path, cfg, method_class(cfg))
+    state = store.load_torch(run / "model.pt")
+    del state["config"]["text"]["scale"]
+    import torch
+
+    torch.save(state, run / "model.pt")
+    assert load_policy(run).cfg.text.scale == "none"

@@ -105,10 +105,11 @@ class DataConfig:
 class TextConfig:
     encoder: str = _f("minilm", "frozen text encoder", ("minilm", "clip-b32"))
     path: str = _f("", "local checkpoint folder for clip-b32 (HF CLIP format); minilm ships in its wheel")
-    scale: str = _f("none", "the instruction embeddings as the policy gets them: as encoded, or 'standard': minus "
-                            "their mean over the suite's instructions, divided by the rms of what is left (what "
-                            "tells the tasks apart, at unit scale); in the training key only when set",
-                    ("none", "standard"))
+    scale: str = _f("", "the instruction embeddings as the policy gets them: as encoded ('none'), or 'standard': "
+                        "minus their mean over the suite's instructions, divided by the rms of what is left (what "
+                        "tells the tasks apart, at unit scale); '' = the suite's choice (Suite.text_scale: "
+                        "'standard' on robosuite-pick4, 'none' elsewhere); in the training key when not 'none'",
+                    ("", "none", "standard"))
 
 
 @dataclass(frozen=True)
@@ -385,9 +386,25 @@ def resolve(preset: str | None = "cpu", config_file: str | Path | None = None, o
             cur = cur.setdefault(k, {})
         cur[keys[-1]] = value
         data = _deep_merge(data, nested)
-    cfg = suite_timing(from_dict(RunConfig, data))
+    cfg = suite_text_scale(suite_timing(from_dict(RunConfig, data)))
     check(cfg)
     return cfg
+
+
+def suite_text_scale(cfg: RunConfig) -> RunConfig:
+    """``text.scale`` unset ('') takes the suite's choice (``Suite.text_scale``: docs/protocol.md). The
+    resolved config holds it, so a run that names it explicitly gets the same key, and 'none' keeps every
+    earlier key (``store.LATER_DEFAULTS``)."""
+    if cfg.text.scale:
+        return cfg
+    from harness.protocol.registry import SUITES, UnknownName
+
+    name = cfg.data.suite.partition("@")[0]
+    try:
+        scale = SUITES.load(name).text_scale
+    except UnknownName as e:
+        raise ConfigError(f"data.suite={name!r}: {e}") from None
+    return dataclasses.replace(cfg, text=dataclasses.replace(cfg.text, scale=scale))
 
 
 def suite_timing(cfg: RunConfig) -> RunConfig:

@@ -441,10 +441,10 @@ def training_starts(cfg: RunConfig, root: Path, which: str = "train") -> dict[st
 
 def text_table(cfg: RunConfig, suite, root: Path) -> torch.Tensor:
     """(n_tasks, Dt) frozen embeddings of the suite's instructions, in suite task order, scaled by
-    ``text.scale`` (``scale_text``). The table is saved in the checkpoint, so a loaded policy gets the very
-    vectors it was trained with."""
+    ``text.scale`` (``scale_text``; unset, the suite's ``text_scale``, as ``resolve`` gives it). The table is
+    saved in the checkpoint, so a loaded policy gets the very vectors it was trained with."""
     vecs = embed([t.instruction for t in suite.tasks], cfg.text.encoder, cfg.text.path, store.cache_dir(root))
-    return torch.as_tensor(scale_text(vecs, cfg.text.scale))
+    return torch.as_tensor(scale_text(vecs, cfg.text.scale or suite.text_scale))
 
 
 @dataclass
@@ -945,7 +945,10 @@ def load_policy(run: Path) -> LoadedPolicy:
     state = store.load_artefact(path, load_policy_state, "policy checkpoint")
     if state is None:
         raise FileNotFoundError(f"no trained policy at {path}: run `harness train` with the same options first")
-    cfg = from_dict(RunConfig, state["config"])
+    saved = state["config"]
+    if "scale" not in saved.get("text", {}):  # saved before text.scale existed: the vectors as encoded
+        saved = saved | {"text": saved.get("text", {}) | {"scale": "none"}}
+    cfg = from_dict(RunConfig, saved)
     spec_d = dict(state["spec"])
     spec = PolicySpec(**(spec_d | {"task_ids": tuple(spec_d["task_ids"]), "cameras": tuple(spec_d.get("cameras", ()))}))
     cls = method_class(cfg)

@@ -110,6 +110,8 @@ def scale_text(vecs: np.ndarray, scale: str) -> np.ndarray:
     entry); one instruction (nothing to tell apart) gives zeros. ``none``: as encoded."""
     if scale == "none":
         return vecs
+    if scale != "standard":
+        raise ValueError(f"text.scale={scale!r}: use 'none' or 'standard'")
     centred = vecs - vecs.mean(0, keepdims=True)
     rms = float(np.sqrt((centred ** 2).mean()))
     return (centred / rms if rms > 0 else centred).astype(vecs.dtype)
