@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# Issue 21, robosuite-pick4 at this tree's suite version (3): MT-ACT at the cpu preset, then the budget and
-# data questions, each from the evaluation starts and its own training demos' starts, 5 episodes per task
-# (docs/results.md, "robosuite-pick4: what stops the policies"). The 10k-step row of that table ran at
-# version 2 (experiments/pick4_versions.sh's worktree of 581dcc2: the same command there).
+# Issue 21, robosuite-pick4: MT-ACT at the cpu preset, then the budget and data questions, each from the
+# evaluation starts and its own training demos' starts, 5 episodes per task (docs/results.md, "robosuite-pick4:
+# what stops the policies"). Every line above "version 7" ran at suite version 3 with the instruction vectors
+# as encoded (text.scale none unless set): to rerun them, run this script from a worktree of commit 79ea83b
+# (`git worktree add /tmp/v3 79ea83b`). On this tree pick4 is version 7 and text.scale is standard by default,
+# so those lines give version 7's figures. The 10k-step row of that table ran at version 2
+# (experiments/pick4_versions.sh's worktree of 581dcc2: the same command there).
 # Usage: experiments/pick4_budget.sh [RESULTS_DIR]   (default results/; resumes: every stage is cached)
 set -euo pipefail
 cd "$(dirname "$0")/.."
