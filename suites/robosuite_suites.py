@@ -430,6 +430,8 @@ class RobosuitePick4(RobosuiteSuite):
     # (docs/results.md, "robosuite-pick4: what stops the policies")
     text_scale = "standard"
     arm_velocities = True
+    # what obs.drop may leave out (the layout of RobosuiteEnv.state; tests/test_robosuite.py checks each block)
+    state_blocks = (("arm_joints", 11, 7), ("site_velocity", 18, 3), ("finger_velocity", 21, 2))
     object_relative = True
     max_steps = 360
     action_dim = 7

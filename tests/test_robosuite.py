@@ -169,6 +169,10 @@ def test_pick4_env_contract(envs):
     assert obs.shape == (PICK4.obs_dim,) and obs.dtype == np.float32 and np.all(np.isfinite(obs))
     assert info["success"] is False and info["achieved"] == () and info["grasped"] == ()
     assert info["engaged"] is False and len(info["ee_pos"]) == 3 and info["qpos"].shape == (7,)
+    # the blocks obs.drop may remove are where this test finds them (the velocities below)
+    blocks = {name: slice(o, o + k) for name, o, k in PICK4.state_blocks}
+    assert blocks == {"arm_joints": slice(11, 18), "site_velocity": slice(18, 21), "finger_velocity": slice(21, 23)}
+    assert np.allclose(obs[blocks["arm_joints"]], info["qpos"], atol=1e-6)
     objects = obs[23:].reshape(4, 12)
     assert np.all(np.abs(objects[:, 0:2] - np.array([0.1, -0.25])) < 0.2)  # all four start in bin 1
     assert np.allclose(objects[:, 9:12], objects[:, 0:3] - obs[0:3], atol=1e-6)  # relative to the grip site
