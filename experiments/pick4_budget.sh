@@ -61,3 +61,19 @@ $h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set trai
     --set eval.episodes=10 --set text.scale=standard --results "$root"
 $h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=2 \
     --set eval.episodes=10 --results "$root"
+# ---- version 7 (this tree: the one-way grasp turn, text.scale standard by default on pick4; 2026-12-25, AMD EPYC)
+# 100 demos per task x 10 000 steps is the 32.5 % policy (the probe's demos, bit for bit); 200 x 20 000: 65.0 %
+$h demos --suite robosuite-pick4 --n 200 --workers 2 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=1 \
+    --set eval.episodes=10 --workers 1 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
+    --set eval.episodes=10 --workers 1 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
+    --set eval.episodes=10 --set eval.starts=train --workers 1 --results "$root"
+$h eval --method mtact --suite robosuite-pick4 --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
+    --set eval.episodes=20 --workers 1 --results "$root"
+# what the 100 x 10 000 policy observes: without the velocities, without the joint angles
+for drop in site_velocity,finger_velocity arm_joints; do
+  $h eval --method mtact --suite robosuite-pick4 --set data.n_demos=100 --set train.steps=10000 --set train.threads=1 \
+      --set eval.episodes=10 --set obs.drop=$drop --workers 1 --results "$root"
+done
