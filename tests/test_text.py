@@ -91,14 +91,10 @@ def test_an_unset_text_scale_takes_the_suites_choice_and_names_the_same_key_as_t
     for suite in ("pointmass-goal", "metaworld-goal", "libero-goal", "robosuite-bimanual"):
         cfg = resolve("cpu", suite=suite, method="mtact")
         assert cfg.text.scale == "none" and "scale" not in store.train_preimage(cfg, method_class(cfg))["text"]
-    with pytest.raises(ValueError, match="text.scale=''"):
-        scale_text_of("")
-
-
-def scale_text_of(scale):
     from harness.stages.text import scale_text
 
-    return scale_text(np.ones((2, 3), np.float32), scale)
+    with pytest.raises(ValueError, match="text.scale=''"):  # an unresolved value is refused, not read as standard
+        scale_text(np.ones((2, 3), np.float32), "")
 
 
 def test_a_checkpoint_saved_before_text_scale_existed_loads_with_the_vectors_as_encoded(tmp_path):
@@ -108,6 +104,8 @@ def test_a_checkpoint_saved_before_text_scale_existed_loads_with_the_vectors_as_
     from harness.cli import main
     from harness.protocol import store
     from harness.protocol.config import resolve
+    import torch
+
     from harness.stages.pipeline import load_policy, method_class
 
     over = ["data.n_demos=2", "model.d_model=32", "model.layers=1", "model.heads=2", "train.steps=2",
@@ -120,7 +118,5 @@ def test_a_checkpoint_saved_before_text_scale_existed_loads_with_the_vectors_as_
     run = store.run_dir(tmp_path, cfg, method_class(cfg))
     state = store.load_torch(run / "model.pt")
     del state["config"]["text"]["scale"]
-    import torch
-
     torch.save(state, run / "model.pt")
     assert load_policy(run).cfg.text.scale == "none"

@@ -441,10 +441,10 @@ def training_starts(cfg: RunConfig, root: Path, which: str = "train") -> dict[st
 
 def text_table(cfg: RunConfig, suite, root: Path) -> torch.Tensor:
     """(n_tasks, Dt) frozen embeddings of the suite's instructions, in suite task order, scaled by
-    ``text.scale`` (``scale_text``; unset, the suite's ``text_scale``, as ``resolve`` gives it). The table is
+    ``text.scale`` (``scale_text``; ``resolve`` has replaced an unset value with the suite's). The table is
     saved in the checkpoint, so a loaded policy gets the very vectors it was trained with."""
     vecs = embed([t.instruction for t in suite.tasks], cfg.text.encoder, cfg.text.path, store.cache_dir(root))
-    return torch.as_tensor(scale_text(vecs, cfg.text.scale or suite.text_scale))
+    return torch.as_tensor(scale_text(vecs, cfg.text.scale))
 
 
 @dataclass
