@@ -31,6 +31,7 @@ from harness.stages.data import split_episodes  # noqa: E402
 from harness.stages.pipeline import ensure_demos, load_policy  # noqa: E402
 from methods.base import Guidance  # noqa: E402
 from suites.base import Episode  # noqa: E402
+from suites.libero_demos import GAIN  # noqa: E402
 
 POS, POSE = 18, 9  # libero state: proprioception (hand position first), then a 9-d pose per object
 
@@ -61,6 +62,7 @@ def main(run_dir: str, cache: str | None = None) -> None:
     codec = TokenCodec(tok, policy.norm) if tok is not None else None
     print(f"{'task':44s} axis  start offset std (cm)  demonstrator slope, R2   policy slope, R2   |policy - demo|"
           + ("   demo through the tokenizer: slope, R2" if codec else ""))
+    fed = []  # (policy slope, R^2) on the axes where the demonstrator's slope is its GAIN
     for task in dict.fromkeys(e.task_id for e in train):
         eps = [e for e in train if e.task_id == task]
         first, last = np.stack([e.obs[0] for e in eps]), np.stack([e.obs[-1] for e in eps])
@@ -84,6 +86,12 @@ def main(run_dir: str, cache: str | None = None) -> None:
                 ta, tr = fit(rel[keep, d], coded[:, d])
                 line += f"              {ta:6.2f}, {tr:.3f}"
             print(line, flush=True)
+            if abs(da - GAIN) < 0.01:
+                fed.append((pa, pr))
+    if fed:
+        slope, r2 = np.mean(fed, axis=0)
+        print(f"over the {len(fed)} axes where the demonstrator's slope is {GAIN:g}: the policy's mean slope {slope:.2f}, "
+              f"mean R2 {r2:.2f}")
 
 
 if __name__ == "__main__":

@@ -236,3 +236,13 @@ $h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set trai
     --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
     --set 'methods.vqactflow.latent_scale="codebook_rms"' --set tokenizer.stages=1 --set train.threads=1 --workers 1 \
     --results "$root"
+# (2026-12-25, session 43, AMD EPYC, a new results root) the instructions at unit scale (text.scale = standard, pick4's
+# default) on version 4's 200 x 20 000 MT-ACT recipe, paired with the same recipe and seed without it; the two
+# trainings side by side at one thread each (`harness demos --suite libero-goal --n 200 --workers 2` first: 2000 demos
+# in 1443 s, the first 500 of them as --n 50 in 510 s)
+$h demos --suite libero-goal --n 200 --workers 2 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
+    --set train.seed=1 --set eval.episodes=20 --workers 1 --results "$root"
+$h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
+    --set train.seed=1 --set eval.episodes=20 --set text.scale=standard --workers 1 --results "$root"
+#   python experiments/paired_episodes.py <the first one's episodes.csv> <the second one's>
