@@ -246,3 +246,9 @@ $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.st
 $h eval --method mtact --suite libero-goal --set data.n_demos=200 --set train.steps=20000 --set train.threads=1 \
     --set train.seed=1 --set eval.episodes=20 --set text.scale=standard --workers 1 --results "$root"
 #   python experiments/paired_episodes.py <the first one's episodes.csv> <the second one's>
+# ... and VQActFlow's S = 1 recipe with the instructions at unit scale, two threads (58.5 %; not paired: the 54.0 % cell
+# was in another root, at one thread). Its pair is the same command without text.scale=standard (tokenizer cached)
+$h eval --method vqactflow --suite libero-goal --set data.n_demos=200 --set train.steps=10000 --set eval.episodes=20 \
+    --set tokenizer.steps=6000 --set tokenizer.codebook_size=512 --set tokenizer.channels=128 --set tokenizer.embed_dim=64 \
+    --set 'methods.vqactflow.latent_scale="codebook_rms"' --set tokenizer.stages=1 --set train.threads=2 \
+    --set text.scale=standard --workers 2 --results "$root"
